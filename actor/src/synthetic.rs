@@ -1,0 +1,294 @@
+//! Synthetic episodes: transitions with random vectors and patterned
+//! frames, sent through the real transport, and the goal-cycle reset
+//! handshake between a learning and a resetting robot. They stand in for
+//! the robot until the simulated playpen exists; nothing here learns.
+
+use std::time::{Duration, Instant};
+
+use rand::rngs::StdRng;
+use rand::{Rng, SeedableRng};
+use serde::Serialize;
+use shm_schemas::{
+    Controller, CycleChannel, CycleKind, CycleMessage, FrameLayout, TransitionFlags,
+    TransitionHeader, TransitionPublisher, TransitionSendError, Transport,
+};
+
+/// Settings of the synthetic learning robot.
+#[derive(Debug, Clone)]
+pub struct SyntheticLearn {
+    /// Steps per episode.
+    pub horizon: u32,
+    /// Vector observation length.
+    pub vector_dim: usize,
+    /// Action length.
+    pub action_dim: usize,
+    /// Steps per second to aim for (0: as fast as the transport allows).
+    pub rate_hz: f64,
+    /// Stop after this many episodes (None: until SIGINT/SIGTERM).
+    pub episodes: Option<u64>,
+    /// Episodes per goal cycle; after each cycle the bag is reset when the
+    /// task has a resetting robot.
+    pub episodes_per_cycle: u64,
+    /// How long to wait for a reset before giving up on it.
+    pub reset_timeout: Duration,
+    /// Seed of the random vectors.
+    pub seed: u64,
+}
+
+/// What a synthetic robot did; written as JSON at exit.
+#[derive(Debug, Clone, Default, Serialize)]
+pub struct ActorSummary {
+    /// Robot name.
+    pub robot: String,
+    /// `learn` or `reset`.
+    pub role: String,
+    /// Episodes completed.
+    pub episodes: u64,
+    /// Transitions delivered to the learner.
+    pub sent: u64,
+    /// Transitions the transport could not deliver (each retried).
+    pub dropped: u64,
+    /// Sends that had to wait for the learner.
+    pub waited: u64,
+    /// Reset cycles requested (learn) or completed (reset).
+    pub resets: u64,
+    /// Reset requests that timed out.
+    pub reset_timeouts: u64,
+}
+
+/// Runs the learning robot until `episodes` or until `transport.wait`
+/// reports SIGINT/SIGTERM.
+pub fn run_learn(
+    transport: &Transport,
+    publisher: &mut TransitionPublisher,
+    mut cycle: Option<CycleChannel>,
+    settings: &SyntheticLearn,
+    summary: &mut ActorSummary,
+) -> Result<(), TransitionSendError> {
+    let mut rng = StdRng::seed_from_u64(settings.seed);
+    let layout = *publisher.layout();
+    let mut frames = FrameSet::new(&layout);
+    let period = if settings.rate_hz > 0.0 {
+        Duration::from_secs_f64(1.0 / settings.rate_hz)
+    } else {
+        Duration::ZERO
+    };
+    let mut next_step_at = Instant::now();
+    let mut obs: Vec<f32> = (0..settings.vector_dim)
+        .map(|_| rng.random_range(-1.0..1.0))
+        .collect();
+    let mut episode = 0u64;
+    'episodes: while settings.episodes.is_none_or(|n| episode < n) {
+        for step in 0..settings.horizon {
+            let action: Vec<f32> = (0..settings.action_dim)
+                .map(|_| rng.random_range(-1.0..1.0))
+                .collect();
+            let next: Vec<f32> = obs
+                .iter()
+                .map(|v| (v + rng.random_range(-0.05..0.05)).clamp(-1.0, 1.0))
+                .collect();
+            let mut flags = TransitionFlags::empty();
+            if step == 0 {
+                flags = flags | TransitionFlags::FIRST;
+                if layout.step_bytes() > 0 {
+                    flags = flags | TransitionFlags::INITIAL_FRAMES;
+                }
+                if layout.goal_bytes() > 0 {
+                    flags = flags | TransitionFlags::GOAL_FRAMES;
+                }
+            }
+            if step + 1 == settings.horizon {
+                flags = flags | TransitionFlags::TRUNCATED;
+            }
+            let mut header = TransitionHeader {
+                episode,
+                step,
+                controller: Controller::Prior as u8,
+                flags,
+                reward: -next.iter().map(|v| v.abs()).sum::<f32>() / next.len().max(1) as f32,
+                ..TransitionHeader::default()
+            };
+            header
+                .set_vectors(&obs, &next, &action, &vec![0.0; action.len()])
+                .map_err(TransitionSendError::Invalid)?;
+            frames.paint(episode, step);
+            // The transition stays ours until it is delivered: retry on a
+            // missing or busy learner until asked to stop.
+            loop {
+                match publisher.send(&header, &frames.parts(flags)) {
+                    Ok(_) => break,
+                    Err(TransitionSendError::Invalid(e)) => {
+                        return Err(TransitionSendError::Invalid(e));
+                    }
+                    Err(TransitionSendError::Interrupted { .. }) => break 'episodes,
+                    Err(e) => {
+                        tracing::warn!("{e}; retrying");
+                        if !transport.wait(Duration::from_millis(100)) {
+                            break 'episodes;
+                        }
+                    }
+                }
+            }
+            obs = next;
+            if !period.is_zero() {
+                next_step_at += period;
+                let now = Instant::now();
+                if next_step_at > now && !transport.wait(next_step_at - now) {
+                    break 'episodes;
+                }
+                if next_step_at < now {
+                    next_step_at = now;
+                }
+            } else if !transport.wait(Duration::ZERO) {
+                break 'episodes;
+            }
+        }
+        episode += 1;
+        summary.episodes = episode;
+        if let Some(channel) = cycle.as_mut()
+            && episode.is_multiple_of(settings.episodes_per_cycle)
+        {
+            let cycle_index = episode / settings.episodes_per_cycle;
+            summary.resets += 1;
+            if !request_reset(
+                transport,
+                channel,
+                cycle_index,
+                settings.reset_timeout,
+                summary,
+            ) {
+                break;
+            }
+        }
+    }
+    let stats = publisher.stats();
+    summary.sent = stats.sent;
+    summary.dropped = stats.dropped;
+    summary.waited = stats.waited;
+    Ok(())
+}
+
+/// Asks the resetting robot for a reset and waits for it; returns `false`
+/// when asked to stop meanwhile.
+fn request_reset(
+    transport: &Transport,
+    channel: &mut CycleChannel,
+    cycle: u64,
+    timeout: Duration,
+    summary: &mut ActorSummary,
+) -> bool {
+    if let Err(e) = channel.send(CycleMessage::new(CycleKind::NeedsReset, 0, cycle, 0)) {
+        tracing::warn!("{e}");
+        return true;
+    }
+    tracing::info!(cycle, "goal cycle done; waiting for the bag reset");
+    let started = Instant::now();
+    while started.elapsed() < timeout {
+        match channel.try_recv() {
+            Ok(Some(m)) if m.kind() == Some(CycleKind::ResetDone) && m.cycle == cycle => {
+                tracing::info!(cycle, "reset done");
+                return true;
+            }
+            Ok(_) => {}
+            Err(e) => tracing::warn!("{e}"),
+        }
+        if !transport.wait(Duration::from_millis(2)) {
+            return false;
+        }
+    }
+    summary.reset_timeouts += 1;
+    tracing::warn!(
+        cycle,
+        timeout_s = timeout.as_secs_f64(),
+        "no reset arrived; going on"
+    );
+    true
+}
+
+/// Runs the resetting robot: answers every reset request after `reset_time`.
+pub fn run_reset(
+    transport: &Transport,
+    channel: &mut CycleChannel,
+    reset_time: Duration,
+    summary: &mut ActorSummary,
+) {
+    let mut last_cycle = None;
+    while transport.wait(Duration::from_millis(2)) {
+        let message = match channel.try_recv() {
+            Ok(Some(m)) => m,
+            Ok(None) => continue,
+            Err(e) => {
+                tracing::warn!("{e}");
+                continue;
+            }
+        };
+        if message.kind() != Some(CycleKind::NeedsReset) || last_cycle == Some(message.cycle) {
+            continue;
+        }
+        tracing::info!(cycle = message.cycle, "resetting the bag (synthetic)");
+        let started = Instant::now();
+        while started.elapsed() < reset_time {
+            if !transport.wait(Duration::from_millis(5)) {
+                return;
+            }
+        }
+        match channel.send(CycleMessage::new(
+            CycleKind::ResetDone,
+            0,
+            message.cycle,
+            message.goal_index,
+        )) {
+            Ok(()) => {
+                last_cycle = Some(message.cycle);
+                summary.resets += 1;
+            }
+            Err(e) => tracing::warn!("{e}"),
+        }
+    }
+}
+
+/// Patterned frames of one layout: the initial, goal and current blocks.
+#[derive(Debug)]
+struct FrameSet {
+    initial: Vec<u8>,
+    goal: Vec<u8>,
+    current: Vec<u8>,
+}
+
+impl FrameSet {
+    fn new(layout: &FrameLayout) -> Self {
+        Self {
+            initial: vec![0; layout.step_bytes()],
+            goal: vec![0; layout.goal_bytes()],
+            current: vec![0; layout.step_bytes()],
+        }
+    }
+
+    /// A cheap moving gradient, so consecutive frames differ.
+    fn paint(&mut self, episode: u64, step: u32) {
+        let shift = (episode as usize)
+            .wrapping_mul(31)
+            .wrapping_add(step as usize * 7);
+        if step == 0 {
+            self.initial.clone_from(&self.current);
+            for (i, b) in self.goal.iter_mut().enumerate() {
+                *b = (i + shift) as u8;
+            }
+        }
+        for (i, b) in self.current.iter_mut().enumerate() {
+            *b = (i / 3 + shift) as u8;
+        }
+    }
+
+    fn parts(&self, flags: TransitionFlags) -> Vec<&[u8]> {
+        let mut parts = Vec::with_capacity(3);
+        if flags.contains(TransitionFlags::INITIAL_FRAMES) {
+            parts.push(self.initial.as_slice());
+        }
+        if flags.contains(TransitionFlags::GOAL_FRAMES) {
+            parts.push(self.goal.as_slice());
+        }
+        parts.push(self.current.as_slice());
+        parts
+    }
+}

@@ -1,0 +1,533 @@
+//! `bench-transport [--out FILE] [--sizes-kib 16,256,1024,4096]`
+//!
+//! Two publishers stream transitions (header + frames) into one subscriber,
+//! over iceoryx2 shared memory and, in the same run, over tonic gRPC client
+//! streaming on loopback. Prints a table and writes JSON.
+
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::{Arc, Barrier, Mutex};
+use std::time::{Duration, Instant};
+
+use anyhow::Context;
+use autopractice_bench::proto::transition_sink_client::TransitionSinkClient;
+use autopractice_bench::proto::transition_sink_server::{TransitionSink, TransitionSinkServer};
+use autopractice_bench::proto::{StreamSummary, TransitionMessage};
+use autopractice_bench::stats::quantile;
+use clap::Parser;
+use prost::bytes::Bytes;
+use serde::Serialize;
+use shm_schemas::clock::monotonic_ns;
+use shm_schemas::{
+    FrameLayout, FrameSource, FrameSourceDesc, RunId, TransitionHeader, Transport, TransportConfig,
+};
+
+const PUBLISHERS: usize = 2;
+const LATENCY_MESSAGES_PER_PUBLISHER: usize = 200;
+
+/// In the latency phase the iceoryx2 subscriber (the learner's ingest
+/// thread) gets a core of its own; both publishers share the other. Without pinning, three busy
+/// threads on two cores make the tail latency a measure of the scheduler.
+const SUBSCRIBER_CPU: usize = 0;
+const PUBLISHER_CPU: usize = 1;
+
+fn pin_to_cpu(cpu: usize) {
+    let cpus = std::thread::available_parallelism().map_or(1, |n| n.get());
+    if cpus < 2 {
+        return;
+    }
+    // SAFETY: a zeroed cpu_set_t is valid; CPU_SET writes within it.
+    unsafe {
+        let mut set: libc::cpu_set_t = std::mem::zeroed();
+        libc::CPU_SET(cpu % cpus, &mut set);
+        libc::sched_setaffinity(0, size_of::<libc::cpu_set_t>(), &set);
+    }
+}
+
+fn unpin() {
+    let cpus = std::thread::available_parallelism().map_or(1, |n| n.get());
+    // SAFETY: as in pin_to_cpu.
+    unsafe {
+        let mut set: libc::cpu_set_t = std::mem::zeroed();
+        for cpu in 0..cpus {
+            libc::CPU_SET(cpu, &mut set);
+        }
+        libc::sched_setaffinity(0, size_of::<libc::cpu_set_t>(), &set);
+    }
+}
+
+/// The latency phase paces each publisher so the offered load stays far
+/// below either transport's capacity: latency, not queueing, is measured.
+fn latency_interval(size: usize) -> Duration {
+    let per_mib = Duration::from_millis(5).mul_f64(size as f64 / f64::from(1 << 20));
+    per_mib.max(Duration::from_millis(1))
+}
+
+#[derive(Debug, Parser)]
+struct Args {
+    /// Where the JSON goes.
+    #[arg(long, default_value = "target/bench/transport.json")]
+    out: std::path::PathBuf,
+    /// Payload sizes in KiB.
+    #[arg(long, value_delimiter = ',', default_value = "16,256,1024,4096")]
+    sizes_kib: Vec<usize>,
+    /// Pin the subscriber and the publishers to separate cores in the latency phase.
+    #[arg(long)]
+    pin: bool,
+    /// Payload bytes each publisher sends in the throughput phase.
+    #[arg(long, default_value_t = 512 << 20)]
+    bytes_per_publisher: usize,
+}
+
+#[derive(Debug, Clone, Serialize)]
+struct Row {
+    transport: &'static str,
+    payload_bytes: usize,
+    messages: usize,
+    msgs_per_s: f64,
+    mb_per_s: f64,
+    latency_p50_us: f64,
+    latency_p99_us: f64,
+    /// iceoryx2 only: the publisher's send() including the copy into shared memory.
+    send_call_p50_us: Option<f64>,
+}
+
+fn main() -> anyhow::Result<()> {
+    shm_schemas::quiet_iceoryx2_logs();
+    let args = Args::parse();
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()?;
+    let mut rows = Vec::new();
+    for &kib in &args.sizes_kib {
+        let size = kib * 1024;
+        let per_publisher = (args.bytes_per_publisher / size).clamp(200, 20_000);
+        eprintln!("payload {kib} KiB: {per_publisher} messages per publisher");
+        for mode in [Reader::Spin, Reader::Wait] {
+            rows.push(iceoryx2_run(size, per_publisher, args.pin, mode).context("iceoryx2 run")?);
+        }
+        rows.push(
+            runtime
+                .block_on(grpc_run(size, per_publisher, true))
+                .context("gRPC run")?,
+        );
+        rows.push(
+            runtime
+                .block_on(grpc_run(size, per_publisher, false))
+                .context("gRPC run")?,
+        );
+    }
+    print_table(&rows);
+    write_json(&args.out, &rows)?;
+    Ok(())
+}
+
+fn layout_for(size: usize) -> anyhow::Result<FrameLayout> {
+    // One grey frame of exactly `size` bytes.
+    let side = (size as f64).sqrt() as usize;
+    anyhow::ensure!(side * side == size, "payload {size} is not a square frame");
+    let side = u16::try_from(side)?;
+    Ok(FrameLayout::new(&[FrameSourceDesc::new(
+        FrameSource::ThirdPerson,
+        side,
+        side,
+        1,
+    )])?)
+}
+
+fn bench_config() -> TransportConfig {
+    TransportConfig {
+        subscriber_buffer: 16,
+        max_actors: PUBLISHERS,
+        send_timeout_ms: 30_000,
+        ..TransportConfig::default()
+    }
+}
+
+fn payload(size: usize) -> Vec<u8> {
+    (0..size).map(|i| (i * 31 % 251) as u8).collect()
+}
+
+/// Both phases over iceoryx2: throughput (as fast as possible), then
+/// latency (each publisher sends every millisecond).
+/// How the iceoryx2 subscriber waits for data.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Reader {
+    /// Polls, yielding the CPU between empty polls.
+    Spin,
+    /// Sleeps on the transport's wake-up event (what the learner does).
+    Wait,
+}
+
+fn iceoryx2_run(
+    size: usize,
+    per_publisher: usize,
+    pin: bool,
+    reader: Reader,
+) -> anyhow::Result<Row> {
+    let run = RunId::new(&format!("bench-{}-{size}-{reader:?}", std::process::id()))?;
+    let layout = layout_for(size)?;
+    let transport = Transport::new(run.clone(), "bench-sub", bench_config())?;
+    let mut sub = transport.transition_subscriber(Some(layout))?;
+
+    let mut phase =
+        |count: usize, pace: Option<Duration>| -> anyhow::Result<(f64, Vec<u64>, Vec<u64>)> {
+            let barrier = Arc::new(Barrier::new(PUBLISHERS + 1));
+            let handles: Vec<_> = (0..PUBLISHERS)
+                .map(|actor| {
+                    let run = run.clone();
+                    let barrier = barrier.clone();
+                    std::thread::spawn(move || -> anyhow::Result<Vec<u64>> {
+                        if pin && pace.is_some() {
+                            pin_to_cpu(PUBLISHER_CPU);
+                        }
+                        let t = Transport::new(run, &format!("bench-pub-{actor}"), bench_config())?;
+                        let mut publisher = t.transition_publisher(actor as u32, layout)?;
+                        let frames = payload(size);
+                        let mut header = TransitionHeader::default();
+                        header.set_vectors(&[0.0; 18], &[0.0; 18], &[0.0; 5], &[0.0; 5])?;
+                        let mut send_ns = Vec::with_capacity(count);
+                        barrier.wait();
+                        if let Some(p) = pace {
+                            // Stagger the publishers so their sends do not coincide.
+                            std::thread::sleep(p.mul_f64(actor as f64 / PUBLISHERS as f64));
+                        }
+                        for step in 0..count {
+                            header.step = step as u32;
+                            let started = Instant::now();
+                            publisher.send(&header, &[&frames])?;
+                            send_ns.push(started.elapsed().as_nanos() as u64);
+                            if let Some(p) = pace {
+                                std::thread::sleep(p);
+                            }
+                        }
+                        Ok(send_ns)
+                    })
+                })
+                .collect();
+            let total = count * PUBLISHERS;
+            let mut latencies = Vec::with_capacity(total);
+            if pin && pace.is_some() {
+                pin_to_cpu(SUBSCRIBER_CPU);
+            }
+            barrier.wait();
+            let started = Instant::now();
+            let mut received = 0;
+            let mut checksum = 0u64;
+            while received < total {
+                match sub.receive()? {
+                    Some(t) => {
+                        latencies.push(monotonic_ns().saturating_sub(t.header().sent_ns));
+                        let p = t.payload();
+                        checksum += u64::from(p[0]) + u64::from(p[p.len() - 1]);
+                        received += 1;
+                    }
+                    None if reader == Reader::Spin => std::thread::yield_now(),
+                    None => {
+                        sub.wait(Duration::from_millis(1));
+                    }
+                }
+                anyhow::ensure!(
+                    started.elapsed() < Duration::from_secs(300),
+                    "iceoryx2 phase stalled at {received}/{total}"
+                );
+            }
+            let elapsed = started.elapsed().as_secs_f64();
+            unpin();
+            std::hint::black_box(checksum);
+            let mut send_ns = Vec::new();
+            for h in handles {
+                send_ns.extend(
+                    h.join()
+                        .map_err(|_| anyhow::anyhow!("publisher panicked"))??,
+                );
+            }
+            anyhow::ensure!(
+                sub.stats().lost == 0 && sub.stats().rejected == 0,
+                "losses: {:?}",
+                sub.stats()
+            );
+            Ok((elapsed, latencies, send_ns))
+        };
+
+    let (elapsed, _, _) = phase(per_publisher, None)?;
+    let (_, mut latencies, mut send_ns) =
+        phase(LATENCY_MESSAGES_PER_PUBLISHER, Some(latency_interval(size)))?;
+    let messages = per_publisher * PUBLISHERS;
+    Ok(Row {
+        transport: match reader {
+            Reader::Spin => "iceoryx2",
+            Reader::Wait => "iceoryx2 wake-up",
+        },
+        payload_bytes: size,
+        messages,
+        msgs_per_s: messages as f64 / elapsed,
+        mb_per_s: (messages * size) as f64 / elapsed / 1e6,
+        latency_p50_us: quantile(&mut latencies, 0.50) as f64 / 1e3,
+        latency_p99_us: quantile(&mut latencies, 0.99) as f64 / 1e3,
+        send_call_p50_us: Some(quantile(&mut send_ns, 0.50) as f64 / 1e3),
+    })
+}
+
+/// The gRPC sink: counts messages, touches their frames, records latency.
+#[derive(Debug, Default)]
+struct Sink {
+    received: AtomicU64,
+    latencies: Mutex<Vec<u64>>,
+}
+
+#[derive(Debug, Clone)]
+struct SinkService(Arc<Sink>);
+
+#[tonic::async_trait]
+impl TransitionSink for SinkService {
+    async fn push(
+        &self,
+        request: tonic::Request<tonic::Streaming<TransitionMessage>>,
+    ) -> Result<tonic::Response<StreamSummary>, tonic::Status> {
+        let mut stream = request.into_inner();
+        let mut n = 0;
+        let mut checksum = 0u64;
+        while let Some(message) = stream.message().await? {
+            let latency = monotonic_ns().saturating_sub(message.sent_ns);
+            if let Ok(mut l) = self.0.latencies.lock() {
+                l.push(latency);
+            }
+            let f = &message.frames;
+            if let (Some(a), Some(b)) = (f.first(), f.last()) {
+                checksum += u64::from(*a) + u64::from(*b);
+            }
+            self.0.received.fetch_add(1, Ordering::Relaxed);
+            n += 1;
+        }
+        std::hint::black_box(checksum);
+        Ok(tonic::Response::new(StreamSummary { received: n }))
+    }
+}
+
+/// `tuned`: 16 MiB HTTP/2 stream windows and large frames (what a careful
+/// user would set for megabyte messages); otherwise tonic's defaults.
+async fn grpc_run(size: usize, per_publisher: usize, tuned: bool) -> anyhow::Result<Row> {
+    let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await?;
+    let addr = listener.local_addr()?;
+    let sink = Arc::new(Sink::default());
+    let service =
+        TransitionSinkServer::new(SinkService(sink.clone())).max_decoding_message_size(64 << 20);
+    let server = tokio::spawn(
+        server_builder(tuned)
+            .add_service(service)
+            .serve_with_incoming(tokio_stream::wrappers::TcpListenerStream::new(listener)),
+    );
+
+    let header = {
+        let mut h = TransitionHeader::default();
+        h.set_vectors(&[0.0; 18], &[0.0; 18], &[0.0; 5], &[0.0; 5])?;
+        // SAFETY: TransitionHeader is #[repr(C)] plain data; viewing it as bytes is sound.
+        let bytes = unsafe {
+            std::slice::from_raw_parts(
+                (&h as *const TransitionHeader).cast::<u8>(),
+                size_of::<TransitionHeader>(),
+            )
+        };
+        Bytes::copy_from_slice(bytes)
+    };
+    let frames = Bytes::from(payload(size));
+
+    let phase = |count: usize, pace: Option<Duration>| {
+        let header = header.clone();
+        let frames = frames.clone();
+        let sink = sink.clone();
+        async move {
+            sink.received.store(0, Ordering::Relaxed);
+            if let Ok(mut l) = sink.latencies.lock() {
+                l.clear();
+            }
+            let mut clients = Vec::new();
+            for _ in 0..PUBLISHERS {
+                let mut endpoint =
+                    tonic::transport::Endpoint::from_shared(format!("http://{addr}"))?;
+                if tuned {
+                    endpoint = endpoint
+                        .initial_stream_window_size(Some(16 << 20))
+                        .initial_connection_window_size(Some(32 << 20))
+                        .tcp_nodelay(true);
+                }
+                let channel = endpoint.connect().await?;
+                clients
+                    .push(TransitionSinkClient::new(channel).max_encoding_message_size(64 << 20));
+            }
+            let started = Instant::now();
+            let tasks: Vec<_> = clients
+                .into_iter()
+                .enumerate()
+                .map(|(k, mut client)| {
+                    let header = header.clone();
+                    let frames = frames.clone();
+                    tokio::spawn(async move {
+                        let (tx, rx) = tokio::sync::mpsc::channel(16);
+                        let producer = tokio::spawn(async move {
+                            if let Some(p) = pace {
+                                tokio::time::sleep(p.mul_f64(k as f64 / PUBLISHERS as f64)).await;
+                            }
+                            for _ in 0..count {
+                                let message = TransitionMessage {
+                                    header: header.clone(),
+                                    frames: frames.clone(),
+                                    sent_ns: monotonic_ns(),
+                                };
+                                if tx.send(message).await.is_err() {
+                                    break;
+                                }
+                                if let Some(p) = pace {
+                                    tokio::time::sleep(p).await;
+                                }
+                            }
+                        });
+                        let summary = client
+                            .push(tokio_stream::wrappers::ReceiverStream::new(rx))
+                            .await?;
+                        producer.await?;
+                        anyhow::Ok(summary.into_inner().received)
+                    })
+                })
+                .collect();
+            let mut received = 0;
+            for t in tasks {
+                received += t.await??;
+            }
+            let elapsed = started.elapsed().as_secs_f64();
+            anyhow::ensure!(
+                received as usize == count * PUBLISHERS,
+                "gRPC lost messages"
+            );
+            let latencies = sink.latencies.lock().map(|l| l.clone()).unwrap_or_default();
+            anyhow::Ok((elapsed, latencies))
+        }
+    };
+    let (elapsed, _) = phase(per_publisher, None).await?;
+    let (_, mut latencies) =
+        phase(LATENCY_MESSAGES_PER_PUBLISHER, Some(latency_interval(size))).await?;
+    server.abort();
+    let messages = per_publisher * PUBLISHERS;
+    Ok(Row {
+        transport: if tuned { "gRPC tuned" } else { "gRPC defaults" },
+        payload_bytes: size,
+        messages,
+        msgs_per_s: messages as f64 / elapsed,
+        mb_per_s: (messages * size) as f64 / elapsed / 1e6,
+        latency_p50_us: quantile(&mut latencies, 0.50) as f64 / 1e3,
+        latency_p99_us: quantile(&mut latencies, 0.99) as f64 / 1e3,
+        send_call_p50_us: None,
+    })
+}
+
+fn server_builder(tuned: bool) -> tonic::transport::Server {
+    let builder = tonic::transport::Server::builder();
+    if !tuned {
+        return builder;
+    }
+    builder
+        .initial_stream_window_size(Some(16 << 20))
+        .initial_connection_window_size(Some(32 << 20))
+        .max_frame_size(Some((1 << 24) - 1))
+        .tcp_nodelay(true)
+}
+
+fn size_label(bytes: usize) -> String {
+    if bytes >= 1 << 20 {
+        format!("{} MiB", bytes >> 20)
+    } else {
+        format!("{} KiB", bytes >> 10)
+    }
+}
+
+fn print_table(rows: &[Row]) {
+    println!();
+    println!(
+        "| payload | transport | messages | msgs/s | MB/s | latency p50 us | latency p99 us | send() p50 us |"
+    );
+    println!("|---|---|---:|---:|---:|---:|---:|---:|");
+    for r in rows {
+        println!(
+            "| {} | {} | {} | {:.0} | {:.0} | {:.1} | {:.1} | {} |",
+            size_label(r.payload_bytes),
+            r.transport,
+            r.messages,
+            r.msgs_per_s,
+            r.mb_per_s,
+            r.latency_p50_us,
+            r.latency_p99_us,
+            r.send_call_p50_us
+                .map_or("-".to_owned(), |v| format!("{v:.1}"))
+        );
+    }
+    println!();
+    for reader in ["iceoryx2 wake-up", "iceoryx2"] {
+        let m = summary(rows, reader);
+        println!(
+            "{reader:>16}: 1 MiB msgs/s over tuned gRPC {:.1} (target >= 20), over tonic defaults {:.1}; \
+             worst p99 {:.1} us (target < 50)",
+            m.ratio_tuned, m.ratio_defaults, m.p99_max_us
+        );
+    }
+}
+
+/// Headline figures of one iceoryx2 reader mode.
+#[derive(Debug, Clone, Copy)]
+struct Summary {
+    ratio_tuned: f64,
+    ratio_defaults: f64,
+    p99_max_us: f64,
+}
+
+fn summary(rows: &[Row], reader: &str) -> Summary {
+    let at = |t: &str, size: usize| {
+        rows.iter()
+            .find(|r| r.transport == t && r.payload_bytes == size)
+            .map(|r| r.msgs_per_s)
+    };
+    let ratio = |baseline| match (at(reader, 1 << 20), at(baseline, 1 << 20)) {
+        (Some(a), Some(b)) if b > 0.0 => a / b,
+        _ => f64::NAN,
+    };
+    let p99_max_us = rows
+        .iter()
+        .filter(|r| r.transport == reader)
+        .map(|r| r.latency_p99_us)
+        .fold(0.0, f64::max);
+    Summary {
+        ratio_tuned: ratio("gRPC tuned"),
+        ratio_defaults: ratio("gRPC defaults"),
+        p99_max_us,
+    }
+}
+
+fn write_json(path: &std::path::Path, rows: &[Row]) -> anyhow::Result<()> {
+    // Headline: the reader the learner uses (wake-up); the spinning
+    // reader's figures are reported beside it.
+    let learner = summary(rows, "iceoryx2 wake-up");
+    let spin = summary(rows, "iceoryx2");
+    let json = serde_json::json!({
+        "benchmark": "transport",
+        "publishers": PUBLISHERS,
+        "latency_messages_per_publisher": LATENCY_MESSAGES_PER_PUBLISHER,
+        "rows": rows,
+        "headline_reader": "iceoryx2 wake-up",
+        "throughput_ratio_1MiB": learner.ratio_tuned,
+        "throughput_ratio_1MiB_vs_grpc_defaults": learner.ratio_defaults,
+        "iceoryx2_p99_us_max": learner.p99_max_us,
+        "spin_reader": {
+            "throughput_ratio_1MiB": spin.ratio_tuned,
+            "throughput_ratio_1MiB_vs_grpc_defaults": spin.ratio_defaults,
+            "iceoryx2_p99_us_max": spin.p99_max_us,
+        },
+        "targets": { "throughput_ratio_1MiB_min": 20.0, "iceoryx2_p99_us_max": 50.0 },
+        "meets_targets": learner.ratio_tuned >= 20.0 && learner.p99_max_us < 50.0,
+    });
+    if let Some(dir) = path.parent() {
+        std::fs::create_dir_all(dir)?;
+    }
+    std::fs::write(path, serde_json::to_string_pretty(&json)?)?;
+    eprintln!("wrote {}", path.display());
+    Ok(())
+}

@@ -1,0 +1,331 @@
+//! `launch TASK [--duration S] [--run-dir DIR]`: starts the learner and one
+//! actor per robot of the task, shows a progress line, and stops them all
+//! cleanly on Ctrl-C / SIGTERM or when the duration is up.
+
+use std::io::{BufRead, Write};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitCode, Stdio};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
+
+use actor::robots::Robots;
+use anyhow::Context;
+use clap::Parser;
+
+/// Runs one task end to end on this host.
+#[derive(Debug, Parser)]
+#[command(name = "launch", version)]
+struct Args {
+    /// Task name (deploy/tasks/<TASK>.toml) or a path to a task file.
+    task: String,
+    /// Stop after this many seconds (default: run until Ctrl-C).
+    #[arg(long)]
+    duration: Option<f64>,
+    /// Run folder (default: runs/<timestamp>-<task>).
+    #[arg(long)]
+    run_dir: Option<PathBuf>,
+    /// Train on CUDA device N instead of the CPU.
+    #[arg(long)]
+    gpu: Option<usize>,
+    /// Folder holding the learner and actor binaries (default: this binary's folder).
+    #[arg(long)]
+    bin_dir: Option<PathBuf>,
+}
+
+static STOP: AtomicBool = AtomicBool::new(false);
+
+extern "C" fn on_signal(_: libc::c_int) {
+    STOP.store(true, Ordering::SeqCst);
+}
+
+fn install_signal_handlers() {
+    let handler = on_signal as extern "C" fn(libc::c_int) as libc::sighandler_t;
+    // SAFETY: the handler only stores to an atomic, which is async-signal-safe.
+    unsafe {
+        libc::signal(libc::SIGINT, handler);
+        libc::signal(libc::SIGTERM, handler);
+    }
+}
+
+/// One supervised child process.
+#[derive(Debug)]
+struct Proc {
+    name: String,
+    child: Child,
+    log: PathBuf,
+}
+
+fn main() -> ExitCode {
+    tracing_subscriber::fmt()
+        .with_env_filter(
+            tracing_subscriber::EnvFilter::try_from_default_env()
+                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
+        )
+        .with_writer(std::io::stderr)
+        .init();
+    install_signal_handlers();
+    match run(Args::parse()) {
+        Ok(true) => ExitCode::SUCCESS,
+        Ok(false) => ExitCode::from(1),
+        Err(e) => {
+            eprintln!("launch: error: {e:#}");
+            ExitCode::from(2)
+        }
+    }
+}
+
+fn task_file(task: &str) -> PathBuf {
+    let as_path = Path::new(task);
+    if as_path.extension().is_some_and(|e| e == "toml") {
+        as_path.to_owned()
+    } else {
+        Path::new("deploy/tasks").join(format!("{task}.toml"))
+    }
+}
+
+fn run(args: Args) -> anyhow::Result<bool> {
+    let config = task_file(&args.task);
+    if !config.is_file() {
+        anyhow::bail!(
+            "task {:?}: no task file {} (tasks live in deploy/tasks/)",
+            args.task,
+            config.display()
+        );
+    }
+    if let Some(d) = args.duration
+        && !(d > 0.0 && d.is_finite())
+    {
+        anyhow::bail!("--duration {d}: must be a positive number of seconds");
+    }
+    let robots = Robots::load(&config)?;
+    let task_name = config
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "task".to_owned());
+    let stamp = SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .map(|d| d.as_secs())
+        .unwrap_or(0);
+    let run_id = format!("{stamp}-{task_name}-{}", std::process::id());
+    let run_dir = args
+        .run_dir
+        .unwrap_or_else(|| PathBuf::from("runs").join(format!("{stamp}-{task_name}")));
+    std::fs::create_dir_all(&run_dir)
+        .with_context(|| format!("creating run dir {}", run_dir.display()))?;
+    let bin_dir = match args.bin_dir {
+        Some(dir) => dir,
+        None => std::env::current_exe()?
+            .parent()
+            .map(Path::to_owned)
+            .context("locating the binaries next to launch")?,
+    };
+
+    eprintln!(
+        "launch: {task_name}: NOTE the simulated playpen, reward server and RLPD are not built yet; \
+         this run streams SYNTHETIC episodes from {} actor(s) through the real shared-memory \
+         transport into a learner that ingests and counts them (no training).",
+        robots.entries().len()
+    );
+    eprintln!("launch: run {run_id}, folder {}", run_dir.display());
+
+    let mut procs = Vec::new();
+    let device_args = match args.gpu {
+        Some(n) => vec!["--gpu".to_owned(), n.to_string()],
+        None => vec!["--cpu".to_owned()],
+    };
+    let mut learner_args = vec![
+        "--config".to_owned(),
+        config.display().to_string(),
+        "--run-dir".to_owned(),
+        run_dir.display().to_string(),
+        "--run-id".to_owned(),
+        run_id.clone(),
+    ];
+    learner_args.extend(device_args);
+    procs.push(spawn(
+        &bin_dir,
+        "learner",
+        "learner",
+        &learner_args,
+        &run_dir,
+    )?);
+    if !wait_for_line(&procs[0], "ready", Duration::from_secs(30))? {
+        stop_all(&mut procs);
+        anyhow::bail!(
+            "the learner did not get ready; see {}",
+            procs[0].log.display()
+        );
+    }
+    for entry in robots.entries() {
+        let name = format!("actor-{}", entry.name);
+        let actor_args = vec![
+            "--config".to_owned(),
+            config.display().to_string(),
+            "--robot".to_owned(),
+            entry.name.clone(),
+            "--role".to_owned(),
+            entry.role.name().to_owned(),
+            "--run-id".to_owned(),
+            run_id.clone(),
+            "--run-dir".to_owned(),
+            run_dir.display().to_string(),
+            "--synthetic".to_owned(),
+        ];
+        procs.push(spawn(&bin_dir, "actor", &name, &actor_args, &run_dir)?);
+    }
+
+    let started = Instant::now();
+    let deadline = args.duration.map(Duration::from_secs_f64);
+    let mut failed = None;
+    while !STOP.load(Ordering::SeqCst) && deadline.is_none_or(|d| started.elapsed() < d) {
+        std::thread::sleep(Duration::from_millis(500));
+        for p in &mut procs {
+            if let Some(status) = p.child.try_wait()? {
+                failed = Some(format!(
+                    "{} exited early ({status}); see {}",
+                    p.name,
+                    p.log.display()
+                ));
+            }
+        }
+        if failed.is_some() {
+            break;
+        }
+        print_progress(&run_dir, started.elapsed());
+    }
+    eprintln!();
+    if let Some(why) = &failed {
+        eprintln!("launch: {why}");
+    }
+    eprintln!("launch: stopping every process");
+    let clean = stop_all(&mut procs);
+    print_progress(&run_dir, started.elapsed());
+    eprintln!();
+    eprintln!(
+        "launch: done; logs and metrics.csv in {}",
+        run_dir.display()
+    );
+    Ok(clean && failed.is_none())
+}
+
+fn spawn(
+    bin_dir: &Path,
+    binary: &str,
+    name: &str,
+    args: &[String],
+    run_dir: &Path,
+) -> anyhow::Result<Proc> {
+    let log = run_dir.join(format!("{name}.log"));
+    let out = std::fs::File::create(&log).with_context(|| format!("creating {}", log.display()))?;
+    let err = out.try_clone()?;
+    let exe = bin_dir.join(binary);
+    let child = Command::new(&exe)
+        .args(args)
+        .stdin(Stdio::null())
+        .stdout(out)
+        .stderr(err)
+        .spawn()
+        .with_context(|| format!("starting {}", exe.display()))?;
+    eprintln!(
+        "launch: started {name} (pid {}), log {}",
+        child.id(),
+        log.display()
+    );
+    Ok(Proc {
+        name: name.to_owned(),
+        child,
+        log,
+    })
+}
+
+/// Waits until the process's log holds a line containing `needle`.
+fn wait_for_line(p: &Proc, needle: &str, timeout: Duration) -> anyhow::Result<bool> {
+    let started = Instant::now();
+    while started.elapsed() < timeout && !STOP.load(Ordering::SeqCst) {
+        let file = std::fs::File::open(&p.log)?;
+        if std::io::BufReader::new(file)
+            .lines()
+            .map_while(Result::ok)
+            .any(|l| l.contains(needle))
+        {
+            return Ok(true);
+        }
+        std::thread::sleep(Duration::from_millis(100));
+    }
+    Ok(false)
+}
+
+/// SIGINT to every child, then wait; SIGKILL whoever is still there after
+/// 15 s. Returns whether every child exited 0.
+fn stop_all(procs: &mut [Proc]) -> bool {
+    // Actors first, so their last transitions reach the learner.
+    for p in procs.iter().rev() {
+        signal(&p.child, libc::SIGINT);
+    }
+    let mut clean = true;
+    for p in procs.iter_mut().rev() {
+        let started = Instant::now();
+        let status = loop {
+            match p.child.try_wait() {
+                Ok(Some(status)) => break Some(status),
+                Ok(None) if started.elapsed() < Duration::from_secs(15) => {
+                    std::thread::sleep(Duration::from_millis(20));
+                }
+                Ok(None) | Err(_) => break None,
+            }
+        };
+        match status {
+            Some(s) if s.success() => eprintln!("launch: {} stopped cleanly", p.name),
+            Some(s) => {
+                clean = false;
+                eprintln!(
+                    "launch: {} exited with {s}; see {}",
+                    p.name,
+                    p.log.display()
+                );
+            }
+            None => {
+                clean = false;
+                let _ = p.child.kill();
+                let _ = p.child.wait();
+                eprintln!("launch: {} did not stop within 15 s and was killed", p.name);
+            }
+        }
+    }
+    clean
+}
+
+fn signal(child: &Child, sig: libc::c_int) {
+    if let Ok(pid) = libc::pid_t::try_from(child.id()) {
+        // SAFETY: kill(2) on our own child's pid has no memory-safety concerns.
+        unsafe {
+            libc::kill(pid, sig);
+        }
+    }
+}
+
+/// One status line from the learner's newest metrics row.
+fn print_progress(run_dir: &Path, elapsed: Duration) {
+    let Ok(text) = std::fs::read_to_string(run_dir.join("metrics.csv")) else {
+        return;
+    };
+    let Some(last) = text.lines().skip(1).last() else {
+        return;
+    };
+    let f: Vec<&str> = last.split(',').collect();
+    if f.len() < 8 {
+        return;
+    }
+    eprint!(
+        "\r[{:>6.0}s] transitions {:>9}  episodes {:>6}  rejected {}  lost {}  {:>7} /s  {:>6} MB/s  latency {} us   ",
+        elapsed.as_secs_f64(),
+        f[1],
+        f[4],
+        f[2],
+        f[3],
+        f[5],
+        f[6],
+        f[7]
+    );
+    let _ = std::io::stderr().flush();
+}

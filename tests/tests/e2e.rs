@@ -1,0 +1,235 @@
+//! End-to-end tests over real processes: the transport under SIGKILL, and
+//! whole runs started by `launch`.
+
+// A failed expectation is a failed test: panicking is the point here.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+use std::io::{BufRead, BufReader};
+use std::process::{Child, ChildStdout, Command, Stdio};
+use std::sync::mpsc;
+use std::time::{Duration, Instant};
+
+use autopractice_tests::{repo_root, scratch_dir, signal, wait_with_timeout, workspace_bin};
+use shm_schemas::{RunId, Transport, TransportConfig};
+
+fn probe(args: &[&str]) -> (Child, mpsc::Receiver<String>) {
+    let mut child = Command::new(env!("CARGO_BIN_EXE_transport-probe"))
+        .args(args)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::inherit())
+        .spawn()
+        .expect("start transport-probe");
+    let lines = forward_lines(child.stdout.take().expect("stdout"));
+    (child, lines)
+}
+
+fn forward_lines(stdout: ChildStdout) -> mpsc::Receiver<String> {
+    let (tx, rx) = mpsc::channel();
+    std::thread::spawn(move || {
+        for line in BufReader::new(stdout).lines().map_while(Result::ok) {
+            if tx.send(line).is_err() {
+                break;
+            }
+        }
+    });
+    rx
+}
+
+fn wait_for(lines: &mpsc::Receiver<String>, prefix: &str) -> String {
+    let deadline = Instant::now() + Duration::from_secs(30);
+    while let Some(left) = deadline.checked_duration_since(Instant::now()) {
+        match lines.recv_timeout(left) {
+            Ok(line) if line.starts_with(prefix) => return line,
+            Ok(_) => {}
+            Err(_) => break,
+        }
+    }
+    panic!("no line starting with {prefix:?} within 30 s");
+}
+
+fn receive_from(
+    sub: &mut shm_schemas::TransitionSubscriber,
+    transport: &Transport,
+    actor: u32,
+    at_least: u64,
+) {
+    let deadline = Instant::now() + Duration::from_secs(30);
+    while Instant::now() < deadline {
+        while sub.receive().expect("receive").is_some() {}
+        let got = sub.stats().per_actor.get(&actor).map_or(0, |a| a.received);
+        if got >= at_least {
+            return;
+        }
+        transport.wait(Duration::from_millis(1));
+    }
+    panic!(
+        "actor {actor}: fewer than {at_least} transitions within 30 s: {:?}",
+        sub.stats()
+    );
+}
+
+#[test]
+fn a_killed_publisher_neither_wedges_the_learner_nor_leaks_its_port() {
+    let run = format!("e2e-kill-{}", std::process::id());
+    // Same sizing as the probe: two publisher slots.
+    let config = TransportConfig {
+        subscriber_buffer: 16,
+        max_actors: 2,
+        ..TransportConfig::default()
+    };
+    let transport =
+        Transport::new(RunId::new(&run).expect("run id"), "learner", config).expect("transport");
+    let mut sub = transport.transition_subscriber(None).expect("subscriber");
+
+    let (mut victim, victim_lines) = probe(&["publish", "--run-id", &run, "--actor", "1"]);
+    wait_for(&victim_lines, "ready");
+    receive_from(&mut sub, &transport, 1, 50);
+    let (mut survivor, survivor_lines) = probe(&["publish", "--run-id", &run, "--actor", "2"]);
+    wait_for(&survivor_lines, "ready");
+    receive_from(&mut sub, &transport, 2, 20);
+
+    // Killed mid-stream, possibly holding a loaned sample.
+    signal(&victim, libc::SIGKILL);
+    let status = wait_with_timeout(&mut victim, Duration::from_secs(10)).expect("reaped");
+    assert!(!status.success());
+
+    // The learner keeps receiving from the survivor.
+    let before = sub.stats().per_actor[&2].received;
+    receive_from(&mut sub, &transport, 2, before + 100);
+
+    // Both publisher slots were taken (one by the dead process); a new
+    // actor can only start if the dead node's port was cleaned up.
+    let (mut newcomer, newcomer_lines) = probe(&[
+        "publish", "--run-id", &run, "--actor", "3", "--count", "300",
+    ]);
+    wait_for(&newcomer_lines, "ready");
+    receive_from(&mut sub, &transport, 3, 300);
+    let status = wait_with_timeout(&mut newcomer, Duration::from_secs(30)).expect("exits");
+    assert!(status.success(), "newcomer failed: {status}");
+    assert_eq!(sub.stats().per_actor[&3].lost, 0);
+    assert_eq!(sub.stats().rejected, 0);
+
+    signal(&survivor, libc::SIGINT);
+    let status = wait_with_timeout(&mut survivor, Duration::from_secs(10)).expect("stops");
+    assert!(
+        status.success(),
+        "SIGINT should stop the publisher cleanly: {status}"
+    );
+}
+
+#[test]
+fn a_subscriber_killed_mid_run_does_not_wedge_publishers() {
+    let run = format!("e2e-kill-sub-{}", std::process::id());
+    let (mut learner, learner_lines) =
+        probe(&["subscribe", "--run-id", &run, "--expect", "1000000"]);
+    wait_for(&learner_lines, "ready");
+    let (mut actor, actor_lines) = probe(&["publish", "--run-id", &run, "--actor", "1"]);
+    wait_for(&actor_lines, "sent 100");
+    signal(&learner, libc::SIGKILL);
+    wait_with_timeout(&mut learner, Duration::from_secs(10)).expect("reaped");
+
+    // A new learner attaches and the same publisher goes on delivering.
+    let (mut learner2, learner2_lines) = probe(&["subscribe", "--run-id", &run, "--expect", "200"]);
+    wait_for(&learner2_lines, "ready");
+    let line = wait_for(&learner2_lines, "received");
+    assert_eq!(line, "received 200");
+    assert!(wait_with_timeout(&mut learner2, Duration::from_secs(10)).is_some_and(|s| s.success()));
+    signal(&actor, libc::SIGINT);
+    let status = wait_with_timeout(&mut actor, Duration::from_secs(10)).expect("stops");
+    assert!(status.success(), "{status}");
+}
+
+struct Run {
+    child: Child,
+    dir: std::path::PathBuf,
+}
+
+fn launch(test: &str, extra: &[&str]) -> Run {
+    let dir = scratch_dir(test);
+    let launch = workspace_bin("launch");
+    let bin_dir = launch.parent().expect("bin dir").to_owned();
+    let log = std::fs::File::create(dir.join("launch.log")).expect("log");
+    let child = Command::new(&launch)
+        .arg("sweep")
+        .arg("--run-dir")
+        .arg(&dir)
+        .arg("--bin-dir")
+        .arg(&bin_dir)
+        .args(extra)
+        .current_dir(repo_root())
+        .stdin(Stdio::null())
+        .stdout(log.try_clone().expect("log"))
+        .stderr(log)
+        .spawn()
+        .expect("start launch");
+    Run { child, dir }
+}
+
+fn json(path: &std::path::Path) -> serde_json::Value {
+    let text =
+        std::fs::read_to_string(path).unwrap_or_else(|e| panic!("reading {}: {e}", path.display()));
+    serde_json::from_str(&text).expect("json")
+}
+
+/// The last row of the learner's metrics.csv as (transitions, rejected, lost).
+fn learner_totals(dir: &std::path::Path) -> (u64, u64, u64) {
+    let text = std::fs::read_to_string(dir.join("metrics.csv")).expect("metrics.csv");
+    let last = text.lines().last().expect("a row");
+    let f: Vec<u64> = last
+        .split(',')
+        .skip(1)
+        .take(3)
+        .map(|v| v.parse().expect("count"))
+        .collect();
+    (f[0], f[1], f[2])
+}
+
+fn check_run(run: &Run) {
+    let launch_log = std::fs::read_to_string(run.dir.join("launch.log")).unwrap_or_default();
+    assert!(
+        launch_log.contains("SYNTHETIC"),
+        "launch must say what it runs"
+    );
+    let sweeper = json(&run.dir.join("actor-spot-1.json"));
+    let resetter = json(&run.dir.join("actor-spot-2.json"));
+    let sent = sweeper["sent"].as_u64().expect("sent");
+    let (received, rejected, lost) = learner_totals(&run.dir);
+    assert!(sent > 100, "too few transitions: {sent}");
+    assert_eq!(sweeper["dropped"].as_u64(), Some(0));
+    assert_eq!((received, rejected, lost), (sent, 0, 0), "sent = received");
+    assert!(
+        resetter["resets"].as_u64().expect("resets") >= 1,
+        "the reset robot answered no reset: {resetter}"
+    );
+}
+
+#[test]
+fn a_launched_run_stops_cleanly_on_sigint_and_loses_nothing() {
+    let mut run = launch("launch-sigint", &[]);
+    std::thread::sleep(Duration::from_secs(8));
+    signal(&run.child, libc::SIGINT);
+    let status = wait_with_timeout(&mut run.child, Duration::from_secs(60)).expect("launch stops");
+    let log = std::fs::read_to_string(run.dir.join("launch.log")).unwrap_or_default();
+    assert!(status.success(), "launch exited {status}:\n{log}");
+    for name in ["learner", "actor-spot-1", "actor-spot-2"] {
+        assert!(
+            log.contains(&format!("{name} stopped cleanly")),
+            "{name} did not stop cleanly:\n{log}"
+        );
+    }
+    check_run(&run);
+}
+
+#[test]
+fn two_runs_on_one_host_stay_apart() {
+    let mut a = launch("two-runs-a", &["--duration", "6"]);
+    let mut b = launch("two-runs-b", &["--duration", "6"]);
+    for run in [&mut a, &mut b] {
+        let status = wait_with_timeout(&mut run.child, Duration::from_secs(90)).expect("ends");
+        let log = std::fs::read_to_string(run.dir.join("launch.log")).unwrap_or_default();
+        assert!(status.success(), "launch exited {status}:\n{log}");
+    }
+    // Each learner counted exactly its own actor's transitions.
+    check_run(&a);
+    check_run(&b);
+}
