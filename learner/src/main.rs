@@ -39,6 +39,7 @@ struct Config {
     run_id: RunId,
     transport: TransportConfig,
     observation: ObservationConfig,
+    learner: learner::config::LearnerConfig,
     metrics_interval: Duration,
 }
 
@@ -59,6 +60,7 @@ fn parse(args: Args) -> anyhow::Result<Config> {
         run_id: RunId::new(&args.run_id)?,
         transport: TransportConfig::load(&args.config)?,
         observation: ObservationConfig::load(&args.config)?,
+        learner: learner::config::LearnerConfig::load(&args.config)?,
         metrics_interval: Duration::from_secs_f64(args.metrics_interval_s),
     })
 }
@@ -72,6 +74,7 @@ fn main() -> std::process::ExitCode {
         .with_writer(std::io::stderr)
         .init();
     shm_schemas::quiet_iceoryx2_logs();
+    learner::tune_allocator();
     match parse(Args::parse()).and_then(run) {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(e) => {
@@ -89,6 +92,7 @@ fn run(config: Config) -> anyhow::Result<()> {
          validates and counts transitions from every actor and writes metrics.csv"
     );
     tracing::info!(device = ?config.device, run_id = %config.run_id, "learner starting");
+    tracing::info!(learner = ?config.learner.rlpd(), "[learner] section (validated; not trained on yet)");
     // The node also installs the SIGINT/SIGTERM handlers the loop checks.
     let transport = Transport::new(config.run_id.clone(), "learner", config.transport.clone())?;
     let mut subscriber =

@@ -1,0 +1,174 @@
+//! `bench-learner [--out FILE]`: RLPD updates per second on this machine's
+//! CPU for the state configuration (batched ensemble against a loop of 10
+//! modules, fp32 and bf16) and for one 64x64 image source, with a table and
+//! JSON.
+
+use std::time::Instant;
+
+use clap::Parser;
+use learner::nets::Precision;
+use learner::nets::encoder::{EncoderSpec, ImageSpec, ObsBatch};
+use learner::rlpd::{Batch, Rlpd, RlpdConfig};
+use tch::{Device, Kind, Tensor};
+
+#[derive(Debug, Parser)]
+struct Args {
+    /// Where the JSON goes.
+    #[arg(long, default_value = "target/bench/learner.json")]
+    out: std::path::PathBuf,
+    /// Timed updates per state configuration.
+    #[arg(long, default_value_t = 30)]
+    state_updates: usize,
+    /// Timed updates per pixel configuration.
+    #[arg(long, default_value_t = 6)]
+    pixel_updates: usize,
+}
+
+#[derive(Debug, Clone, serde::Serialize)]
+struct Row {
+    name: &'static str,
+    critics: &'static str,
+    precision: &'static str,
+    updates_per_s: f64,
+    ms_per_update: f64,
+}
+
+fn batch(rows: i64, vector_dim: i64, action_dim: i64, image: Option<ImageSpec>) -> Batch {
+    let opts = (Kind::Float, Device::Cpu);
+    let obs = || ObsBatch {
+        vectors: Tensor::randn([rows, vector_dim], opts),
+        images: image
+            .map(|s| {
+                vec![Tensor::randint(
+                    256,
+                    [rows, s.channels, s.size, s.size],
+                    (Kind::Uint8, Device::Cpu),
+                )]
+            })
+            .unwrap_or_default(),
+    };
+    Batch {
+        obs: obs(),
+        actions: Tensor::rand([rows, action_dim], opts) * 2.0 - 1.0,
+        rewards: Tensor::randn([rows], opts),
+        masks: Tensor::ones([rows], opts),
+        next_obs: obs(),
+    }
+}
+
+fn measure(
+    spec: &EncoderSpec,
+    config: RlpdConfig,
+    image: Option<ImageSpec>,
+    updates: usize,
+) -> anyhow::Result<f64> {
+    let rows = config.batch_size * config.utd;
+    let mut agent = Rlpd::new(spec, 5, config, Device::Cpu, 0)?;
+    let data = batch(rows, spec.vector_dim, 5, image);
+    for _ in 0..3 {
+        agent.update(&data)?;
+    }
+    let started = Instant::now();
+    for _ in 0..updates {
+        agent.update(&data)?;
+    }
+    Ok(updates as f64 / started.elapsed().as_secs_f64())
+}
+
+fn main() -> anyhow::Result<()> {
+    let args = Args::parse();
+    // As the learner binary does.
+    learner::tune_allocator();
+    tch::set_num_threads(std::thread::available_parallelism().map_or(1, |n| n.get()) as i32);
+    let state = EncoderSpec {
+        vector_dim: 30,
+        vector_latent: 64,
+        images: vec![],
+        conv_channels: 32,
+        image_latent: 50,
+    };
+    let base = RlpdConfig {
+        batch_size: 256,
+        utd: 4,
+        critics: 10,
+        min_q: 2,
+        ..RlpdConfig::default()
+    };
+    let mut rows = Vec::new();
+    for (critics, batched) in [("batched", true), ("loop of 10", false)] {
+        for (precision_name, precision) in [("fp32", Precision::Fp32), ("bf16", Precision::Bf16)] {
+            let config = RlpdConfig {
+                batched_critics: batched,
+                precision,
+                ..base.clone()
+            };
+            let ups = measure(&state, config, None, args.state_updates)?;
+            eprintln!("state {critics} {precision_name}: {ups:.1} updates/s");
+            rows.push(Row {
+                name: "state",
+                critics,
+                precision: precision_name,
+                updates_per_s: ups,
+                ms_per_update: 1e3 / ups,
+            });
+        }
+    }
+    let image = ImageSpec {
+        channels: 9,
+        size: 64,
+    };
+    let pixels = EncoderSpec {
+        images: vec![image],
+        ..state.clone()
+    };
+    for (precision_name, precision) in [("fp32", Precision::Fp32), ("bf16", Precision::Bf16)] {
+        let config = RlpdConfig {
+            precision,
+            ..base.clone()
+        };
+        let ups = measure(&pixels, config, Some(image), args.pixel_updates)?;
+        eprintln!("pixel64 batched {precision_name}: {ups:.1} updates/s");
+        rows.push(Row {
+            name: "pixel64",
+            critics: "batched",
+            precision: precision_name,
+            updates_per_s: ups,
+            ms_per_update: 1e3 / ups,
+        });
+    }
+
+    println!();
+    println!(
+        "obs 30-D (+ one 64x64 RGB source x 3 frames for pixel64), action 5-D, batch 256, 10 critics, #MinQ 2, UTD 4; one update = 4 critic steps + actor + temperature"
+    );
+    println!("| config | critics | precision | updates/s | ms/update |");
+    println!("|---|---|---|---:|---:|");
+    for r in &rows {
+        println!(
+            "| {} | {} | {} | {:.1} | {:.1} |",
+            r.name, r.critics, r.precision, r.updates_per_s, r.ms_per_update
+        );
+    }
+    let get = |name: &str, critics: &str, precision: &str| {
+        rows.iter()
+            .find(|r| r.name == name && r.critics == critics && r.precision == precision)
+            .map_or(f64::NAN, |r| r.updates_per_s)
+    };
+    let json = serde_json::json!({
+        "benchmark": "learner",
+        "threads": tch::get_num_threads(),
+        "rows": rows,
+        "state_updates_per_s": get("state", "batched", "fp32"),
+        "state_naive_updates_per_s": get("state", "loop of 10", "fp32"),
+        "state_bf16_updates_per_s": get("state", "batched", "bf16"),
+        "pixel64_updates_per_s": get("pixel64", "batched", "fp32"),
+        "pixel64_bf16_updates_per_s": get("pixel64", "batched", "bf16"),
+        "targets": { "state_updates_per_s_min": 17.5 },
+    });
+    if let Some(dir) = args.out.parent() {
+        std::fs::create_dir_all(dir)?;
+    }
+    std::fs::write(&args.out, serde_json::to_string_pretty(&json)?)?;
+    eprintln!("wrote {}", args.out.display());
+    Ok(())
+}

@@ -1,0 +1,559 @@
+//! RLPD (SAC with a critic ensemble, in-target minimisation over a random
+//! subset, LayerNorm critics, symmetric sampling) with DrQ's random shift.
+//!
+//! One [`Rlpd::update`] takes `utd * batch_size` transitions: `utd` critic
+//! steps on consecutive minibatches (each followed by a Polyak update of the
+//! target critic), then one actor step and one temperature step on the last
+//! minibatch, as the RLPD reference does.
+
+use rand::SeedableRng;
+use rand::rngs::StdRng;
+use rand::seq::index::sample as sample_indices;
+use tch::{Device, Kind, Tensor, nn, nn::OptimizerConfig};
+
+use crate::nets::Precision;
+use crate::nets::actor::TanhGaussianActor;
+use crate::nets::encoder::{EncoderSpec, ObsBatch, ObsEncoder, random_shift};
+use crate::nets::ensemble::{CriticEnsemble, Critics, LoopedCritics};
+
+/// Hyperparameters of the update (the paper's tables; per task from config).
+#[derive(Debug, Clone, PartialEq)]
+pub struct RlpdConfig {
+    /// Minibatch size.
+    pub batch_size: i64,
+    /// Critic steps per update (update-to-data ratio).
+    pub utd: i64,
+    /// Discount.
+    pub discount: f64,
+    /// Polyak rate of the target critic.
+    pub tau: f64,
+    /// Actor learning rate.
+    pub actor_lr: f64,
+    /// Critic learning rate.
+    pub critic_lr: f64,
+    /// Temperature learning rate.
+    pub temp_lr: f64,
+    /// Initial temperature.
+    pub init_temperature: f64,
+    /// Target entropy.
+    pub target_entropy: f64,
+    /// Critics in the ensemble.
+    pub critics: i64,
+    /// Target critics minimised over (#MinQ).
+    pub min_q: i64,
+    /// Hidden widths of actor and critic MLPs.
+    pub hidden: Vec<i64>,
+    /// Subtract the entropy term in the TD target.
+    pub backup_entropy: bool,
+    /// DrQ random-shift padding in pixels (0: no augmentation).
+    pub shift_pad: i64,
+    /// fp32 or bf16 matrix products.
+    pub precision: Precision,
+    /// Critic ensemble as one batched computation (true) or a loop of modules.
+    pub batched_critics: bool,
+}
+
+impl Default for RlpdConfig {
+    fn default() -> Self {
+        Self {
+            batch_size: 256,
+            utd: 4,
+            discount: 0.99,
+            tau: 0.005,
+            actor_lr: 3e-4,
+            critic_lr: 3e-4,
+            temp_lr: 1e-4,
+            init_temperature: 0.1,
+            target_entropy: -2.0,
+            critics: 10,
+            min_q: 2,
+            hidden: vec![256, 256],
+            backup_entropy: true,
+            shift_pad: 4,
+            precision: Precision::Fp32,
+            batched_critics: true,
+        }
+    }
+}
+
+/// A batch of transitions; rows are minibatch-major for `utd` steps.
+#[derive(Debug)]
+pub struct Batch {
+    /// Observations.
+    pub obs: ObsBatch,
+    /// Actions `[B, A]` in [-1, 1].
+    pub actions: Tensor,
+    /// Rewards `[B]`.
+    pub rewards: Tensor,
+    /// 0 where the transition ended the episode in a terminal state, else 1.
+    pub masks: Tensor,
+    /// Next observations.
+    pub next_obs: ObsBatch,
+}
+
+impl Batch {
+    fn rows(&self, start: i64, len: i64) -> Batch {
+        let narrow_obs = |o: &ObsBatch| ObsBatch {
+            vectors: o.vectors.narrow(0, start, len),
+            images: o.images.iter().map(|i| i.narrow(0, start, len)).collect(),
+        };
+        Batch {
+            obs: narrow_obs(&self.obs),
+            actions: self.actions.narrow(0, start, len),
+            rewards: self.rewards.narrow(0, start, len),
+            masks: self.masks.narrow(0, start, len),
+            next_obs: narrow_obs(&self.next_obs),
+        }
+    }
+
+    /// Rows in the batch.
+    pub fn len(&self) -> i64 {
+        self.actions.size()[0]
+    }
+
+    /// Whether the batch is empty.
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+}
+
+/// What one update measured.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct UpdateInfo {
+    /// Mean critic loss over the `utd` critic steps.
+    pub critic_loss: f64,
+    /// Actor loss.
+    pub actor_loss: f64,
+    /// Temperature after the step.
+    pub temperature: f64,
+    /// Policy entropy estimate (-mean log pi).
+    pub entropy: f64,
+    /// Mean Q of the sampled actions.
+    pub q_mean: f64,
+}
+
+/// Why an update could not run.
+#[derive(Debug, thiserror::Error)]
+pub enum RlpdUpdateError {
+    /// The batch has the wrong number of rows.
+    #[error("update needs utd x batch_size = {expected} rows, got {got}")]
+    BatchRows {
+        /// `utd * batch_size`.
+        expected: i64,
+        /// Rows given.
+        got: i64,
+    },
+    /// A loss became NaN or infinite.
+    #[error("{which} loss is not finite ({value}) at update {update}")]
+    NotFinite {
+        /// Which loss.
+        which: &'static str,
+        /// Its value.
+        value: f64,
+        /// Update counter.
+        update: u64,
+    },
+}
+
+/// The TD target `r + discount * mask * (min_subset Q' - alpha * log pi(a'|s'))`;
+/// `next_q_min` is already minimised over the random subset of target
+/// critics, `entropy` carries `(log pi(a'|s'), alpha)` when the entropy term
+/// is backed up.
+pub fn td_target(
+    rewards: &Tensor,
+    masks: &Tensor,
+    next_q_min: &Tensor,
+    entropy: Option<(&Tensor, &Tensor)>,
+    discount: f64,
+) -> Tensor {
+    let next_v = match entropy {
+        Some((log_probs, alpha)) => next_q_min - alpha * log_probs,
+        None => next_q_min.shallow_clone(),
+    };
+    rewards + discount * masks * next_v
+}
+
+/// Mean over members and rows of `(Q_i - target)^2`; `qs: [E, B]`, `target: [B]`.
+pub fn critic_loss(qs: &Tensor, target: &Tensor) -> Tensor {
+    (qs - target.unsqueeze(0)).square().mean(Kind::Float)
+}
+
+/// The RLPD agent: networks, targets, optimizers, temperature.
+#[derive(Debug)]
+pub struct Rlpd {
+    config: RlpdConfig,
+    device: Device,
+    critic_vs: nn::VarStore,
+    critic_encoder: ObsEncoder,
+    critic: Critics,
+    target_vs: nn::VarStore,
+    target_encoder: ObsEncoder,
+    target_critic: Critics,
+    polyak_pairs: Vec<(Tensor, Tensor)>,
+    actor_vs: nn::VarStore,
+    actor_encoder: ObsEncoder,
+    actor: TanhGaussianActor,
+    temp_vs: nn::VarStore,
+    log_alpha: Tensor,
+    critic_opt: nn::Optimizer,
+    actor_opt: nn::Optimizer,
+    temp_opt: nn::Optimizer,
+    rng: StdRng,
+    updates: u64,
+}
+
+fn build_critics(path: &nn::Path, config: &RlpdConfig, inputs: i64) -> Critics {
+    if config.batched_critics {
+        Critics::Batched(CriticEnsemble::new(
+            path,
+            config.critics,
+            inputs,
+            &config.hidden,
+        ))
+    } else {
+        Critics::Looped(LoopedCritics::new(
+            path,
+            config.critics,
+            inputs,
+            &config.hidden,
+        ))
+    }
+}
+
+impl Rlpd {
+    /// A fresh agent for observations `spec` and `action_dim` actions.
+    pub fn new(
+        spec: &EncoderSpec,
+        action_dim: i64,
+        config: RlpdConfig,
+        device: Device,
+        seed: u64,
+    ) -> Result<Self, tch::TchError> {
+        tch::manual_seed(seed as i64);
+        let critic_vs = nn::VarStore::new(device);
+        let critic_encoder = ObsEncoder::new(&(critic_vs.root() / "encoder"), spec);
+        let critic_inputs = critic_encoder.latent_dim() + action_dim;
+        let critic = build_critics(&(critic_vs.root() / "critic"), &config, critic_inputs);
+
+        let mut target_vs = nn::VarStore::new(device);
+        let target_encoder = ObsEncoder::new(&(target_vs.root() / "encoder"), spec);
+        let target_critic = build_critics(&(target_vs.root() / "critic"), &config, critic_inputs);
+        target_vs.copy(&critic_vs)?;
+        target_vs.freeze();
+        let source = critic_vs.variables();
+        let mut polyak_pairs: Vec<(Tensor, Tensor)> = target_vs
+            .variables()
+            .into_iter()
+            .filter_map(|(name, t)| source.get(&name).map(|s| (t, s.shallow_clone())))
+            .collect();
+        polyak_pairs.sort_by_key(|(t, _)| t.numel());
+
+        let actor_vs = nn::VarStore::new(device);
+        let actor_encoder = ObsEncoder::new(&(actor_vs.root() / "encoder"), spec);
+        let actor = TanhGaussianActor::new(
+            &(actor_vs.root() / "actor"),
+            actor_encoder.latent_dim(),
+            &config.hidden,
+            action_dim,
+        );
+
+        let temp_vs = nn::VarStore::new(device);
+        let log_alpha = temp_vs.root().var(
+            "log_alpha",
+            &[1],
+            nn::Init::Const(config.init_temperature.ln()),
+        );
+        let critic_opt = nn::Adam::default().build(&critic_vs, config.critic_lr)?;
+        let actor_opt = nn::Adam::default().build(&actor_vs, config.actor_lr)?;
+        let temp_opt = nn::Adam::default().build(&temp_vs, config.temp_lr)?;
+        Ok(Self {
+            config,
+            device,
+            critic_vs,
+            critic_encoder,
+            critic,
+            target_vs,
+            target_encoder,
+            target_critic,
+            polyak_pairs,
+            actor_vs,
+            actor_encoder,
+            actor,
+            temp_vs,
+            log_alpha,
+            critic_opt,
+            actor_opt,
+            temp_opt,
+            rng: StdRng::seed_from_u64(seed),
+            updates: 0,
+        })
+    }
+
+    /// The update hyperparameters.
+    pub fn config(&self) -> &RlpdConfig {
+        &self.config
+    }
+
+    /// The device the networks live on.
+    pub fn device(&self) -> Device {
+        self.device
+    }
+
+    /// Updates done so far.
+    pub fn updates(&self) -> u64 {
+        self.updates
+    }
+
+    /// The current temperature.
+    pub fn temperature(&self) -> f64 {
+        self.log_alpha.exp().double_value(&[0])
+    }
+
+    /// The actor's variables (what actors load for inference).
+    pub fn actor_vars(&self) -> &nn::VarStore {
+        &self.actor_vs
+    }
+
+    /// Every variable store, by name, for checkpoints.
+    pub fn var_stores(&self) -> [(&'static str, &nn::VarStore); 4] {
+        [
+            ("critic", &self.critic_vs),
+            ("target", &self.target_vs),
+            ("actor", &self.actor_vs),
+            ("temperature", &self.temp_vs),
+        ]
+    }
+
+    /// Actions for `obs`: sampled (training) or the tanh of the mean (eval).
+    pub fn act(&self, obs: &ObsBatch, deterministic: bool) -> Tensor {
+        tch::no_grad(|| {
+            let z = self.actor_encoder.forward(obs, self.config.precision);
+            if deterministic {
+                self.actor.mode(&z, self.config.precision)
+            } else {
+                self.actor.sample(&z, self.config.precision).0
+            }
+        })
+    }
+
+    fn augment(&self, obs: &ObsBatch) -> ObsBatch {
+        if self.config.shift_pad == 0 || obs.images.is_empty() {
+            return ObsBatch {
+                vectors: obs.vectors.shallow_clone(),
+                images: obs.images.iter().map(Tensor::shallow_clone).collect(),
+            };
+        }
+        ObsBatch {
+            vectors: obs.vectors.shallow_clone(),
+            images: obs
+                .images
+                .iter()
+                .map(|i| random_shift(i, self.config.shift_pad))
+                .collect(),
+        }
+    }
+
+    /// One RLPD update on `utd * batch_size` rows.
+    pub fn update(&mut self, batch: &Batch) -> Result<UpdateInfo, RlpdUpdateError> {
+        let (utd, b) = (self.config.utd, self.config.batch_size);
+        if batch.len() != utd * b {
+            return Err(RlpdUpdateError::BatchRows {
+                expected: utd * b,
+                got: batch.len(),
+            });
+        }
+        let mut critic_loss = 0.0;
+        let mut last = None;
+        for step in 0..utd {
+            let minibatch = batch.rows(step * b, b);
+            let minibatch = Batch {
+                obs: self.augment(&minibatch.obs),
+                next_obs: self.augment(&minibatch.next_obs),
+                ..minibatch
+            };
+            critic_loss += self.critic_step(&minibatch)?;
+            last = Some(minibatch);
+        }
+        let Some(minibatch) = last else {
+            return Err(RlpdUpdateError::BatchRows {
+                expected: utd * b,
+                got: 0,
+            });
+        };
+        let mut info = self.actor_and_temperature_step(&minibatch)?;
+        info.critic_loss = critic_loss / utd as f64;
+        self.updates += 1;
+        Ok(info)
+    }
+
+    fn critic_step(&mut self, mb: &Batch) -> Result<f64, RlpdUpdateError> {
+        let precision = self.config.precision;
+        let alpha = self.log_alpha.exp().detach();
+        let target = tch::no_grad(|| {
+            let z_next = self.actor_encoder.forward(&mb.next_obs, precision);
+            let (next_actions, next_log_probs) = self.actor.sample(&z_next, precision);
+            let subset: Vec<i64> = sample_indices(
+                &mut self.rng,
+                self.config.critics as usize,
+                self.config.min_q as usize,
+            )
+            .into_iter()
+            .map(|i| i as i64)
+            .collect();
+            let index = Tensor::from_slice(&subset).to_device(self.device);
+            let zt = self.target_encoder.forward(&mb.next_obs, precision);
+            let next_q = self
+                .target_critic
+                .forward(
+                    &Tensor::cat(&[zt, next_actions], -1),
+                    Some(&index),
+                    precision,
+                )
+                .amin(0, false);
+            td_target(
+                &mb.rewards,
+                &mb.masks,
+                &next_q,
+                self.config
+                    .backup_entropy
+                    .then_some((&next_log_probs, &alpha)),
+                self.config.discount,
+            )
+        });
+        let z = self.critic_encoder.forward(&mb.obs, precision);
+        let qs = self.critic.forward(
+            &Tensor::cat(&[z, mb.actions.shallow_clone()], -1),
+            None,
+            precision,
+        );
+        let loss = critic_loss(&qs, &target);
+        let value = loss.double_value(&[]);
+        if !value.is_finite() {
+            return Err(RlpdUpdateError::NotFinite {
+                which: "critic",
+                value,
+                update: self.updates,
+            });
+        }
+        self.critic_opt.backward_step(&loss);
+        let tau = self.config.tau;
+        tch::no_grad(|| {
+            for (target, source) in &mut self.polyak_pairs {
+                let _ = target.lerp_(source, tau);
+            }
+        });
+        Ok(value)
+    }
+
+    fn actor_and_temperature_step(&mut self, mb: &Batch) -> Result<UpdateInfo, RlpdUpdateError> {
+        let precision = self.config.precision;
+        let alpha = self.log_alpha.exp().detach();
+        let z_critic = tch::no_grad(|| self.critic_encoder.forward(&mb.obs, precision));
+        // Gradients flow through the critic to the action only.
+        self.critic_vs.freeze();
+        let z = self.actor_encoder.forward(&mb.obs, precision);
+        let (actions, log_probs) = self.actor.sample(&z, precision);
+        let q = self
+            .critic
+            .forward(&Tensor::cat(&[z_critic, actions], -1), None, precision)
+            .mean_dim(0, false, Kind::Float);
+        let actor_loss = (&alpha * &log_probs - &q).mean(Kind::Float);
+        let actor_value = actor_loss.double_value(&[]);
+        if !actor_value.is_finite() {
+            self.critic_vs.unfreeze();
+            return Err(RlpdUpdateError::NotFinite {
+                which: "actor",
+                value: actor_value,
+                update: self.updates,
+            });
+        }
+        self.actor_opt.backward_step(&actor_loss);
+        self.critic_vs.unfreeze();
+
+        let log_probs = log_probs.detach();
+        let entropy = -log_probs.mean(Kind::Float).double_value(&[]);
+        let temp_loss =
+            (self.log_alpha.exp() * (-&log_probs - self.config.target_entropy)).mean(Kind::Float);
+        self.temp_opt.backward_step(&temp_loss);
+        Ok(UpdateInfo {
+            critic_loss: 0.0,
+            actor_loss: actor_value,
+            temperature: self.temperature(),
+            entropy,
+            q_mean: q.mean(Kind::Float).double_value(&[]),
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn t(v: &[f32]) -> Tensor {
+        Tensor::from_slice(v)
+    }
+
+    #[test]
+    fn td_target_and_critic_loss_by_hand() {
+        // Two transitions; the second ends in a terminal state.
+        let rewards = t(&[1.0, -0.5]);
+        let masks = t(&[1.0, 0.0]);
+        // Target critics over the subset gave Q'=[2, 7] and [3, 9]: min [2, 3].
+        let next_qs = Tensor::stack(&[t(&[2.0, 3.0]), t(&[7.0, 9.0])], 0);
+        let next_q_min = next_qs.amin(0, false);
+        let log_probs = t(&[-1.0, 4.0]);
+        let alpha = t(&[0.5]);
+        let target = td_target(
+            &rewards,
+            &masks,
+            &next_q_min,
+            Some((&log_probs, &alpha)),
+            0.9,
+        );
+        // 1 + 0.9 * (2 - 0.5 * -1) = 3.25;  -0.5 + 0 = -0.5.
+        assert_eq!(
+            Vec::<f32>::try_from(&target).expect("vec"),
+            vec![3.25, -0.5]
+        );
+        let plain = td_target(&rewards, &masks, &next_q_min, None, 0.9);
+        assert_eq!(Vec::<f32>::try_from(&plain).expect("vec"), vec![2.8, -0.5]);
+        // Three critics: errors (3.25-3, -0.5-0), (3.25-4, -0.5+1), (3.25-3.25, -0.5+0.5).
+        let qs = Tensor::stack(&[t(&[3.0, 0.0]), t(&[4.0, -1.0]), t(&[3.25, -0.5])], 0);
+        let loss = critic_loss(&qs, &target).double_value(&[]);
+        let expected = (0.0625 + 0.25 + 0.5625 + 0.25 + 0.0 + 0.0) / 6.0;
+        assert!((loss - expected).abs() < 1e-6, "{loss} vs {expected}");
+    }
+
+    #[test]
+    fn an_update_needs_utd_minibatches() {
+        let spec = EncoderSpec {
+            vector_dim: 4,
+            vector_latent: 8,
+            images: vec![],
+            conv_channels: 8,
+            image_latent: 8,
+        };
+        let config = RlpdConfig {
+            batch_size: 8,
+            utd: 2,
+            hidden: vec![16, 16],
+            critics: 3,
+            ..RlpdConfig::default()
+        };
+        let mut agent = Rlpd::new(&spec, 2, config, Device::Cpu, 0).expect("agent");
+        let rows = |n: i64| Batch {
+            obs: ObsBatch::vectors_only(Tensor::zeros([n, 4], (Kind::Float, Device::Cpu))),
+            actions: Tensor::zeros([n, 2], (Kind::Float, Device::Cpu)),
+            rewards: Tensor::ones([n], (Kind::Float, Device::Cpu)),
+            masks: Tensor::ones([n], (Kind::Float, Device::Cpu)),
+            next_obs: ObsBatch::vectors_only(Tensor::zeros([n, 4], (Kind::Float, Device::Cpu))),
+        };
+        let err = agent.update(&rows(8)).expect_err("one minibatch only");
+        assert!(err.to_string().contains("16 rows, got 8"), "{err}");
+        let before = agent.temperature();
+        let info = agent.update(&rows(16)).expect("update");
+        assert_eq!(agent.updates(), 1);
+        assert!(info.critic_loss.is_finite() && info.actor_loss.is_finite());
+        assert_ne!(agent.temperature(), before, "the temperature is learned");
+    }
+}
