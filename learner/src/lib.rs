@@ -5,14 +5,15 @@
 //! - [`rlpd`]: the update (`utd` critic steps, then actor and temperature).
 //! - [`config`]: the `[learner]` section of a task file.
 //! - [`device`]: `--gpu N` / `--cpu`.
+//! - [`replay`], [`frames`]: replay with each frame stored once.
 //! - [`ingest`]: transitions from every actor and the metrics file.
 //!
-//! Start reading at [`rlpd::Rlpd`]. Replay buffers with frame storage,
-//! checkpoints and weight publishing are still to come; the learner binary
+//! Start reading at [`rlpd::Rlpd`]. Checkpoints and weight publishing are still to come; the learner binary
 //! today only ingests.
 
 pub mod config;
 pub mod device;
+pub mod frames;
 pub mod ingest;
 pub mod nets;
 pub mod replay;

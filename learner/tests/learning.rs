@@ -9,7 +9,7 @@
 
 use learner::nets::Precision;
 use learner::nets::encoder::{EncoderSpec, ObsBatch};
-use learner::replay::{VectorReplay, sample_symmetric};
+use learner::replay::{Replay, ReplaySpec, sample_symmetric};
 use learner::rlpd::{Rlpd, RlpdConfig};
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
@@ -115,7 +115,14 @@ fn learns_with(precision: Precision) {
     let untrained = success_rate(&agent, 100, 1_000);
 
     let mut rng = StdRng::seed_from_u64(11);
-    let mut replay = VectorReplay::new(100_000, 4, 2);
+    let mut replay = Replay::new(ReplaySpec {
+        capacity: 100_000,
+        obs_dim: 4,
+        action_dim: 2,
+        layout: shm_schemas::FrameLayout::empty(),
+        frame_stack: 1,
+        min_episode_len: HORIZON,
+    });
     let mut env = PointMass::reset(&mut rng);
     let mut t = 0;
     const RANDOM_STEPS: usize = 500;

@@ -149,6 +149,33 @@ fn main() -> anyhow::Result<()> {
             r.name, r.critics, r.precision, r.updates_per_s, r.ms_per_update
         );
     }
+    // Replay memory for the paper's image set: ego front-left, ego
+    // front-right and third person at 128x128 with 3-frame stacks, plus the
+    // goal image; episodes of 16 steps.
+    let layout = shm_schemas::FrameLayout::new(&[
+        shm_schemas::FrameSourceDesc::new(shm_schemas::FrameSource::EgoFrontLeft, 128, 128, 3),
+        shm_schemas::FrameSourceDesc::new(shm_schemas::FrameSource::EgoFrontRight, 128, 128, 3),
+        shm_schemas::FrameSourceDesc::new(shm_schemas::FrameSource::ThirdPerson, 128, 128, 3),
+        shm_schemas::FrameSourceDesc::new(shm_schemas::FrameSource::ThirdPersonGoal, 128, 128, 3),
+    ])?;
+    let replay = learner::replay::Replay::new(learner::replay::ReplaySpec {
+        capacity: 100_000,
+        obs_dim: 18,
+        action_dim: 5,
+        layout,
+        frame_stack: 3,
+        min_episode_len: 16,
+    });
+    let replay_bytes = replay.bytes_per_transition();
+    let unique_bytes = replay.unique_frame_bytes_per_transition();
+    // What storing every stacked observation and next observation would take.
+    let naive_bytes = 2.0 * (3.0 * 3.0 + 1.0) * (128.0 * 128.0 * 3.0);
+    println!();
+    println!("| replay, paper image set at 128 px | bytes/transition |");
+    println!("|---|---:|");
+    println!("| stored (frames once + ids + vectors) | {replay_bytes:.0} |");
+    println!("| unique frame bytes | {unique_bytes:.0} |");
+    println!("| naive (stacked obs + next obs) | {naive_bytes:.0} |");
     let get = |name: &str, critics: &str, precision: &str| {
         rows.iter()
             .find(|r| r.name == name && r.critics == critics && r.precision == precision)
@@ -163,7 +190,10 @@ fn main() -> anyhow::Result<()> {
         "state_bf16_updates_per_s": get("state", "batched", "bf16"),
         "pixel64_updates_per_s": get("pixel64", "batched", "fp32"),
         "pixel64_bf16_updates_per_s": get("pixel64", "batched", "bf16"),
-        "targets": { "state_updates_per_s_min": 17.5 },
+        "replay_bytes_per_transition": replay_bytes,
+        "replay_unique_frame_bytes_per_transition": unique_bytes,
+        "replay_naive_bytes_per_transition": naive_bytes,
+        "targets": { "state_updates_per_s_min": 17.5, "replay_bytes_over_unique_max": 1.05 },
     });
     if let Some(dir) = args.out.parent() {
         std::fs::create_dir_all(dir)?;
