@@ -1,11 +1,11 @@
 //! One robot's actor process.
 //!
-//! Today this crate holds the robots of a task file ([`robots`]) and a
-//! synthetic episode source ([`synthetic`]) that exercises the whole
-//! transport (transitions, goal-cycle resets) without a robot: it is what
-//! `actor --synthetic` runs until the simulated playpen, the reward server
-//! and the learner exist. The real episode loop (Algorithm 1 of the paper),
-//! priors, policy modes and the safety layer land here next.
+//! Today this crate holds a synthetic episode source ([`synthetic`]) that
+//! exercises the transport (transitions, weights, goal-cycle resets) without
+//! a robot, acting with the learner's published policy: it is what
+//! `actor --synthetic` runs until the simulated playpen and the reward
+//! server exist. The real episode loop (Algorithm 1 of the paper), priors,
+//! policy modes and the safety layer land here next.
 
-pub mod robots;
+pub use shm_schemas::robots;
 pub mod synthetic;

@@ -56,6 +56,7 @@ struct Config {
     run_dir: PathBuf,
     transport: TransportConfig,
     observation: ObservationConfig,
+    learner: learner::config::LearnerConfig,
     learn: SyntheticLearn,
 }
 
@@ -109,6 +110,7 @@ fn parse(args: Args) -> anyhow::Result<Config> {
             seed: args.seed.wrapping_add(u64::from(actor_id)),
         },
         observation,
+        learner: learner::config::LearnerConfig::load(&args.config)?,
     })
 }
 
@@ -134,8 +136,8 @@ fn run(config: Config) -> anyhow::Result<()> {
     tracing::warn!(
         robot = %config.robot,
         role = config.role.name(),
-        "synthetic actor: no robot, no reward server and no policy yet; streaming synthetic \
-         episodes through the real transport"
+        "synthetic actor: no robot and no reward server yet; streaming synthetic episodes \
+         (random vectors and rewards) through the real transport"
     );
     std::fs::create_dir_all(&config.run_dir)
         .with_context(|| format!("creating run dir {}", config.run_dir.display()))?;
@@ -155,11 +157,37 @@ fn run(config: Config) -> anyhow::Result<()> {
             } else {
                 None
             };
-            tracing::info!("ready: publishing transitions");
+            let policy = if config.observation.frame_layout().sources().is_empty() {
+                let lc = &config.learner;
+                let spec = learner::nets::encoder::EncoderSpec {
+                    vector_dim: config.observation.vector_dim as i64,
+                    vector_latent: lc.vector_latent,
+                    images: vec![],
+                    conv_channels: lc.conv_channels,
+                    image_latent: lc.image_latent,
+                };
+                tch::set_num_threads(1);
+                Some(actor::synthetic::ActingPolicy {
+                    policy: learner::policy::Policy::new(
+                        &spec,
+                        &lc.hidden,
+                        config.observation.action_dim as i64,
+                        lc.rlpd().precision,
+                        tch::Device::Cpu,
+                    ),
+                    weights: transport.weights_subscriber()?,
+                    version: None,
+                })
+            } else {
+                tracing::warn!("pixel profile: synthetic frames; actions stay random");
+                None
+            };
+            tracing::info!("ready: publishing transitions; random actions until weights arrive");
             actor::synthetic::run_learn(
                 &transport,
                 &mut publisher,
                 cycle,
+                policy,
                 &config.learn,
                 &mut summary,
             )?;

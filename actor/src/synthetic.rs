@@ -5,12 +5,14 @@
 
 use std::time::{Duration, Instant};
 
+use learner::nets::encoder::ObsBatch;
+use learner::policy::Policy;
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
 use serde::Serialize;
 use shm_schemas::{
     Controller, CycleChannel, CycleKind, CycleMessage, FrameLayout, TransitionFlags,
-    TransitionHeader, TransitionPublisher, TransitionSendError, Transport,
+    TransitionHeader, TransitionPublisher, TransitionSendError, Transport, WeightsSubscriber,
 };
 
 /// Settings of the synthetic learning robot.
@@ -54,14 +56,68 @@ pub struct ActorSummary {
     pub resets: u64,
     /// Reset requests that timed out.
     pub reset_timeouts: u64,
+    /// Newest weights version applied (0: the initial weights or none).
+    pub weights_version: u64,
+    /// Weight updates applied.
+    pub weights_applied: u64,
+    /// Weight updates refused (checksum, shape).
+    pub weights_refused: u64,
+}
+
+/// The learner's policy as this actor runs it: the same network code,
+/// loaded with the newest published weights between episodes.
+#[derive(Debug)]
+pub struct ActingPolicy {
+    /// The network.
+    pub policy: Policy,
+    /// Where weights arrive.
+    pub weights: WeightsSubscriber,
+    /// Version loaded, if any.
+    pub version: Option<u64>,
+}
+
+impl ActingPolicy {
+    /// Applies the newest published weights if they are newer than ours.
+    fn refresh(&mut self, summary: &mut ActorSummary) {
+        let update = match self.weights.latest() {
+            Ok(Some(u)) => u,
+            Ok(None) => return,
+            Err(e) => {
+                summary.weights_refused += 1;
+                tracing::warn!("weights: {e}");
+                return;
+            }
+        };
+        if self.version.is_some_and(|v| update.version <= v) {
+            return;
+        }
+        match self.policy.load_weights(&update.bytes) {
+            Ok(()) => {
+                if self.version.is_none() {
+                    tracing::info!(version = update.version, "first policy weights applied");
+                }
+                self.version = Some(update.version);
+                summary.weights_version = update.version;
+                summary.weights_applied += 1;
+            }
+            Err(e) => {
+                summary.weights_refused += 1;
+                tracing::warn!(version = update.version, "refusing weights: {e}");
+            }
+        }
+    }
 }
 
 /// Runs the learning robot until `episodes` or until `transport.wait`
 /// reports SIGINT/SIGTERM.
+/// With `policy`, actions come from the learner's newest weights (state
+/// observations only); without, or before any weights arrived, they are
+/// uniformly random.
 pub fn run_learn(
     transport: &Transport,
     publisher: &mut TransitionPublisher,
     mut cycle: Option<CycleChannel>,
+    mut policy: Option<ActingPolicy>,
     settings: &SyntheticLearn,
     summary: &mut ActorSummary,
 ) -> Result<(), TransitionSendError> {
@@ -79,10 +135,23 @@ pub fn run_learn(
         .collect();
     let mut episode = 0u64;
     'episodes: while settings.episodes.is_none_or(|n| episode < n) {
+        if let Some(p) = policy.as_mut() {
+            p.refresh(summary);
+        }
+        let version = policy.as_ref().and_then(|p| p.version);
         for step in 0..settings.horizon {
-            let action: Vec<f32> = (0..settings.action_dim)
-                .map(|_| rng.random_range(-1.0..1.0))
-                .collect();
+            let action: Vec<f32> = match (policy.as_ref(), version) {
+                (Some(p), Some(_)) => {
+                    let batch = ObsBatch::vectors_only(
+                        tch::Tensor::from_slice(&obs).view([1, obs.len() as i64]),
+                    );
+                    Vec::<f32>::try_from(p.policy.act(&batch, false).view([-1]))
+                        .unwrap_or_else(|_| vec![0.0; settings.action_dim])
+                }
+                _ => (0..settings.action_dim)
+                    .map(|_| rng.random_range(-1.0..1.0))
+                    .collect(),
+            };
             let next: Vec<f32> = obs
                 .iter()
                 .map(|v| (v + rng.random_range(-0.05..0.05)).clamp(-1.0, 1.0))
@@ -103,7 +172,12 @@ pub fn run_learn(
             let mut header = TransitionHeader {
                 episode,
                 step,
-                controller: Controller::Prior as u8,
+                policy_version: version.unwrap_or(0),
+                controller: if version.is_some() {
+                    Controller::Policy as u8
+                } else {
+                    Controller::Prior as u8
+                },
                 flags,
                 reward: -next.iter().map(|v| v.abs()).sum::<f32>() / next.len().max(1) as f32,
                 ..TransitionHeader::default()

@@ -8,9 +8,9 @@ use std::process::{Child, Command, ExitCode, Stdio};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant, SystemTime, UNIX_EPOCH};
 
-use actor::robots::Robots;
 use anyhow::Context;
 use clap::Parser;
+use shm_schemas::robots::Robots;
 
 /// Runs one task end to end on this host.
 #[derive(Debug, Parser)]
@@ -121,9 +121,10 @@ fn run(args: Args) -> anyhow::Result<bool> {
     };
 
     eprintln!(
-        "launch: {task_name}: NOTE the simulated playpen, reward server and RLPD are not built yet; \
-         this run streams SYNTHETIC episodes from {} actor(s) through the real shared-memory \
-         transport into a learner that ingests and counts them (no training).",
+        "launch: {task_name}: NOTE the simulated playpen and the reward server are not built yet; \
+         this run streams SYNTHETIC episodes from {} actor(s) (random vectors and rewards, no \
+         robot) through the real shared-memory transport into the RLPD learner, which trains on \
+         them and publishes weights; nothing meaningful is learned.",
         robots.entries().len()
     );
     eprintln!("launch: run {run_id}, folder {}", run_dir.display());
@@ -309,23 +310,33 @@ fn print_progress(run_dir: &Path, elapsed: Duration) {
     let Ok(text) = std::fs::read_to_string(run_dir.join("metrics.csv")) else {
         return;
     };
-    let Some(last) = text.lines().skip(1).last() else {
+    let mut lines = text.lines();
+    let Some(header) = lines.next() else {
         return;
     };
-    let f: Vec<&str> = last.split(',').collect();
-    if f.len() < 8 {
+    let Some(last) = lines.last() else {
         return;
-    }
+    };
+    let names: Vec<&str> = header.split(',').collect();
+    let values: Vec<&str> = last.split(',').collect();
+    let get = |name: &str| {
+        names
+            .iter()
+            .position(|n| *n == name)
+            .and_then(|i| values.get(i).copied())
+            .unwrap_or("-")
+    };
     eprint!(
-        "\r[{:>6.0}s] transitions {:>9}  episodes {:>6}  rejected {}  lost {}  {:>7} /s  {:>6} MB/s  latency {} us   ",
+        "\r[{:>6.0}s] samples {:>8}  episodes {:>6}  updates {:>7}  {:>5} upd/s  utd {:>5}  return {:>8}  success {:>6}  lost {}   ",
         elapsed.as_secs_f64(),
-        f[1],
-        f[4],
-        f[2],
-        f[3],
-        f[5],
-        f[6],
-        f[7]
+        get("transitions"),
+        get("episodes"),
+        get("updates"),
+        get("updates_per_s"),
+        get("achieved_utd"),
+        get("mean_return"),
+        get("success_rate"),
+        get("lost"),
     );
     let _ = std::io::stderr().flush();
 }

@@ -63,6 +63,10 @@ pub struct LearnerConfig {
     pub replay_capacity: usize,
     /// Seed of networks and sampling.
     pub seed: u64,
+    /// Transitions received before the first update.
+    pub warmup: u64,
+    /// Updates between two published weight versions.
+    pub publish_every: u64,
 }
 
 impl Default for LearnerConfig {
@@ -88,6 +92,8 @@ impl Default for LearnerConfig {
             precision: PrecisionName::Fp32,
             replay_capacity: 200_000,
             seed: 0,
+            warmup: 256,
+            publish_every: 10,
         }
     }
 }
@@ -172,6 +178,9 @@ impl LearnerConfig {
                 self.shift_pad.to_string(),
                 "must be within 0..=16",
             );
+        }
+        if self.publish_every == 0 {
+            return invalid("publish_every", "0".to_owned(), "must be at least 1");
         }
         if self.replay_capacity < self.batch_size as usize {
             return invalid(

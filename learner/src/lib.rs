@@ -2,22 +2,26 @@
 //!
 //! - [`nets`]: the critic ensemble as one batched computation, the
 //!   tanh-Gaussian actor, conv and vector encoders, DrQ's random shift.
+//! - [`policy`]: the actor network alone, its safetensors weights.
 //! - [`rlpd`]: the update (`utd` critic steps, then actor and temperature).
 //! - [`config`]: the `[learner]` section of a task file.
+//! - [`session`]: a run: ingest, enforced update-to-data ratio, metrics.
 //! - [`device`]: `--gpu N` / `--cpu`.
-//! - [`replay`], [`frames`]: replay with each frame stored once.
-//! - [`ingest`]: transitions from every actor and the metrics file.
+//! - [`replay`] with [`frames`]: replay storing each frame once.
+//! - [`metrics`]: the `metrics.csv` writer.
 //!
-//! Start reading at [`rlpd::Rlpd`]. Checkpoints and weight publishing are still to come; the learner binary
-//! today only ingests.
+//! Start reading at [`session::Session`]. Checkpoints and the learning-curve
+//! plot are still to come.
 
 pub mod config;
 pub mod device;
 pub mod frames;
-pub mod ingest;
+pub mod metrics;
 pub mod nets;
+pub mod policy;
 pub mod replay;
 pub mod rlpd;
+pub mod session;
 
 /// Keeps glibc from returning large tensor buffers to the OS after every
 /// op: without this each update maps and faults in fresh pages for every

@@ -1,10 +1,13 @@
 //! `learner --config TASK --run-dir DIR (--gpu N | --cpu) --run-id ID`
 
 use std::path::PathBuf;
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 use anyhow::Context;
 use clap::Parser;
+use learner::metrics::MetricsCsv;
+use learner::replay::ReplaySpec;
+use learner::session::{MetricsRow, Session, SessionSpec};
 use shm_schemas::{ObservationConfig, RunId, Transport, TransportConfig};
 
 /// The RLPD learner process.
@@ -84,43 +87,92 @@ fn main() -> std::process::ExitCode {
     }
 }
 
+/// Episodes are at least this long in every task (dustpan's horizon); it
+/// only sizes the frame rings.
+const SHORTEST_EPISODE: usize = 8;
+
 fn run(config: Config) -> anyhow::Result<()> {
     std::fs::create_dir_all(&config.run_dir)
         .with_context(|| format!("creating run dir {}", config.run_dir.display()))?;
-    tracing::warn!(
-        "transport-only learner: RLPD training is not built yet; this learner ingests, \
-         validates and counts transitions from every actor and writes metrics.csv"
-    );
     tracing::info!(device = ?config.device, run_id = %config.run_id, "learner starting");
-    tracing::info!(learner = ?config.learner.rlpd(), "[learner] section (validated; not trained on yet)");
+    let lc = &config.learner;
+    let obs = &config.observation;
+    let spec = SessionSpec {
+        rlpd: lc.rlpd(),
+        vector_dim: obs.vector_dim as i64,
+        vector_latent: lc.vector_latent,
+        conv_channels: lc.conv_channels,
+        image_latent: lc.image_latent,
+        action_dim: obs.action_dim as i64,
+        replay: ReplaySpec {
+            capacity: lc.replay_capacity,
+            obs_dim: obs.vector_dim,
+            action_dim: obs.action_dim,
+            layout: obs.frame_layout(),
+            frame_stack: obs.frame_stack,
+            min_episode_len: SHORTEST_EPISODE,
+        },
+        warmup: lc.warmup,
+        seed: lc.seed,
+    };
+    let mut session = Session::new(spec, config.device)?;
+    {
+        let probe = learner::replay::Replay::new(session_replay_spec(&config));
+        tracing::info!(
+            capacity = lc.replay_capacity,
+            mib_per_buffer_when_full =
+                probe.bytes_per_transition() * lc.replay_capacity as f64 / (1 << 20) as f64,
+            "replay: online and prior buffers"
+        );
+    }
+    tracing::info!(rlpd = ?lc.rlpd(), "RLPD configuration");
+
     // The node also installs the SIGINT/SIGTERM handlers the loop checks.
     let transport = Transport::new(config.run_id.clone(), "learner", config.transport.clone())?;
-    let mut subscriber =
-        transport.transition_subscriber(Some(config.observation.frame_layout()))?;
-    let mut meter = learner::ingest::IngestMeter::create(&config.run_dir)?;
-    tracing::info!("ready: subscribed to transitions");
+    let mut subscriber = transport.transition_subscriber(Some(obs.frame_layout()))?;
+    let weights = transport.weights_publisher()?;
+    let mut metrics = MetricsCsv::open(&config.run_dir)?;
+    let mut published = publish(&weights, &session)?;
+    tracing::info!("ready: subscribed to transitions, publishing weights");
 
+    let mut last_row = Instant::now();
+    let mut last_connect = Instant::now();
+    let mut refusals = 0u64;
     while !shm_schemas::signal::termination_requested() {
-        if meter.drain(&mut subscriber)? == 0 {
-            subscriber.wait(Duration::from_millis(1));
+        while let Some(t) = subscriber.receive()? {
+            if let Err(e) = session.ingest(t.header(), t.payload()) {
+                refusals += 1;
+                if refusals <= 10 || refusals.is_power_of_two() {
+                    tracing::warn!(refusals, "replay refused a transition: {e}");
+                }
+            }
         }
-        if meter.row_due(config.metrics_interval) {
-            let row = meter.write_row(subscriber.stats())?;
-            tracing::info!(
-                transitions = row.transitions,
-                episodes = row.episodes,
-                rejected = row.rejected,
-                lost = row.lost,
-                per_s = format_args!("{:.0}", row.transitions_per_s),
-                mb_s = format_args!("{:.2}", row.mb_per_s),
-                "ingest"
-            );
+        match session.maybe_update()? {
+            Some(_) => {
+                if session.agent().updates() >= published + config.learner.publish_every {
+                    published = publish(&weights, &session)?;
+                }
+            }
+            None => {
+                subscriber.wait(Duration::from_millis(1));
+            }
+        }
+        if last_connect.elapsed() >= Duration::from_millis(100) {
+            weights.update_connections();
+            last_connect = Instant::now();
+        }
+        if last_row.elapsed() >= config.metrics_interval {
+            write_row(&mut metrics, &mut session, &subscriber)?;
+            last_row = Instant::now();
         }
     }
-    meter.drain(&mut subscriber)?;
-    let row = meter.write_row(subscriber.stats())?;
-    let stats = subscriber.stats();
-    for (actor, s) in &stats.per_actor {
+    // Take what the actors sent before they stopped.
+    while let Some(t) = subscriber.receive()? {
+        let _ = session.ingest(t.header(), t.payload());
+    }
+    publish(&weights, &session)?;
+    let row = write_row(&mut metrics, &mut session, &subscriber)?;
+    for (actor, s) in &subscriber.stats().per_actor {
         tracing::info!(
             actor,
             received = s.received,
@@ -131,9 +183,52 @@ fn run(config: Config) -> anyhow::Result<()> {
     }
     tracing::info!(
         transitions = row.transitions,
+        updates = row.updates,
         rejected = row.rejected,
         lost = row.lost,
         "learner stopped cleanly"
     );
     Ok(())
+}
+
+fn session_replay_spec(config: &Config) -> ReplaySpec {
+    ReplaySpec {
+        capacity: config.learner.replay_capacity,
+        obs_dim: config.observation.vector_dim,
+        action_dim: config.observation.action_dim,
+        layout: config.observation.frame_layout(),
+        frame_stack: config.observation.frame_stack,
+        min_episode_len: SHORTEST_EPISODE,
+    }
+}
+
+/// Publishes the current policy; returns its version (the update count).
+fn publish(weights: &shm_schemas::WeightsPublisher, session: &Session) -> anyhow::Result<u64> {
+    let version = session.agent().updates();
+    let bytes = session.agent().policy().weights()?;
+    weights.publish(version, &bytes)?;
+    tracing::debug!(version, bytes = bytes.len(), "published weights");
+    Ok(version)
+}
+
+fn write_row(
+    metrics: &mut MetricsCsv,
+    session: &mut Session,
+    subscriber: &shm_schemas::TransitionSubscriber,
+) -> anyhow::Result<MetricsRow> {
+    let mut row = session.metrics_row();
+    row.rejected = subscriber.stats().rejected;
+    row.lost = subscriber.stats().lost;
+    metrics.write(&row)?;
+    tracing::info!(
+        updates = row.updates,
+        transitions = row.transitions,
+        episodes = row.episodes,
+        ups = format_args!("{:.1}", row.updates_per_s),
+        utd = format_args!("{:.2}", row.achieved_utd),
+        critic_loss = format_args!("{:.4}", row.critic_loss),
+        temperature = format_args!("{:.4}", row.temperature),
+        "progress"
+    );
+    Ok(row)
 }

@@ -12,9 +12,9 @@ use rand::seq::index::sample as sample_indices;
 use tch::{Device, Kind, Tensor, nn, nn::OptimizerConfig};
 
 use crate::nets::Precision;
-use crate::nets::actor::TanhGaussianActor;
 use crate::nets::encoder::{EncoderSpec, ObsBatch, ObsEncoder, random_shift};
 use crate::nets::ensemble::{CriticEnsemble, Critics, LoopedCritics};
+use crate::policy::Policy;
 
 /// Hyperparameters of the update (the paper's tables; per task from config).
 #[derive(Debug, Clone, PartialEq)]
@@ -190,9 +190,7 @@ pub struct Rlpd {
     target_encoder: ObsEncoder,
     target_critic: Critics,
     polyak_pairs: Vec<(Tensor, Tensor)>,
-    actor_vs: nn::VarStore,
-    actor_encoder: ObsEncoder,
-    actor: TanhGaussianActor,
+    policy: Policy,
     temp_vs: nn::VarStore,
     log_alpha: Tensor,
     critic_opt: nn::Optimizer,
@@ -248,14 +246,7 @@ impl Rlpd {
             .collect();
         polyak_pairs.sort_by_key(|(t, _)| t.numel());
 
-        let actor_vs = nn::VarStore::new(device);
-        let actor_encoder = ObsEncoder::new(&(actor_vs.root() / "encoder"), spec);
-        let actor = TanhGaussianActor::new(
-            &(actor_vs.root() / "actor"),
-            actor_encoder.latent_dim(),
-            &config.hidden,
-            action_dim,
-        );
+        let policy = Policy::new(spec, &config.hidden, action_dim, config.precision, device);
 
         let temp_vs = nn::VarStore::new(device);
         let log_alpha = temp_vs.root().var(
@@ -264,7 +255,7 @@ impl Rlpd {
             nn::Init::Const(config.init_temperature.ln()),
         );
         let critic_opt = nn::Adam::default().build(&critic_vs, config.critic_lr)?;
-        let actor_opt = nn::Adam::default().build(&actor_vs, config.actor_lr)?;
+        let actor_opt = nn::Adam::default().build(policy.vars(), config.actor_lr)?;
         let temp_opt = nn::Adam::default().build(&temp_vs, config.temp_lr)?;
         Ok(Self {
             config,
@@ -276,9 +267,7 @@ impl Rlpd {
             target_encoder,
             target_critic,
             polyak_pairs,
-            actor_vs,
-            actor_encoder,
-            actor,
+            policy,
             temp_vs,
             log_alpha,
             critic_opt,
@@ -309,9 +298,9 @@ impl Rlpd {
         self.log_alpha.exp().double_value(&[0])
     }
 
-    /// The actor's variables (what actors load for inference).
-    pub fn actor_vars(&self) -> &nn::VarStore {
-        &self.actor_vs
+    /// The policy being trained (what actors load for inference).
+    pub fn policy(&self) -> &Policy {
+        &self.policy
     }
 
     /// Every variable store, by name, for checkpoints.
@@ -319,21 +308,14 @@ impl Rlpd {
         [
             ("critic", &self.critic_vs),
             ("target", &self.target_vs),
-            ("actor", &self.actor_vs),
+            ("actor", self.policy.vars()),
             ("temperature", &self.temp_vs),
         ]
     }
 
     /// Actions for `obs`: sampled (training) or the tanh of the mean (eval).
     pub fn act(&self, obs: &ObsBatch, deterministic: bool) -> Tensor {
-        tch::no_grad(|| {
-            let z = self.actor_encoder.forward(obs, self.config.precision);
-            if deterministic {
-                self.actor.mode(&z, self.config.precision)
-            } else {
-                self.actor.sample(&z, self.config.precision).0
-            }
-        })
+        self.policy.act(obs, deterministic)
     }
 
     fn augment(&self, obs: &ObsBatch) -> ObsBatch {
@@ -390,8 +372,8 @@ impl Rlpd {
         let precision = self.config.precision;
         let alpha = self.log_alpha.exp().detach();
         let target = tch::no_grad(|| {
-            let z_next = self.actor_encoder.forward(&mb.next_obs, precision);
-            let (next_actions, next_log_probs) = self.actor.sample(&z_next, precision);
+            let z_next = self.policy.encoder().forward(&mb.next_obs, precision);
+            let (next_actions, next_log_probs) = self.policy.actor().sample(&z_next, precision);
             let subset: Vec<i64> = sample_indices(
                 &mut self.rng,
                 self.config.critics as usize,
@@ -451,8 +433,8 @@ impl Rlpd {
         let z_critic = tch::no_grad(|| self.critic_encoder.forward(&mb.obs, precision));
         // Gradients flow through the critic to the action only.
         self.critic_vs.freeze();
-        let z = self.actor_encoder.forward(&mb.obs, precision);
-        let (actions, log_probs) = self.actor.sample(&z, precision);
+        let z = self.policy.encoder().forward(&mb.obs, precision);
+        let (actions, log_probs) = self.policy.actor().sample(&z, precision);
         let q = self
             .critic
             .forward(&Tensor::cat(&[z_critic, actions], -1), None, precision)

@@ -49,6 +49,7 @@ pub mod config;
 pub mod cycle;
 mod cycle_port;
 pub mod observation;
+pub mod robots;
 pub mod service;
 pub mod signal;
 pub mod transition;
@@ -81,7 +82,7 @@ pub fn quiet_iceoryx2_logs() {
 }
 
 /// Version of every message layout in this crate; bump on any change.
-pub const SCHEMA_VERSION: u32 = 1;
+pub const SCHEMA_VERSION: u32 = 2;
 
 /// Largest vector observation a transition carries.
 pub const MAX_OBS_DIM: usize = 48;

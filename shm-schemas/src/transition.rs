@@ -56,7 +56,13 @@ impl TransitionFlags {
     pub const INITIAL_FRAMES: Self = Self(1 << 3);
     /// The payload carries the episode's goal frames.
     pub const GOAL_FRAMES: Self = Self(1 << 4);
-    const KNOWN: u8 = 0b1_1111;
+    /// The episode succeeded (set on its last transition, from the reward
+    /// server's verdict).
+    pub const SUCCESS: Self = Self(1 << 5);
+    /// Belongs in the learner's prior-data buffer (episodes of the prior
+    /// collected for RLPD's symmetric sampling), not the online buffer.
+    pub const PRIOR_DATA: Self = Self(1 << 6);
+    const KNOWN: u8 = 0b111_1111;
 
     /// No flag set.
     pub const fn empty() -> Self {

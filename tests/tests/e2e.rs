@@ -150,7 +150,7 @@ fn launch(test: &str, extra: &[&str]) -> Run {
     let bin_dir = launch.parent().expect("bin dir").to_owned();
     let log = std::fs::File::create(dir.join("launch.log")).expect("log");
     let child = Command::new(&launch)
-        .arg("sweep")
+        .arg("tests/fixtures/sweep-small.toml")
         .arg("--run-dir")
         .arg(&dir)
         .arg("--bin-dir")
@@ -171,17 +171,17 @@ fn json(path: &std::path::Path) -> serde_json::Value {
     serde_json::from_str(&text).expect("json")
 }
 
-/// The last row of the learner's metrics.csv as (transitions, rejected, lost).
-fn learner_totals(dir: &std::path::Path) -> (u64, u64, u64) {
+/// A column of the last row of the learner's metrics.csv.
+fn learner_total(dir: &std::path::Path, column: &str) -> f64 {
     let text = std::fs::read_to_string(dir.join("metrics.csv")).expect("metrics.csv");
-    let last = text.lines().last().expect("a row");
-    let f: Vec<u64> = last
-        .split(',')
-        .skip(1)
-        .take(3)
-        .map(|v| v.parse().expect("count"))
-        .collect();
-    (f[0], f[1], f[2])
+    let mut lines = text.lines();
+    let header: Vec<&str> = lines.next().expect("header").split(',').collect();
+    let last: Vec<&str> = lines.last().expect("a row").split(',').collect();
+    let i = header
+        .iter()
+        .position(|h| *h == column)
+        .unwrap_or_else(|| panic!("no column {column} in {header:?}"));
+    last[i].parse().expect("number")
 }
 
 fn check_run(run: &Run) {
@@ -193,10 +193,23 @@ fn check_run(run: &Run) {
     let sweeper = json(&run.dir.join("actor-spot-1.json"));
     let resetter = json(&run.dir.join("actor-spot-2.json"));
     let sent = sweeper["sent"].as_u64().expect("sent");
-    let (received, rejected, lost) = learner_totals(&run.dir);
+    let received = learner_total(&run.dir, "transitions") as u64;
+    let rejected = learner_total(&run.dir, "rejected") as u64;
+    let lost = learner_total(&run.dir, "lost") as u64;
     assert!(sent > 100, "too few transitions: {sent}");
     assert_eq!(sweeper["dropped"].as_u64(), Some(0));
     assert_eq!((received, rejected, lost), (sent, 0, 0), "sent = received");
+    assert!(
+        learner_total(&run.dir, "updates") > 0.0,
+        "the learner trained"
+    );
+    let applied = sweeper["weights_version"]
+        .as_u64()
+        .expect("weights_version");
+    assert!(
+        applied > 0,
+        "the actor applied no weights newer than the initial ones"
+    );
     assert!(
         resetter["resets"].as_u64().expect("resets") >= 1,
         "the reset robot answered no reset: {resetter}"

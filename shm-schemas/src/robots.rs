@@ -1,9 +1,11 @@
-//! The `[[robots]]` of a task file.
+//! The robots of a run (`[[robots]]` of a task file) and their actor ids
+//! (a robot's index in the file is its id on every service), plus the
+//! `[task]` section's name and episode length.
 
 use std::path::Path;
 
+use crate::config::{ConfigError, load_section};
 use serde::Deserialize;
-use shm_schemas::config::{ConfigError, load_section};
 
 /// The `[task]` section: the task's name and episode length.
 #[derive(Debug, Clone, PartialEq, Eq, Deserialize)]
@@ -166,7 +168,7 @@ impl Robots {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use shm_schemas::config::parse_section;
+    use crate::config::parse_section;
 
     fn robots(text: &str) -> Result<Robots, RobotsError> {
         let path = Path::new("sweep.toml");

@@ -1,0 +1,224 @@
+//! The actor network on its own: what the learner trains and publishes,
+//! and what actors load for inference (same code, same variable names).
+
+use std::collections::HashMap;
+
+use safetensors::tensor::{Dtype, SafeTensors, TensorView};
+use tch::{Device, Kind, Tensor, nn};
+
+use crate::nets::Precision;
+use crate::nets::actor::TanhGaussianActor;
+use crate::nets::encoder::{EncoderSpec, ObsBatch, ObsEncoder};
+
+/// Why weights could not be serialised or loaded.
+#[derive(Debug, thiserror::Error)]
+pub enum WeightsError {
+    /// The bytes are not a safetensors file.
+    #[error("weights are not valid safetensors: {0}")]
+    Format(String),
+    /// A variable of the network is missing from the weights.
+    #[error("weights lack tensor {name:?}")]
+    Missing {
+        /// The variable.
+        name: String,
+    },
+    /// A tensor's dtype or shape differs from the network's.
+    #[error("tensor {name:?}: weights have {got}, the network needs {expected}")]
+    Mismatch {
+        /// The variable.
+        name: String,
+        /// What the network needs.
+        expected: String,
+        /// What the weights hold.
+        got: String,
+    },
+    /// libtorch failed.
+    #[error("libtorch: {0}")]
+    Torch(#[from] tch::TchError),
+}
+
+/// Every variable of `vs` as safetensors bytes (fp32, CPU).
+pub fn to_safetensors(vs: &nn::VarStore) -> Result<Vec<u8>, WeightsError> {
+    let mut named: Vec<(String, Vec<usize>, Vec<u8>)> = Vec::new();
+    for (name, t) in vs.variables() {
+        let t = t.to_device(Device::Cpu).to_kind(Kind::Float).contiguous();
+        let shape: Vec<usize> = t.size().iter().map(|d| *d as usize).collect();
+        let values = Vec::<f32>::try_from(t.flatten(0, -1))?;
+        let bytes: Vec<u8> = values.iter().flat_map(|v| v.to_le_bytes()).collect();
+        named.push((name, shape, bytes));
+    }
+    named.sort_by(|a, b| a.0.cmp(&b.0));
+    let views: Vec<(String, TensorView<'_>)> = named
+        .iter()
+        .map(|(name, shape, bytes)| {
+            TensorView::new(Dtype::F32, shape.clone(), bytes)
+                .map(|v| (name.clone(), v))
+                .map_err(|e| WeightsError::Format(e.to_string()))
+        })
+        .collect::<Result<_, _>>()?;
+    safetensors::tensor::serialize(views, &None).map_err(|e| WeightsError::Format(e.to_string()))
+}
+
+/// Loads safetensors bytes into every variable of `vs`, checking names,
+/// dtypes and shapes first so a bad file changes nothing.
+pub fn load_safetensors(vs: &nn::VarStore, bytes: &[u8]) -> Result<(), WeightsError> {
+    let file = SafeTensors::deserialize(bytes).map_err(|e| WeightsError::Format(e.to_string()))?;
+    let variables = vs.variables();
+    let mut staged: HashMap<String, Tensor> = HashMap::new();
+    for (name, var) in &variables {
+        let view = file
+            .tensor(name)
+            .map_err(|_| WeightsError::Missing { name: name.clone() })?;
+        let expected: Vec<usize> = var.size().iter().map(|d| *d as usize).collect();
+        if view.dtype() != Dtype::F32 || view.shape() != expected.as_slice() {
+            return Err(WeightsError::Mismatch {
+                name: name.clone(),
+                expected: format!("F32 {expected:?}"),
+                got: format!("{:?} {:?}", view.dtype(), view.shape()),
+            });
+        }
+        let values: Vec<f32> = view
+            .data()
+            .chunks_exact(4)
+            .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+            .collect();
+        let shape: Vec<i64> = expected.iter().map(|d| *d as i64).collect();
+        staged.insert(
+            name.clone(),
+            Tensor::from_slice(&values).view(shape.as_slice()),
+        );
+    }
+    tch::no_grad(|| {
+        for (name, var) in &variables {
+            if let Some(src) = staged.get(name) {
+                var.shallow_clone().copy_(&src.to_device(var.device()));
+            }
+        }
+    });
+    Ok(())
+}
+
+/// Encoder plus tanh-Gaussian head, in one variable store.
+#[derive(Debug)]
+pub struct Policy {
+    vs: nn::VarStore,
+    encoder: ObsEncoder,
+    actor: TanhGaussianActor,
+    precision: Precision,
+}
+
+impl Policy {
+    /// A freshly initialised policy.
+    pub fn new(
+        spec: &EncoderSpec,
+        hidden: &[i64],
+        action_dim: i64,
+        precision: Precision,
+        device: Device,
+    ) -> Self {
+        let vs = nn::VarStore::new(device);
+        let encoder = ObsEncoder::new(&(vs.root() / "encoder"), spec);
+        let actor = TanhGaussianActor::new(
+            &(vs.root() / "actor"),
+            encoder.latent_dim(),
+            hidden,
+            action_dim,
+        );
+        Self {
+            vs,
+            encoder,
+            actor,
+            precision,
+        }
+    }
+
+    /// The variables.
+    pub fn vars(&self) -> &nn::VarStore {
+        &self.vs
+    }
+
+    /// The encoder.
+    pub fn encoder(&self) -> &ObsEncoder {
+        &self.encoder
+    }
+
+    /// The head.
+    pub fn actor(&self) -> &TanhGaussianActor {
+        &self.actor
+    }
+
+    /// Serialises the weights (what the learner publishes).
+    pub fn weights(&self) -> Result<Vec<u8>, WeightsError> {
+        to_safetensors(&self.vs)
+    }
+
+    /// Loads published weights.
+    pub fn load_weights(&self, bytes: &[u8]) -> Result<(), WeightsError> {
+        load_safetensors(&self.vs, bytes)
+    }
+
+    /// Actions for `obs`: sampled (training) or tanh of the mean (eval).
+    pub fn act(&self, obs: &ObsBatch, deterministic: bool) -> Tensor {
+        tch::no_grad(|| {
+            let z = self.encoder.forward(obs, self.precision);
+            if deterministic {
+                self.actor.mode(&z, self.precision)
+            } else {
+                self.actor.sample(&z, self.precision).0
+            }
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn spec() -> EncoderSpec {
+        EncoderSpec {
+            vector_dim: 6,
+            vector_latent: 16,
+            images: vec![],
+            conv_channels: 8,
+            image_latent: 8,
+        }
+    }
+
+    #[test]
+    fn published_weights_reproduce_the_policy_elsewhere() {
+        tch::manual_seed(1);
+        let trained = Policy::new(&spec(), &[32, 32], 3, Precision::Fp32, Device::Cpu);
+        tch::manual_seed(2);
+        let fresh = Policy::new(&spec(), &[32, 32], 3, Precision::Fp32, Device::Cpu);
+        let obs = ObsBatch::vectors_only(Tensor::randn([4, 6], (Kind::Float, Device::Cpu)));
+        let a = trained.act(&obs, true);
+        assert!((fresh.act(&obs, true) - &a).abs().max().double_value(&[]) > 1e-4);
+        let bytes = trained.weights().expect("serialise");
+        fresh.load_weights(&bytes).expect("load");
+        assert_eq!(
+            (fresh.act(&obs, true) - a).abs().max().double_value(&[]),
+            0.0
+        );
+    }
+
+    #[test]
+    fn weights_of_another_network_are_refused_and_change_nothing() {
+        let small = Policy::new(&spec(), &[32, 32], 3, Precision::Fp32, Device::Cpu);
+        let big = Policy::new(&spec(), &[64, 64], 3, Precision::Fp32, Device::Cpu);
+        let obs = ObsBatch::vectors_only(Tensor::ones([1, 6], (Kind::Float, Device::Cpu)));
+        let before = small.act(&obs, true);
+        let err = small
+            .load_weights(&big.weights().expect("serialise"))
+            .expect_err("shapes differ");
+        assert!(matches!(err, WeightsError::Mismatch { .. }), "{err}");
+        assert_eq!(
+            (small.act(&obs, true) - before)
+                .abs()
+                .max()
+                .double_value(&[]),
+            0.0
+        );
+        let err = small.load_weights(b"not safetensors").expect_err("garbage");
+        assert!(matches!(err, WeightsError::Format(_)), "{err}");
+    }
+}

@@ -1,0 +1,423 @@
+//! One learner run: transitions in, RLPD updates at the enforced
+//! update-to-data ratio, and the interval metrics.
+//!
+//! The ratio is enforced against the data: after `warmup` transitions, one
+//! update (`utd` critic steps) is allowed per transition received, counted
+//! across every actor. The learner waits when it is ahead, and the achieved
+//! ratio (critic steps per transition) shows when it is behind.
+
+use std::collections::{HashMap, VecDeque};
+use std::time::Instant;
+
+use rand::SeedableRng;
+use rand::rngs::StdRng;
+use shm_schemas::{TransitionFlags, TransitionHeader};
+use tch::Device;
+
+use crate::nets::encoder::EncoderSpec;
+use crate::replay::{Replay, ReplayInsertError, ReplaySpec, sample_symmetric};
+use crate::rlpd::{Rlpd, RlpdConfig, RlpdUpdateError, UpdateInfo};
+
+/// Episodes over which return and success are averaged in a metrics row.
+const WINDOW: usize = 20;
+
+/// Sizes of a session.
+#[derive(Debug, Clone)]
+pub struct SessionSpec {
+    /// The update.
+    pub rlpd: RlpdConfig,
+    /// Encoder sizes (vector part; image sources come from the replay).
+    pub vector_dim: i64,
+    /// Width of the vector encoding.
+    pub vector_latent: i64,
+    /// Conv channels.
+    pub conv_channels: i64,
+    /// Latent per image source.
+    pub image_latent: i64,
+    /// Action length.
+    pub action_dim: i64,
+    /// Replay of each data source.
+    pub replay: ReplaySpec,
+    /// Transitions received before the first update.
+    pub warmup: u64,
+    /// Seed.
+    pub seed: u64,
+}
+
+/// One row of `metrics.csv`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct MetricsRow {
+    /// Seconds since the session started.
+    pub elapsed_s: f64,
+    /// Updates so far.
+    pub updates: u64,
+    /// Transitions received and stored.
+    pub transitions: u64,
+    /// Episodes finished.
+    pub episodes: u64,
+    /// Mean return of the last episodes (NaN before the first).
+    pub mean_return: f64,
+    /// Success rate of the last episodes (NaN before the first).
+    pub success_rate: f64,
+    /// Critic loss of the last update.
+    pub critic_loss: f64,
+    /// Actor loss of the last update.
+    pub actor_loss: f64,
+    /// Temperature.
+    pub temperature: f64,
+    /// Updates per second over the interval.
+    pub updates_per_s: f64,
+    /// Critic steps per transition received, so far.
+    pub achieved_utd: f64,
+    /// Mean policy staleness (updates since the acting weights) of the
+    /// interval's transitions.
+    pub mean_staleness: f64,
+    /// Transitions the replay refused.
+    pub refused: u64,
+    /// Transitions the transport refused (invalid, wrong schema or layout).
+    pub rejected: u64,
+    /// Transitions lost in transport.
+    pub lost: u64,
+}
+
+impl MetricsRow {
+    /// Header of `metrics.csv`.
+    pub const CSV_HEADER: &'static str = "elapsed_s,updates,transitions,episodes,mean_return,success_rate,critic_loss,actor_loss,temperature,updates_per_s,achieved_utd,mean_staleness,refused,rejected,lost";
+
+    /// The row as CSV.
+    pub fn csv(&self) -> String {
+        format!(
+            "{:.3},{},{},{},{:.4},{:.4},{:.5},{:.5},{:.5},{:.2},{:.3},{:.2},{},{},{}",
+            self.elapsed_s,
+            self.updates,
+            self.transitions,
+            self.episodes,
+            self.mean_return,
+            self.success_rate,
+            self.critic_loss,
+            self.actor_loss,
+            self.temperature,
+            self.updates_per_s,
+            self.achieved_utd,
+            self.mean_staleness,
+            self.refused,
+            self.rejected,
+            self.lost
+        )
+    }
+}
+
+/// A learner run in progress.
+#[derive(Debug)]
+pub struct Session {
+    spec: SessionSpec,
+    agent: Rlpd,
+    online: Replay,
+    prior: Replay,
+    rng: StdRng,
+    device: Device,
+    transitions: u64,
+    refused: u64,
+    episodes: u64,
+    returns_in_progress: HashMap<u32, f64>,
+    recent_returns: VecDeque<f64>,
+    recent_success: VecDeque<bool>,
+    staleness_sum: f64,
+    staleness_count: u64,
+    last: UpdateInfo,
+    started: Instant,
+    last_row_at: Instant,
+    updates_at_last_row: u64,
+}
+
+impl Session {
+    /// A fresh session on `device`.
+    pub fn new(spec: SessionSpec, device: Device) -> Result<Self, tch::TchError> {
+        let online = Replay::new(spec.replay.clone());
+        let prior = Replay::new(spec.replay.clone());
+        let encoder = EncoderSpec {
+            vector_dim: spec.vector_dim,
+            vector_latent: spec.vector_latent,
+            images: online.image_specs(),
+            conv_channels: spec.conv_channels,
+            image_latent: spec.image_latent,
+        };
+        let agent = Rlpd::new(
+            &encoder,
+            spec.action_dim,
+            spec.rlpd.clone(),
+            device,
+            spec.seed,
+        )?;
+        let now = Instant::now();
+        Ok(Self {
+            rng: StdRng::seed_from_u64(spec.seed ^ 0x5eed),
+            spec,
+            agent,
+            online,
+            prior,
+            device,
+            transitions: 0,
+            refused: 0,
+            episodes: 0,
+            returns_in_progress: HashMap::new(),
+            recent_returns: VecDeque::new(),
+            recent_success: VecDeque::new(),
+            staleness_sum: 0.0,
+            staleness_count: 0,
+            last: UpdateInfo::default(),
+            started: now,
+            last_row_at: now,
+            updates_at_last_row: 0,
+        })
+    }
+
+    /// The agent.
+    pub fn agent(&self) -> &Rlpd {
+        &self.agent
+    }
+
+    /// Transitions stored so far.
+    pub fn transitions(&self) -> u64 {
+        self.transitions
+    }
+
+    /// Online and prior buffer sizes.
+    pub fn buffer_lens(&self) -> (usize, usize) {
+        (self.online.len(), self.prior.len())
+    }
+
+    /// Stores one received (validated) transition and updates the episode
+    /// statistics. A refused transition is counted and not trained on.
+    pub fn ingest(
+        &mut self,
+        header: &TransitionHeader,
+        payload: &[u8],
+    ) -> Result<(), ReplayInsertError> {
+        let buffer = if header.flags.contains(TransitionFlags::PRIOR_DATA) {
+            &mut self.prior
+        } else {
+            &mut self.online
+        };
+        if let Err(e) = buffer.insert(header, payload) {
+            self.refused += 1;
+            return Err(e);
+        }
+        self.transitions += 1;
+        self.staleness_sum += self.agent.updates().saturating_sub(header.policy_version) as f64;
+        self.staleness_count += 1;
+        let ret = self
+            .returns_in_progress
+            .entry(header.actor_id)
+            .or_insert(0.0);
+        if header.flags.contains(TransitionFlags::FIRST) {
+            *ret = 0.0;
+        }
+        *ret += f64::from(header.reward);
+        if header.flags.contains(TransitionFlags::TERMINAL)
+            || header.flags.contains(TransitionFlags::TRUNCATED)
+        {
+            let finished = *ret;
+            self.episodes += 1;
+            push_window(&mut self.recent_returns, finished);
+            push_window(
+                &mut self.recent_success,
+                header.flags.contains(TransitionFlags::SUCCESS),
+            );
+        }
+        Ok(())
+    }
+
+    /// Updates the data allows but not yet done (0 when the learner is at
+    /// or ahead of the ratio).
+    pub fn updates_owed(&self) -> u64 {
+        let allowed = self.transitions.saturating_sub(self.spec.warmup);
+        allowed.saturating_sub(self.agent.updates())
+    }
+
+    /// Runs one update if the ratio allows it; `Ok(None)` when it does not.
+    pub fn maybe_update(&mut self) -> Result<Option<UpdateInfo>, RlpdUpdateError> {
+        if self.updates_owed() == 0 {
+            return Ok(None);
+        }
+        let c = self.agent.config();
+        let n = (c.batch_size * c.utd) as usize;
+        let utd = c.utd as usize;
+        let prior = (!self.prior.is_empty()).then_some(&self.prior);
+        let Some(batch) = sample_symmetric(&self.online, prior, n, utd, &mut self.rng, self.device)
+        else {
+            return Ok(None);
+        };
+        let info = self.agent.update(&batch)?;
+        self.last = info;
+        Ok(Some(info))
+    }
+
+    /// The metrics since the last row (`rejected` and `lost` are the
+    /// transport's to fill in).
+    pub fn metrics_row(&mut self) -> MetricsRow {
+        let now = Instant::now();
+        let dt = now.duration_since(self.last_row_at).as_secs_f64().max(1e-9);
+        let updates = self.agent.updates();
+        let mean = |v: &VecDeque<f64>| {
+            if v.is_empty() {
+                f64::NAN
+            } else {
+                v.iter().sum::<f64>() / v.len() as f64
+            }
+        };
+        let success: VecDeque<f64> = self
+            .recent_success
+            .iter()
+            .map(|s| if *s { 1.0 } else { 0.0 })
+            .collect();
+        let row = MetricsRow {
+            elapsed_s: now.duration_since(self.started).as_secs_f64(),
+            updates,
+            transitions: self.transitions,
+            episodes: self.episodes,
+            mean_return: mean(&self.recent_returns),
+            success_rate: mean(&success),
+            critic_loss: self.last.critic_loss,
+            actor_loss: self.last.actor_loss,
+            temperature: self.agent.temperature(),
+            updates_per_s: (updates - self.updates_at_last_row) as f64 / dt,
+            achieved_utd: if self.transitions == 0 {
+                0.0
+            } else {
+                (updates * self.agent.config().utd as u64) as f64 / self.transitions as f64
+            },
+            mean_staleness: if self.staleness_count == 0 {
+                0.0
+            } else {
+                self.staleness_sum / self.staleness_count as f64
+            },
+            refused: self.refused,
+            rejected: 0,
+            lost: 0,
+        };
+        self.last_row_at = now;
+        self.updates_at_last_row = updates;
+        self.staleness_sum = 0.0;
+        self.staleness_count = 0;
+        row
+    }
+}
+
+fn push_window<T>(window: &mut VecDeque<T>, value: T) {
+    window.push_back(value);
+    while window.len() > WINDOW {
+        window.pop_front();
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use shm_schemas::FrameLayout;
+
+    fn session(warmup: u64) -> Session {
+        let rlpd = RlpdConfig {
+            batch_size: 8,
+            utd: 2,
+            hidden: vec![16, 16],
+            critics: 3,
+            ..RlpdConfig::default()
+        };
+        Session::new(
+            SessionSpec {
+                rlpd,
+                vector_dim: 3,
+                vector_latent: 8,
+                conv_channels: 8,
+                image_latent: 8,
+                action_dim: 2,
+                replay: ReplaySpec {
+                    capacity: 1000,
+                    obs_dim: 3,
+                    action_dim: 2,
+                    layout: FrameLayout::empty(),
+                    frame_stack: 1,
+                    min_episode_len: 4,
+                },
+                warmup,
+                seed: 0,
+            },
+            Device::Cpu,
+        )
+        .expect("session")
+    }
+
+    fn transition(step: u32, flags: TransitionFlags, reward: f32) -> TransitionHeader {
+        let mut h = TransitionHeader {
+            step,
+            flags,
+            reward,
+            ..TransitionHeader::default()
+        };
+        h.set_vectors(
+            &[0.1, 0.2, 0.3],
+            &[0.2, 0.3, 0.4],
+            &[0.5, -0.5],
+            &[0.0, 0.0],
+        )
+        .expect("fits");
+        h
+    }
+
+    #[test]
+    fn updates_follow_the_data_not_the_clock() {
+        let mut s = session(10);
+        for i in 0..10 {
+            s.ingest(&transition(i, TransitionFlags::empty(), 0.0), &[])
+                .expect("ingest");
+        }
+        // Warm-up: no update owed yet.
+        assert_eq!(s.updates_owed(), 0);
+        assert!(s.maybe_update().expect("update").is_none());
+        for i in 0..3 {
+            s.ingest(&transition(i, TransitionFlags::empty(), 0.0), &[])
+                .expect("ingest");
+        }
+        assert_eq!(s.updates_owed(), 3);
+        while s.maybe_update().expect("update").is_some() {}
+        // Exactly one update per transition past the warm-up: 3 x utd 2 critic steps.
+        assert_eq!(s.agent().updates(), 3);
+        assert_eq!(s.updates_owed(), 0);
+        let row = s.metrics_row();
+        assert!((row.achieved_utd - 6.0 / 13.0).abs() < 1e-9, "{row:?}");
+    }
+
+    #[test]
+    fn returns_success_and_prior_routing_are_tracked() {
+        let mut s = session(1000);
+        let first = TransitionFlags::FIRST;
+        s.ingest(&transition(0, first, 1.0), &[]).expect("ingest");
+        s.ingest(&transition(1, TransitionFlags::empty(), 2.0), &[])
+            .expect("ingest");
+        s.ingest(
+            &transition(2, TransitionFlags::TERMINAL | TransitionFlags::SUCCESS, 3.0),
+            &[],
+        )
+        .expect("ingest");
+        s.ingest(
+            &transition(0, first | TransitionFlags::PRIOR_DATA, -1.0),
+            &[],
+        )
+        .expect("ingest");
+        s.ingest(
+            &transition(
+                1,
+                TransitionFlags::TRUNCATED | TransitionFlags::PRIOR_DATA,
+                -1.0,
+            ),
+            &[],
+        )
+        .expect("ingest");
+        let row = s.metrics_row();
+        assert_eq!(row.episodes, 2);
+        assert_eq!(row.mean_return, (6.0 - 2.0) / 2.0);
+        assert_eq!(row.success_rate, 0.5);
+        assert_eq!(s.buffer_lens(), (3, 2));
+    }
+}
