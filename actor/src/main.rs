@@ -121,6 +121,7 @@ fn main() -> ExitCode {
                 .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
         )
         .with_writer(std::io::stderr)
+        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
         .init();
     shm_schemas::quiet_iceoryx2_logs();
     match parse(Args::parse()).and_then(run) {

@@ -67,6 +67,8 @@ pub struct LearnerConfig {
     pub warmup: u64,
     /// Updates between two published weight versions.
     pub publish_every: u64,
+    /// Updates between two checkpoints (one is also written at shutdown).
+    pub checkpoint_every: u64,
 }
 
 impl Default for LearnerConfig {
@@ -94,6 +96,7 @@ impl Default for LearnerConfig {
             seed: 0,
             warmup: 256,
             publish_every: 10,
+            checkpoint_every: 1000,
         }
     }
 }
@@ -178,6 +181,9 @@ impl LearnerConfig {
                 self.shift_pad.to_string(),
                 "must be within 0..=16",
             );
+        }
+        if self.checkpoint_every == 0 {
+            return invalid("checkpoint_every", "0".to_owned(), "must be at least 1");
         }
         if self.publish_every == 0 {
             return invalid("publish_every", "0".to_owned(), "must be at least 1");

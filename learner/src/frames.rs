@@ -54,6 +54,28 @@ impl FrameRing {
         self.data.get(start..start + self.record_bytes)
     }
 
+    /// The stored bytes and the next id, for checkpoints.
+    pub fn raw(&self) -> (&[u8], u64) {
+        (&self.data, self.next_id)
+    }
+
+    /// Restores what [`FrameRing::raw`] returned.
+    pub fn restore(&mut self, data: Vec<u8>, next_id: u64) -> Result<(), String> {
+        if data.len() > self.capacity_bytes()
+            || (self.record_bytes > 0 && !data.len().is_multiple_of(self.record_bytes))
+        {
+            return Err(format!(
+                "frame ring of {} bytes does not fit {} slots of {} bytes",
+                data.len(),
+                self.slots,
+                self.record_bytes
+            ));
+        }
+        self.data = data;
+        self.next_id = next_id;
+        Ok(())
+    }
+
     /// Bytes this ring holds when full.
     pub fn capacity_bytes(&self) -> usize {
         self.slots * self.record_bytes

@@ -8,20 +8,24 @@
 //! - [`session`]: a run: ingest, enforced update-to-data ratio, metrics.
 //! - [`device`]: `--gpu N` / `--cpu`.
 //! - [`replay`] with [`frames`]: replay storing each frame once.
+//! - [`checkpoint`] with [`tensors`]: atomic, checksummed checkpoints.
 //! - [`metrics`]: the `metrics.csv` writer.
 //!
-//! Start reading at [`session::Session`]. Checkpoints and the learning-curve
-//! plot are still to come.
+//! Start reading at [`session::Session`]. The learning-curve plot is still to
+//! come.
 
+pub mod checkpoint;
 pub mod config;
 pub mod device;
 pub mod frames;
 pub mod metrics;
 pub mod nets;
+pub mod optim;
 pub mod policy;
 pub mod replay;
 pub mod rlpd;
 pub mod session;
+pub mod tensors;
 
 /// Keeps glibc from returning large tensor buffers to the OS after every
 /// op: without this each update maps and faults in fresh pages for every

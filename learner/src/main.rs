@@ -29,6 +29,9 @@ struct Args {
     /// Run id shared by every process of this run.
     #[arg(long, default_value = "local")]
     run_id: String,
+    /// Continue from DIR/checkpoint.bin.
+    #[arg(long)]
+    resume: bool,
     /// Seconds between metrics rows.
     #[arg(long, default_value_t = 1.0)]
     metrics_interval_s: f64,
@@ -44,6 +47,7 @@ struct Config {
     observation: ObservationConfig,
     learner: learner::config::LearnerConfig,
     metrics_interval: Duration,
+    resume: bool,
 }
 
 fn parse(args: Args) -> anyhow::Result<Config> {
@@ -65,6 +69,7 @@ fn parse(args: Args) -> anyhow::Result<Config> {
         observation: ObservationConfig::load(&args.config)?,
         learner: learner::config::LearnerConfig::load(&args.config)?,
         metrics_interval: Duration::from_secs_f64(args.metrics_interval_s),
+        resume: args.resume,
     })
 }
 
@@ -75,6 +80,7 @@ fn main() -> std::process::ExitCode {
                 .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
         )
         .with_writer(std::io::stderr)
+        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
         .init();
     shm_schemas::quiet_iceoryx2_logs();
     learner::tune_allocator();
@@ -115,7 +121,28 @@ fn run(config: Config) -> anyhow::Result<()> {
         warmup: lc.warmup,
         seed: lc.seed,
     };
-    let mut session = Session::new(spec, config.device)?;
+    let checkpoint = config.run_dir.join("checkpoint.bin");
+    let mut session = if config.resume {
+        if !checkpoint.is_file() {
+            anyhow::bail!("--resume: there is no checkpoint {}", checkpoint.display());
+        }
+        let s = Session::resume(spec, config.device, &checkpoint)?;
+        tracing::info!(
+            updates = s.agent().updates(),
+            transitions = s.transitions(),
+            "resumed from {}",
+            checkpoint.display()
+        );
+        s
+    } else {
+        if checkpoint.exists() {
+            anyhow::bail!(
+                "{} already holds a checkpoint; pass --resume to continue it or choose another --run-dir",
+                config.run_dir.display()
+            );
+        }
+        Session::new(spec, config.device)?
+    };
     {
         let probe = learner::replay::Replay::new(session_replay_spec(&config));
         tracing::info!(
@@ -149,8 +176,12 @@ fn run(config: Config) -> anyhow::Result<()> {
         }
         match session.maybe_update()? {
             Some(_) => {
-                if session.agent().updates() >= published + config.learner.publish_every {
+                let updates = session.agent().updates();
+                if updates >= published + config.learner.publish_every {
                     published = publish(&weights, &session)?;
+                }
+                if updates.is_multiple_of(config.learner.checkpoint_every) {
+                    save(&mut session, &checkpoint)?;
                 }
             }
             None => {
@@ -171,6 +202,7 @@ fn run(config: Config) -> anyhow::Result<()> {
         let _ = session.ingest(t.header(), t.payload());
     }
     publish(&weights, &session)?;
+    save(&mut session, &checkpoint)?;
     let row = write_row(&mut metrics, &mut session, &subscriber)?;
     for (actor, s) in &subscriber.stats().per_actor {
         tracing::info!(
@@ -200,6 +232,18 @@ fn session_replay_spec(config: &Config) -> ReplaySpec {
         frame_stack: config.observation.frame_stack,
         min_episode_len: SHORTEST_EPISODE,
     }
+}
+
+fn save(session: &mut Session, path: &std::path::Path) -> anyhow::Result<()> {
+    let started = Instant::now();
+    session.save_checkpoint(path)?;
+    tracing::info!(
+        updates = session.agent().updates(),
+        ms = started.elapsed().as_millis() as u64,
+        "checkpoint written to {}",
+        path.display()
+    );
+    Ok(())
 }
 
 /// Publishes the current policy; returns its version (the update count).

@@ -417,6 +417,176 @@ impl Replay {
     }
 }
 
+impl Replay {
+    /// Appends this buffer's contents to `out` (little-endian arrays).
+    pub fn encode(&self, out: &mut Vec<u8>) {
+        let mut w = codec::Writer(out);
+        w.u64(self.len as u64);
+        w.u64(self.next as u64);
+        w.f32s(&self.obs);
+        w.f32s(&self.next_obs);
+        w.f32s(&self.actions);
+        w.f32s(&self.rewards);
+        w.f32s(&self.masks);
+        w.u64s(&self.obs_frames);
+        w.u64s(&self.next_frames);
+        w.u64s(&self.goals);
+        for ring in [&self.frames, &self.goal_frames] {
+            let (data, next_id) = ring.raw();
+            w.u64(next_id);
+            w.bytes(data);
+        }
+        let mut cursors: Vec<_> = self.cursors.iter().collect();
+        cursors.sort_by_key(|(actor, _)| **actor);
+        w.u64(cursors.len() as u64);
+        for (actor, c) in cursors {
+            w.u64(u64::from(*actor));
+            w.u64(c.episode);
+            w.u64(c.goal);
+            w.u64s(&c.recent);
+        }
+    }
+
+    /// A buffer of `spec` holding what [`Replay::encode`] wrote.
+    pub fn decode(spec: ReplaySpec, bytes: &[u8]) -> Result<Self, String> {
+        let mut r = Self::new(spec);
+        let mut c = codec::Reader::new(bytes);
+        r.len = c.u64()? as usize;
+        r.next = c.u64()? as usize;
+        r.obs = c.f32s()?;
+        r.next_obs = c.f32s()?;
+        r.actions = c.f32s()?;
+        r.rewards = c.f32s()?;
+        r.masks = c.f32s()?;
+        r.obs_frames = c.u64s()?;
+        r.next_frames = c.u64s()?;
+        r.goals = c.u64s()?;
+        for ring in [&mut r.frames, &mut r.goal_frames] {
+            let next_id = c.u64()?;
+            let data = c.bytes()?;
+            ring.restore(data, next_id)?;
+        }
+        for _ in 0..c.u64()? {
+            let actor = u32::try_from(c.u64()?).map_err(|e| e.to_string())?;
+            let episode = c.u64()?;
+            let goal = c.u64()?;
+            let recent = c.u64s()?;
+            r.cursors.insert(
+                actor,
+                EpisodeCursor {
+                    episode,
+                    recent,
+                    goal,
+                },
+            );
+        }
+        let s = &r.spec;
+        let consistent = r.len <= s.capacity
+            && r.rewards.len() == r.len
+            && r.masks.len() == r.len
+            && r.goals.len() == r.len
+            && r.obs.len() == r.len * s.obs_dim
+            && r.next_obs.len() == r.len * s.obs_dim
+            && r.actions.len() == r.len * s.action_dim
+            && r.obs_frames.len() == r.len * s.frame_stack
+            && r.next_frames.len() == r.len * s.frame_stack
+            && r.next < s.capacity
+            && c.is_empty();
+        if !consistent {
+            return Err("replay contents do not match the configured sizes".to_owned());
+        }
+        Ok(r)
+    }
+}
+
+/// Little-endian arrays with length prefixes, for replay checkpoints.
+mod codec {
+    pub struct Writer<'a>(pub &'a mut Vec<u8>);
+
+    impl Writer<'_> {
+        pub fn u64(&mut self, v: u64) {
+            self.0.extend_from_slice(&v.to_le_bytes());
+        }
+        pub fn bytes(&mut self, v: &[u8]) {
+            self.u64(v.len() as u64);
+            self.0.extend_from_slice(v);
+        }
+        pub fn f32s(&mut self, v: &[f32]) {
+            self.u64(v.len() as u64);
+            for x in v {
+                self.0.extend_from_slice(&x.to_le_bytes());
+            }
+        }
+        pub fn u64s(&mut self, v: &[u64]) {
+            self.u64(v.len() as u64);
+            for x in v {
+                self.0.extend_from_slice(&x.to_le_bytes());
+            }
+        }
+    }
+
+    pub struct Reader<'a> {
+        rest: &'a [u8],
+    }
+
+    impl<'a> Reader<'a> {
+        pub fn new(bytes: &'a [u8]) -> Self {
+            Self { rest: bytes }
+        }
+        pub fn is_empty(&self) -> bool {
+            self.rest.is_empty()
+        }
+        fn take(&mut self, n: usize) -> Result<&'a [u8], String> {
+            if n > self.rest.len() {
+                return Err(format!(
+                    "replay data ends early ({} bytes left, {n} needed)",
+                    self.rest.len()
+                ));
+            }
+            let (head, tail) = self.rest.split_at(n);
+            self.rest = tail;
+            Ok(head)
+        }
+        pub fn u64(&mut self) -> Result<u64, String> {
+            let b = self.take(8)?;
+            let mut a = [0u8; 8];
+            a.copy_from_slice(b);
+            Ok(u64::from_le_bytes(a))
+        }
+        fn len(&mut self, width: usize) -> Result<usize, String> {
+            let n = self.u64()? as usize;
+            if n.saturating_mul(width) > self.rest.len() {
+                return Err(format!("replay array of {n} items exceeds the data"));
+            }
+            Ok(n)
+        }
+        pub fn bytes(&mut self) -> Result<Vec<u8>, String> {
+            let n = self.len(1)?;
+            Ok(self.take(n)?.to_vec())
+        }
+        pub fn f32s(&mut self) -> Result<Vec<f32>, String> {
+            let n = self.len(4)?;
+            Ok(self
+                .take(4 * n)?
+                .chunks_exact(4)
+                .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+                .collect())
+        }
+        pub fn u64s(&mut self) -> Result<Vec<u64>, String> {
+            let n = self.len(8)?;
+            Ok(self
+                .take(8 * n)?
+                .chunks_exact(8)
+                .map(|c| {
+                    let mut a = [0u8; 8];
+                    a.copy_from_slice(c);
+                    u64::from_le_bytes(a)
+                })
+                .collect())
+        }
+    }
+}
+
 /// The last `k` ids of `recent`, oldest first, repeating the oldest at an
 /// episode's start (as DrQ pads frame stacks).
 fn stack_of(recent: &[u64], k: usize) -> Vec<u64> {

@@ -9,11 +9,12 @@
 use rand::SeedableRng;
 use rand::rngs::StdRng;
 use rand::seq::index::sample as sample_indices;
-use tch::{Device, Kind, Tensor, nn, nn::OptimizerConfig};
+use tch::{Device, Kind, Tensor, nn};
 
 use crate::nets::Precision;
 use crate::nets::encoder::{EncoderSpec, ObsBatch, ObsEncoder, random_shift};
 use crate::nets::ensemble::{CriticEnsemble, Critics, LoopedCritics};
+use crate::optim::Adam;
 use crate::policy::Policy;
 
 /// Hyperparameters of the update (the paper's tables; per task from config).
@@ -193,9 +194,9 @@ pub struct Rlpd {
     policy: Policy,
     temp_vs: nn::VarStore,
     log_alpha: Tensor,
-    critic_opt: nn::Optimizer,
-    actor_opt: nn::Optimizer,
-    temp_opt: nn::Optimizer,
+    critic_opt: Adam,
+    actor_opt: Adam,
+    temp_opt: Adam,
     rng: StdRng,
     updates: u64,
 }
@@ -254,9 +255,9 @@ impl Rlpd {
             &[1],
             nn::Init::Const(config.init_temperature.ln()),
         );
-        let critic_opt = nn::Adam::default().build(&critic_vs, config.critic_lr)?;
-        let actor_opt = nn::Adam::default().build(policy.vars(), config.actor_lr)?;
-        let temp_opt = nn::Adam::default().build(&temp_vs, config.temp_lr)?;
+        let critic_opt = Adam::new(&critic_vs, config.critic_lr);
+        let actor_opt = Adam::new(policy.vars(), config.actor_lr);
+        let temp_opt = Adam::new(&temp_vs, config.temp_lr);
         Ok(Self {
             config,
             device,
@@ -303,14 +304,68 @@ impl Rlpd {
         &self.policy
     }
 
-    /// Every variable store, by name, for checkpoints.
-    pub fn var_stores(&self) -> [(&'static str, &nn::VarStore); 4] {
+    fn var_stores(&self) -> [(&'static str, &nn::VarStore); 4] {
         [
             ("critic", &self.critic_vs),
             ("target", &self.target_vs),
             ("actor", self.policy.vars()),
             ("temperature", &self.temp_vs),
         ]
+    }
+
+    /// Everything a checkpoint needs: every network, the target, the
+    /// temperature, the optimizers' moments and the update counter.
+    pub fn state_tensors(&self) -> Vec<(String, Tensor)> {
+        let mut out = Vec::new();
+        for (store, vs) in self.var_stores() {
+            for (name, t) in vs.variables() {
+                out.push((format!("{store}/{name}"), t));
+            }
+        }
+        out.extend(self.critic_opt.state("opt_critic"));
+        out.extend(self.actor_opt.state("opt_actor"));
+        out.extend(self.temp_opt.state("opt_temperature"));
+        out.push((
+            "updates".to_owned(),
+            Tensor::from_slice(&[self.updates as i64]),
+        ));
+        out
+    }
+
+    /// Restores [`Rlpd::state_tensors`]; every tensor must be present with
+    /// its shape, or nothing sensible can continue.
+    pub fn load_state_tensors(
+        &mut self,
+        get: &dyn Fn(&str) -> Option<Tensor>,
+    ) -> Result<(), String> {
+        for (store, vs) in self.var_stores() {
+            for (name, var) in vs.variables() {
+                let key = format!("{store}/{name}");
+                let src = get(&key).ok_or_else(|| format!("missing {key}"))?;
+                if src.size() != var.size() {
+                    return Err(format!(
+                        "{key}: shape {:?}, expected {:?}",
+                        src.size(),
+                        var.size()
+                    ));
+                }
+                tch::no_grad(|| var.shallow_clone().copy_(&src.to_device(var.device())));
+            }
+        }
+        self.critic_opt.load_state("opt_critic", get)?;
+        self.actor_opt.load_state("opt_actor", get)?;
+        self.temp_opt.load_state("opt_temperature", get)?;
+        let updates = get("updates").ok_or("missing updates")?;
+        self.updates = updates.int64_value(&[0]).max(0) as u64;
+        Ok(())
+    }
+
+    /// Re-seeds this agent's random streams (minimum subsets, policy noise)
+    /// from `seed`: done at every checkpoint, and on resume with the seed the
+    /// checkpoint recorded, so a resumed run draws the same numbers.
+    pub fn reseed(&mut self, seed: u64) {
+        self.rng = StdRng::seed_from_u64(seed);
+        tch::manual_seed(seed as i64);
     }
 
     /// Actions for `obs`: sampled (training) or the tanh of the mean (eval).

@@ -9,11 +9,15 @@
 use std::collections::{HashMap, VecDeque};
 use std::time::Instant;
 
-use rand::SeedableRng;
+use std::path::Path;
+
 use rand::rngs::StdRng;
+use rand::{Rng, SeedableRng};
+use serde::{Deserialize, Serialize};
 use shm_schemas::{TransitionFlags, TransitionHeader};
 use tch::Device;
 
+use crate::checkpoint::{self, Blocks, CheckpointError};
 use crate::nets::encoder::EncoderSpec;
 use crate::replay::{Replay, ReplayInsertError, ReplaySpec, sample_symmetric};
 use crate::rlpd::{Rlpd, RlpdConfig, RlpdUpdateError, UpdateInfo};
@@ -182,6 +186,16 @@ impl Session {
         self.transitions
     }
 
+    /// What this session was built from.
+    pub fn spec(&self) -> &SessionSpec {
+        &self.spec
+    }
+
+    /// The online and prior buffers.
+    pub fn buffers(&self) -> (&Replay, &Replay) {
+        (&self.online, &self.prior)
+    }
+
     /// Online and prior buffer sizes.
     pub fn buffer_lens(&self) -> (usize, usize) {
         (self.online.len(), self.prior.len())
@@ -301,6 +315,99 @@ impl Session {
         self.staleness_sum = 0.0;
         self.staleness_count = 0;
         row
+    }
+}
+
+/// The session's counters and statistics in a checkpoint.
+#[derive(Debug, Serialize, Deserialize)]
+struct SessionMeta {
+    format: u32,
+    transitions: u64,
+    refused: u64,
+    episodes: u64,
+    returns_in_progress: Vec<(u32, f64)>,
+    recent_returns: Vec<f64>,
+    recent_success: Vec<bool>,
+    seed: u64,
+    online_bytes: u64,
+}
+
+impl Session {
+    fn reseed(&mut self, seed: u64) {
+        self.rng = StdRng::seed_from_u64(seed);
+        self.agent.reseed(seed.wrapping_add(1));
+    }
+
+    /// Writes a checkpoint of everything this session would need to go on:
+    /// networks, target, temperature, optimizer moments, counters, both
+    /// replay buffers, and a fresh seed for every random stream (the
+    /// session re-seeds itself with it, as a resumed session will).
+    pub fn save_checkpoint(&mut self, path: &Path) -> Result<(), CheckpointError> {
+        let seed: u64 = self.rng.random();
+        self.reseed(seed);
+        let mut replay = Vec::new();
+        self.online.encode(&mut replay);
+        let online_bytes = replay.len() as u64;
+        self.prior.encode(&mut replay);
+        let mut in_progress: Vec<(u32, f64)> = self
+            .returns_in_progress
+            .iter()
+            .map(|(a, r)| (*a, *r))
+            .collect();
+        in_progress.sort_by_key(|(a, _)| *a);
+        let meta = SessionMeta {
+            format: 1,
+            transitions: self.transitions,
+            refused: self.refused,
+            episodes: self.episodes,
+            returns_in_progress: in_progress,
+            recent_returns: self.recent_returns.iter().copied().collect(),
+            recent_success: self.recent_success.iter().copied().collect(),
+            seed,
+            online_bytes,
+        };
+        let mismatch = |why: String| CheckpointError::Mismatch {
+            path: path.to_owned(),
+            why,
+        };
+        let blocks = Blocks {
+            meta: serde_json::to_vec(&meta).map_err(|e| mismatch(e.to_string()))?,
+            tensors: crate::tensors::encode(&self.agent.state_tensors()).map_err(mismatch)?,
+            replay,
+        };
+        checkpoint::write(path, &blocks)
+    }
+
+    /// A session continuing exactly where the checkpoint at `path` stopped.
+    pub fn resume(spec: SessionSpec, device: Device, path: &Path) -> Result<Self, CheckpointError> {
+        let blocks = checkpoint::read(path)?;
+        let mismatch = |why: String| CheckpointError::Mismatch {
+            path: path.to_owned(),
+            why,
+        };
+        let meta: SessionMeta =
+            serde_json::from_slice(&blocks.meta).map_err(|e| mismatch(format!("metadata: {e}")))?;
+        let mut session = Self::new(spec.clone(), device).map_err(|e| mismatch(e.to_string()))?;
+        let tensors = crate::tensors::decode(&blocks.tensors).map_err(&mismatch)?;
+        session
+            .agent
+            .load_state_tensors(&|name| tensors.get(name).map(tch::Tensor::shallow_clone))
+            .map_err(&mismatch)?;
+        let split = (meta.online_bytes as usize).min(blocks.replay.len());
+        let (online, prior) = blocks.replay.split_at(split);
+        session.online = Replay::decode(spec.replay.clone(), online)
+            .map_err(|e| mismatch(format!("online replay: {e}")))?;
+        session.prior = Replay::decode(spec.replay, prior)
+            .map_err(|e| mismatch(format!("prior replay: {e}")))?;
+        session.transitions = meta.transitions;
+        session.refused = meta.refused;
+        session.episodes = meta.episodes;
+        session.returns_in_progress = meta.returns_in_progress.into_iter().collect();
+        session.recent_returns = meta.recent_returns.into_iter().collect();
+        session.recent_success = meta.recent_success.into_iter().collect();
+        session.updates_at_last_row = session.agent.updates();
+        session.reseed(meta.seed);
+        Ok(session)
     }
 }
 

@@ -78,18 +78,16 @@ fn success_rate(agent: &Rlpd, episodes: usize, seed: u64) -> f64 {
     successes as f64 / episodes as f64
 }
 
+/// One test, both precisions in turn: libtorch's random stream is global to
+/// the process, so parallel tests would make the fixed seed meaningless.
 #[test]
-fn rlpd_learns_to_reach_a_goal_from_state() {
+fn rlpd_learns_to_reach_a_goal_from_state_in_fp32_and_bf16() {
     learns_with(Precision::Fp32);
-}
-
-#[test]
-fn rlpd_with_bf16_products_learns_as_well() {
     learns_with(Precision::Bf16);
 }
 
 fn learns_with(precision: Precision) {
-    tch::set_num_threads(1);
+    tch::set_num_threads(2);
     let spec = EncoderSpec {
         vector_dim: 4,
         vector_latent: 32,

@@ -231,6 +231,65 @@ fn a_launched_run_stops_cleanly_on_sigint_and_loses_nothing() {
         );
     }
     check_run(&run);
+
+    // The learner left a checkpoint; a new learner refuses to overwrite it,
+    // resumes it with --resume, and refuses it once it is damaged.
+    let checkpoint = run.dir.join("checkpoint.bin");
+    assert!(checkpoint.is_file(), "no checkpoint at shutdown");
+    let updates = learner_total(&run.dir, "updates") as u64;
+    let (status, log) = learner_on(&run.dir, &[]);
+    assert!(
+        status.is_some_and(|s| !s.success()),
+        "overwrote a checkpoint:\n{log}"
+    );
+    assert!(log.contains("pass --resume"), "{log}");
+    let (status, log) = learner_on(&run.dir, &["--resume"]);
+    assert!(status.is_some_and(|s| s.success()), "resume failed:\n{log}");
+    assert!(
+        log.contains(&format!("updates={updates}")) && log.contains("resumed from"),
+        "did not resume at update {updates}:\n{log}"
+    );
+    let mut bytes = std::fs::read(&checkpoint).expect("checkpoint");
+    let middle = bytes.len() / 2;
+    bytes[middle] ^= 0xff;
+    std::fs::write(&checkpoint, &bytes).expect("write");
+    let (status, log) = learner_on(&run.dir, &["--resume", "--metrics-interval-s", "1"]);
+    assert!(
+        status.is_some_and(|s| !s.success()),
+        "resumed a corrupt checkpoint:\n{log}"
+    );
+    assert!(
+        log.contains("checkpoint.bin") && log.contains("corrupt"),
+        "{log}"
+    );
+}
+
+/// Runs the learner on `dir` for a moment (or until it exits), then SIGINT.
+fn learner_on(dir: &std::path::Path, extra: &[&str]) -> (Option<std::process::ExitStatus>, String) {
+    let log_path = dir.join(format!("learner-again-{}.log", extra.len()));
+    let log = std::fs::File::create(&log_path).expect("log");
+    let mut child = Command::new(workspace_bin("learner"))
+        .args([
+            "--config",
+            "tests/fixtures/sweep-small.toml",
+            "--cpu",
+            "--run-dir",
+        ])
+        .arg(dir)
+        .args(["--run-id", &format!("resume-{}", std::process::id())])
+        .args(extra)
+        .current_dir(repo_root())
+        .stdout(log.try_clone().expect("log"))
+        .stderr(log)
+        .spawn()
+        .expect("start learner");
+    std::thread::sleep(Duration::from_secs(3));
+    signal(&child, libc::SIGINT);
+    let status = wait_with_timeout(&mut child, Duration::from_secs(30));
+    (
+        status,
+        std::fs::read_to_string(&log_path).unwrap_or_default(),
+    )
 }
 
 #[test]

@@ -1,0 +1,120 @@
+//! Checkpoints: a resumed session continues bit-identically, and a damaged
+//! checkpoint is refused. Alone in its own test binary because libtorch's
+//! random stream is global to the process.
+
+// A failed expectation is a failed test: panicking is the point here.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+use learner::replay::ReplaySpec;
+use learner::rlpd::RlpdConfig;
+use learner::session::{Session, SessionSpec};
+use shm_schemas::{FrameLayout, TransitionFlags, TransitionHeader};
+use tch::Device;
+
+fn session(warmup: u64) -> Session {
+    let rlpd = RlpdConfig {
+        batch_size: 8,
+        utd: 2,
+        hidden: vec![16, 16],
+        critics: 3,
+        ..RlpdConfig::default()
+    };
+    Session::new(
+        SessionSpec {
+            rlpd,
+            vector_dim: 3,
+            vector_latent: 8,
+            conv_channels: 8,
+            image_latent: 8,
+            action_dim: 2,
+            replay: ReplaySpec {
+                capacity: 1000,
+                obs_dim: 3,
+                action_dim: 2,
+                layout: FrameLayout::empty(),
+                frame_stack: 1,
+                min_episode_len: 4,
+            },
+            warmup,
+            seed: 0,
+        },
+        Device::Cpu,
+    )
+    .expect("session")
+}
+
+fn transition(step: u32, flags: TransitionFlags, reward: f32) -> TransitionHeader {
+    let mut h = TransitionHeader {
+        step,
+        flags,
+        reward,
+        ..TransitionHeader::default()
+    };
+    h.set_vectors(
+        &[0.1, 0.2, 0.3],
+        &[0.2, 0.3, 0.4],
+        &[0.5, -0.5],
+        &[0.0, 0.0],
+    )
+    .expect("fits");
+    h
+}
+
+/// A digest of every tensor of the agent (bit-exact).
+fn weights_of(s: &Session) -> (usize, u32) {
+    let bytes = learner::tensors::encode(&s.agent().state_tensors()).expect("encode");
+    (bytes.len(), crc32fast::hash(&bytes))
+}
+
+fn go_on(s: &mut Session) {
+    for i in 0..6 {
+        s.ingest(&transition(i, TransitionFlags::empty(), 1.0), &[])
+            .expect("ingest");
+    }
+    while s.maybe_update().expect("update").is_some() {}
+}
+
+#[test]
+fn a_resumed_session_continues_bit_identically() {
+    let dir = std::env::temp_dir().join(format!("session-ckpt-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("dir");
+    let path = dir.join("checkpoint.bin");
+    let mut a = session(10);
+    for i in 0..40 {
+        let r = i as f32 * 0.1;
+        let flags = if i % 5 == 4 {
+            TransitionFlags::TRUNCATED
+        } else {
+            TransitionFlags::empty()
+        };
+        a.ingest(&transition(i, flags, r), &[]).expect("ingest");
+    }
+    for _ in 0..12 {
+        a.maybe_update().expect("update");
+    }
+    a.save_checkpoint(&path).expect("save");
+    let saved = weights_of(&a);
+    let mut replay_a = Vec::new();
+    a.buffers().0.encode(&mut replay_a);
+    // The original goes on first (libtorch's random stream is global to
+    // the process, as it is to a real learner), then the resumed copy.
+    go_on(&mut a);
+    let mut b = Session::resume(a.spec().clone(), Device::Cpu, &path).expect("resume");
+    assert_eq!(weights_of(&b), saved, "state round-trips bit-identically");
+    let mut replay_b = Vec::new();
+    b.buffers().0.encode(&mut replay_b);
+    assert_eq!(replay_a, replay_b, "replay round-trips");
+    assert_eq!((b.transitions(), b.agent().updates()), (40, 12));
+    go_on(&mut b);
+    assert_eq!(a.agent().updates(), b.agent().updates());
+    assert_eq!(weights_of(&a), weights_of(&b), "continuation is exact");
+
+    // A damaged file is refused, naming it.
+    let mut bytes = std::fs::read(&path).expect("read");
+    let middle = bytes.len() / 2;
+    bytes[middle] ^= 0x20;
+    std::fs::write(&path, &bytes).expect("write");
+    let err = Session::resume(a.spec().clone(), Device::Cpu, &path).expect_err("corrupt");
+    assert!(err.to_string().contains("checkpoint.bin"), "{err}");
+    std::fs::remove_dir_all(&dir).ok();
+}
