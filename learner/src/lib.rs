@@ -9,10 +9,9 @@
 //! - [`device`]: `--gpu N` / `--cpu`.
 //! - [`replay`] with [`frames`]: replay storing each frame once.
 //! - [`checkpoint`] with [`tensors`]: atomic, checksummed checkpoints.
-//! - [`metrics`]: the `metrics.csv` writer.
+//! - [`metrics`]: the `metrics.csv` writer; [`plot`]: `learning_curve.png`.
 //!
-//! Start reading at [`session::Session`]. The learning-curve plot is still to
-//! come.
+//! Start reading at [`session::Session`].
 
 pub mod checkpoint;
 pub mod config;
@@ -21,6 +20,7 @@ pub mod frames;
 pub mod metrics;
 pub mod nets;
 pub mod optim;
+pub mod plot;
 pub mod policy;
 pub mod replay;
 pub mod rlpd;

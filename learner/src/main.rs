@@ -165,6 +165,7 @@ fn run(config: Config) -> anyhow::Result<()> {
     let mut last_row = Instant::now();
     let mut last_connect = Instant::now();
     let mut refusals = 0u64;
+    let mut rows = 0u64;
     while !shm_schemas::signal::termination_requested() {
         while let Some(t) = subscriber.receive()? {
             if let Err(e) = session.ingest(t.header(), t.payload()) {
@@ -194,6 +195,10 @@ fn run(config: Config) -> anyhow::Result<()> {
         }
         if last_row.elapsed() >= config.metrics_interval {
             write_row(&mut metrics, &mut session, &subscriber)?;
+            rows += 1;
+            if rows.is_multiple_of(5) {
+                plot(&config.run_dir);
+            }
             last_row = Instant::now();
         }
     }
@@ -204,6 +209,7 @@ fn run(config: Config) -> anyhow::Result<()> {
     publish(&weights, &session)?;
     save(&mut session, &checkpoint)?;
     let row = write_row(&mut metrics, &mut session, &subscriber)?;
+    plot(&config.run_dir);
     for (actor, s) in &subscriber.stats().per_actor {
         tracing::info!(
             actor,
@@ -231,6 +237,14 @@ fn session_replay_spec(config: &Config) -> ReplaySpec {
         layout: config.observation.frame_layout(),
         frame_stack: config.observation.frame_stack,
         min_episode_len: SHORTEST_EPISODE,
+    }
+}
+
+/// Redraws the learning curve; a failure is logged, never fatal.
+fn plot(run_dir: &std::path::Path) {
+    let png = run_dir.join("learning_curve.png");
+    if let Err(e) = learner::plot::draw_learning_curve(&run_dir.join("metrics.csv"), &png) {
+        tracing::warn!("{e}");
     }
 }
 

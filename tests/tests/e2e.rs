@@ -203,6 +203,16 @@ fn check_run(run: &Run) {
         learner_total(&run.dir, "updates") > 0.0,
         "the learner trained"
     );
+    // One update (utd critic steps) per transition past the warm-up, never more.
+    let utd = learner_total(&run.dir, "achieved_utd");
+    assert!(
+        utd > 0.0 && utd <= 2.0 + 1e-9,
+        "achieved UTD {utd} against the fixture's 2"
+    );
+    assert!(
+        run.dir.join("learning_curve.png").is_file(),
+        "no learning curve"
+    );
     let applied = sweeper["weights_version"]
         .as_u64()
         .expect("weights_version");
