@@ -61,12 +61,15 @@ impl Adam {
                 if !g.defined() {
                     continue;
                 }
-                let _ = m.g_mul_scalar_(self.beta1);
-                let _ = m.g_add_(&(&g * (1.0 - self.beta1)));
-                let _ = v.g_mul_scalar_(self.beta2);
-                let _ = v.g_add_(&(g.square() * (1.0 - self.beta2)));
-                let denom = v.sqrt() / bias2_sqrt + self.eps;
-                let _ = p.g_sub_(&(&*m / denom * step_size));
+                // m <- b1 m + (1 - b1) g and v <- b2 v + (1 - b2) g^2, in place.
+                let _ = m.lerp_(&g, 1.0 - self.beta1);
+                let _ = v.lerp_(&g.square(), 1.0 - self.beta2);
+                let mut denom = v.sqrt();
+                let _ = denom.g_mul_scalar_(1.0 / bias2_sqrt);
+                let _ = denom.g_add_scalar_(self.eps);
+                let mut delta = &*m / &denom;
+                let _ = delta.g_mul_scalar_(step_size);
+                let _ = p.g_sub_(&delta);
             }
         });
     }

@@ -19,6 +19,9 @@ struct Args {
     /// Timed updates per state configuration.
     #[arg(long, default_value_t = 30)]
     state_updates: usize,
+    /// libtorch intra-op threads (default: every core).
+    #[arg(long)]
+    threads: Option<i32>,
     /// Timed updates per pixel configuration.
     #[arg(long, default_value_t = 6)]
     pixel_updates: usize,
@@ -79,7 +82,10 @@ fn main() -> anyhow::Result<()> {
     let args = Args::parse();
     // As the learner binary does.
     learner::tune_allocator();
-    tch::set_num_threads(std::thread::available_parallelism().map_or(1, |n| n.get()) as i32);
+    tch::set_num_threads(
+        args.threads
+            .unwrap_or(std::thread::available_parallelism().map_or(1, |n| n.get()) as i32),
+    );
     let state = EncoderSpec {
         vector_dim: 30,
         vector_latent: 64,
