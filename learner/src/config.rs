@@ -5,7 +5,7 @@
 use std::path::Path;
 
 use serde::Deserialize;
-use shm_schemas::config::{ConfigError, load_section};
+use shm_schemas::config::{ConfigError, invalid, load_validated};
 
 use crate::nets::Precision;
 use crate::rlpd::RlpdConfig;
@@ -104,22 +104,13 @@ impl Default for LearnerConfig {
 impl LearnerConfig {
     /// Reads and validates `[learner]` of a task file.
     pub fn load(path: &Path) -> Result<Self, ConfigError> {
-        let config: Self = load_section(path, "learner")?;
-        config.validate(path)?;
-        Ok(config)
+        load_validated(path, "learner", Self::validate)
     }
 
     /// Checks ranges; `path` names the file in errors.
     pub fn validate(&self, path: &Path) -> Result<(), ConfigError> {
-        let invalid = |key: &'static str, value: String, reason: &'static str| {
-            Err(ConfigError::Invalid {
-                path: path.to_owned(),
-                section: "learner".to_owned(),
-                key,
-                value,
-                reason,
-            })
-        };
+        let invalid =
+            |key, value: String, reason| Err(invalid(path, "learner", key, value, reason));
         let positive_ints = [
             ("batch_size", self.batch_size),
             ("utd", self.utd),

@@ -58,6 +58,34 @@ pub fn load_section<T: DeserializeOwned + Default>(
     parse_section(path, &text, section)
 }
 
+/// Reads section `section` of `path` and checks it with `validate`.
+pub fn load_validated<T: DeserializeOwned + Default>(
+    path: &Path,
+    section: &str,
+    validate: impl Fn(&T, &Path) -> Result<(), ConfigError>,
+) -> Result<T, ConfigError> {
+    let value: T = load_section(path, section)?;
+    validate(&value, path)?;
+    Ok(value)
+}
+
+/// The error for `key = value` of `[section]` in `path`, out of range.
+pub fn invalid(
+    path: &Path,
+    section: &str,
+    key: &'static str,
+    value: impl ToString,
+    reason: &'static str,
+) -> ConfigError {
+    ConfigError::Invalid {
+        path: path.to_owned(),
+        section: section.to_owned(),
+        key,
+        value: value.to_string(),
+        reason,
+    }
+}
+
 /// Like [`load_section`] on text already read from `path`.
 pub fn parse_section<T: DeserializeOwned + Default>(
     path: &Path,
@@ -114,22 +142,13 @@ impl Default for TransportConfig {
 impl TransportConfig {
     /// Reads and validates the `[transport]` section of a task file.
     pub fn load(path: &Path) -> Result<Self, ConfigError> {
-        let config: Self = load_section(path, "transport")?;
-        config.validate(path)?;
-        Ok(config)
+        load_validated(path, "transport", Self::validate)
     }
 
     /// Checks ranges; `path` is only used to name the file in errors.
     pub fn validate(&self, path: &Path) -> Result<(), ConfigError> {
-        let invalid = |key: &'static str, value: String, reason: &'static str| {
-            Err(ConfigError::Invalid {
-                path: path.to_owned(),
-                section: "transport".to_owned(),
-                key,
-                value,
-                reason,
-            })
-        };
+        let invalid =
+            |key, value: String, reason| Err(invalid(path, "transport", key, value, reason));
         if !(1..=65_536).contains(&self.subscriber_buffer) {
             return invalid(
                 "subscriber_buffer",

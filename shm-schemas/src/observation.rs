@@ -5,7 +5,7 @@ use std::path::Path;
 
 use serde::Deserialize;
 
-use crate::config::{ConfigError, load_section};
+use crate::config::{ConfigError, invalid, load_validated};
 use crate::transition::{FrameLayout, FrameSource, FrameSourceDesc};
 use crate::{MAX_ACTION_DIM, MAX_FRAME_SOURCES, MAX_OBS_DIM};
 
@@ -62,22 +62,13 @@ impl Default for ObservationConfig {
 impl ObservationConfig {
     /// Reads and validates the `[observation]` section of a task file.
     pub fn load(path: &Path) -> Result<Self, ConfigError> {
-        let config: Self = load_section(path, "observation")?;
-        config.validate(path)?;
-        Ok(config)
+        load_validated(path, "observation", Self::validate)
     }
 
     /// Checks ranges and source names; `path` names the file in errors.
     pub fn validate(&self, path: &Path) -> Result<(), ConfigError> {
-        let invalid = |key: &'static str, value: String, reason: &'static str| {
-            Err(ConfigError::Invalid {
-                path: path.to_owned(),
-                section: "observation".to_owned(),
-                key,
-                value,
-                reason,
-            })
-        };
+        let invalid =
+            |key, value: String, reason| Err(invalid(path, "observation", key, value, reason));
         if !(1..=MAX_OBS_DIM).contains(&self.vector_dim) {
             return invalid(
                 "vector_dim",

@@ -4,7 +4,7 @@
 
 use std::path::Path;
 
-use crate::config::{ConfigError, load_section};
+use crate::config::{ConfigError, invalid, load_section};
 use serde::Deserialize;
 
 /// The `[task]` section: the task's name and episode length.
@@ -31,13 +31,13 @@ impl TaskInfo {
     pub fn load(path: &Path) -> Result<Self, ConfigError> {
         let task: Self = load_section(path, "task")?;
         if task.horizon == 0 || task.horizon > 1000 {
-            return Err(ConfigError::Invalid {
-                path: path.to_owned(),
-                section: "task".to_owned(),
-                key: "horizon",
-                value: task.horizon.to_string(),
-                reason: "must be within 1..=1000",
-            });
+            return Err(invalid(
+                path,
+                "task",
+                "horizon",
+                task.horizon,
+                "must be within 1..=1000",
+            ));
         }
         Ok(task)
     }

@@ -1,6 +1,7 @@
-//! Checkpoints: a resumed session continues bit-identically, and a damaged
-//! checkpoint is refused. Alone in its own test binary because libtorch's
-//! random stream is global to the process.
+//! A learner session: updates follow the data, episode statistics, and
+//! checkpoints (a resumed session continues bit-identically; a damaged
+//! checkpoint is refused). libtorch's random stream is global to the
+//! process, so these tests take turns.
 
 // A failed expectation is a failed test: panicking is the point here.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
@@ -9,7 +10,16 @@ use learner::replay::ReplaySpec;
 use learner::rlpd::RlpdConfig;
 use learner::session::{Session, SessionSpec};
 use shm_schemas::{FrameLayout, TransitionFlags, TransitionHeader};
+use std::sync::Mutex;
+
 use tch::Device;
+
+static TURN: Mutex<()> = Mutex::new(());
+
+fn turn() -> std::sync::MutexGuard<'static, ()> {
+    TURN.lock()
+        .unwrap_or_else(std::sync::PoisonError::into_inner)
+}
 
 fn session(warmup: u64) -> Session {
     let rlpd = RlpdConfig {
@@ -76,6 +86,7 @@ fn go_on(s: &mut Session) {
 
 #[test]
 fn a_resumed_session_continues_bit_identically() {
+    let _turn = turn();
     let dir = std::env::temp_dir().join(format!("session-ckpt-{}", std::process::id()));
     std::fs::create_dir_all(&dir).expect("dir");
     let path = dir.join("checkpoint.bin");
@@ -117,4 +128,62 @@ fn a_resumed_session_continues_bit_identically() {
     let err = Session::resume(a.spec().clone(), Device::Cpu, &path).expect_err("corrupt");
     assert!(err.to_string().contains("checkpoint.bin"), "{err}");
     std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn updates_follow_the_data_not_the_clock() {
+    let _turn = turn();
+    let mut s = session(10);
+    for i in 0..10 {
+        s.ingest(&transition(i, TransitionFlags::empty(), 0.0), &[])
+            .expect("ingest");
+    }
+    // Warm-up: no update owed yet.
+    assert_eq!(s.updates_owed(), 0);
+    assert!(s.maybe_update().expect("update").is_none());
+    for i in 0..3 {
+        s.ingest(&transition(i, TransitionFlags::empty(), 0.0), &[])
+            .expect("ingest");
+    }
+    assert_eq!(s.updates_owed(), 3);
+    while s.maybe_update().expect("update").is_some() {}
+    // Exactly one update per transition past the warm-up: 3 x utd 2 critic steps.
+    assert_eq!(s.agent().updates(), 3);
+    assert_eq!(s.updates_owed(), 0);
+    let row = s.metrics_row();
+    assert!((row.achieved_utd - 6.0 / 13.0).abs() < 1e-9, "{row:?}");
+}
+
+#[test]
+fn returns_success_and_prior_routing_are_tracked() {
+    let _turn = turn();
+    let mut s = session(1000);
+    let first = TransitionFlags::FIRST;
+    s.ingest(&transition(0, first, 1.0), &[]).expect("ingest");
+    s.ingest(&transition(1, TransitionFlags::empty(), 2.0), &[])
+        .expect("ingest");
+    s.ingest(
+        &transition(2, TransitionFlags::TERMINAL | TransitionFlags::SUCCESS, 3.0),
+        &[],
+    )
+    .expect("ingest");
+    s.ingest(
+        &transition(0, first | TransitionFlags::PRIOR_DATA, -1.0),
+        &[],
+    )
+    .expect("ingest");
+    s.ingest(
+        &transition(
+            1,
+            TransitionFlags::TRUNCATED | TransitionFlags::PRIOR_DATA,
+            -1.0,
+        ),
+        &[],
+    )
+    .expect("ingest");
+    let row = s.metrics_row();
+    assert_eq!(row.episodes, 2);
+    assert_eq!(row.mean_return, (6.0 - 2.0) / 2.0);
+    assert_eq!(row.success_rate, 0.5);
+    assert_eq!(s.buffer_lens(), (3, 2));
 }
