@@ -93,6 +93,9 @@ fn main() -> std::process::ExitCode {
     }
 }
 
+/// Updates owed to the data past which the learner says it is behind.
+const BEHIND_WARNING_UPDATES: u64 = 500;
+
 /// Episodes are at least this long in every task (dustpan's horizon); it
 /// only sizes the frame rings.
 const SHORTEST_EPISODE: usize = 8;
@@ -166,6 +169,7 @@ fn run(config: Config) -> anyhow::Result<()> {
     let mut last_connect = Instant::now();
     let mut refusals = 0u64;
     let mut rows = 0u64;
+    let mut last_behind_warning: Option<Instant> = None;
     while !shm_schemas::signal::termination_requested() {
         while let Some(t) = subscriber.receive()? {
             if let Err(e) = session.ingest(t.header(), t.payload()) {
@@ -188,6 +192,18 @@ fn run(config: Config) -> anyhow::Result<()> {
             None => {
                 subscriber.wait(Duration::from_millis(1));
             }
+        }
+        let owed = session.updates_owed();
+        if owed > BEHIND_WARNING_UPDATES
+            && last_behind_warning.is_none_or(|t| t.elapsed() >= Duration::from_secs(30))
+        {
+            tracing::warn!(
+                owed,
+                utd = config.learner.utd,
+                "the learner is behind the data: updates run slower than transitions arrive; \
+                 achieved UTD is in metrics.csv (a GPU, bf16, or fewer or slower actors close the gap)"
+            );
+            last_behind_warning = Some(Instant::now());
         }
         if last_connect.elapsed() >= Duration::from_millis(100) {
             weights.update_connections();
