@@ -4,8 +4,11 @@
 //! success criteria for every task (the one implementation the server and
 //! the actors share), and [`geometry`], mask + depth + intrinsics to a
 //! playpen-frame point cloud and a trimmed object state (centroid, yaw,
-//! height). Still to come: the segmentation backends (colour, TorchScript,
-//! remote) and the gRPC service itself.
+//! height), and [`colour`], the classical colour segmenter (HSV threshold,
+//! connected regions, boxes, scores, masks). Still to come: the prompt ->
+//! colour-model config, the TorchScript and remote backends, exclusion
+//! zones, and the gRPC service itself.
 
+pub mod colour;
 pub mod geometry;
 pub mod rewards;
