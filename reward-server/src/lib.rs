@@ -5,10 +5,11 @@
 //! the actors share), and [`geometry`], mask + depth + intrinsics to a
 //! playpen-frame point cloud and a trimmed object state (centroid, yaw,
 //! height), and [`colour`], the classical colour segmenter (HSV threshold,
-//! connected regions, boxes, scores, masks). Still to come: the prompt ->
-//! colour-model config, the TorchScript and remote backends, exclusion
+//! connected regions, boxes, scores, masks). [`config`] holds the `[reward]` section (prompt, threshold, colour
+//! models, pen, exclusion zones, goal region). Still to come: the TorchScript and remote backends, exclusion
 //! zones, and the gRPC service itself.
 
 pub mod colour;
+pub mod config;
 pub mod geometry;
 pub mod rewards;
