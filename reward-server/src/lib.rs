@@ -1,15 +1,21 @@
 //! The reward server: segmentation calls wrapped as a gRPC `RewardService`.
 //!
-//! Built so far: [`rewards`], the paper's per-step rewards and episode
-//! success criteria for every task (the one implementation the server and
-//! the actors share), and [`geometry`], mask + depth + intrinsics to a
-//! playpen-frame point cloud and a trimmed object state (centroid, yaw,
-//! height), and [`colour`], the classical colour segmenter (HSV threshold,
-//! connected regions, boxes, scores, masks). [`config`] holds the `[reward]` section (prompt, threshold, colour
-//! models, pen, exclusion zones, goal region). Still to come: the TorchScript and remote backends, exclusion
-//! zones, and the gRPC service itself.
+//! Built so far:
+//! - [`rewards`]: the paper's per-step rewards and episode success criteria
+//!   for every task, the one implementation the server and actors share;
+//! - [`geometry`]: mask + depth + intrinsics to a playpen-frame point cloud
+//!   and a trimmed object state (centroid, yaw, height);
+//! - [`colour`]: the classical colour segmenter (HSV threshold, connected
+//!   regions, boxes, scores, masks);
+//! - [`config`]: the `[reward]` section (prompt, threshold, colour models,
+//!   pen, exclusion zones, goal region);
+//! - [`estimate`]: all of the above on RGB-D frames, reporting every refused
+//!   region and why.
+//!
+//! Still to come: the TorchScript and remote backends and the gRPC service.
 
 pub mod colour;
 pub mod config;
+pub mod estimate;
 pub mod geometry;
 pub mod rewards;
