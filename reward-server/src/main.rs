@@ -4,8 +4,9 @@ use std::process::ExitCode;
 
 fn main() -> ExitCode {
     eprintln!(
-        "reward-server: not built yet: segmentation, object state and the task rewards are still \
-         to come; `deploy/launch` runs synthetic actors meanwhile"
+        "reward-server: the gRPC service is not built yet (the task rewards, the colour segmenter \
+         and the object-state estimate exist as the reward_server library); `deploy/launch` runs \
+         synthetic actors meanwhile"
     );
     ExitCode::from(2)
 }
