@@ -4,8 +4,11 @@
 //! exercises the transport (transitions, weights, goal-cycle resets) without
 //! a robot, acting with the learner's published policy: it is what
 //! `actor --synthetic` runs until the simulated playpen and the reward
-//! server exist. The real episode loop (Algorithm 1 of the paper), priors,
-//! policy modes and the safety layer land here next.
+//! server exist. [`planning`] holds the chair prior's RRT* in SE(2) and
+//! the world-to-body conversion of its waypoints. The real episode loop
+//! (Algorithm 1 of the paper), the other priors, policy modes and the
+//! safety layer land here next.
 
+pub mod planning;
 pub use shm_schemas::robots;
 pub mod synthetic;

@@ -1,0 +1,311 @@
+//! The chair prior's planner: RRT* in SE(2) over a collision map that holds
+//! only the railings and the table TOP (the paper's simplified model: it
+//! knows nothing of the chair or of chair-table contact), and the
+//! conversion of its waypoints into the body frame the policy acts in.
+
+use nalgebra::{Isometry2, Point2, Vector2};
+use parry2d::query;
+use parry2d::shape::Cuboid;
+use rand::Rng;
+
+/// A rectangle of the map (a railing or an obstacle) placed in the playpen.
+#[derive(Debug, Clone)]
+pub struct Obstacle {
+    /// Pose of the rectangle's centre in the playpen frame.
+    pub obstacle_in_world: Isometry2<f32>,
+    /// The rectangle.
+    pub shape: Cuboid,
+}
+
+/// What the planner may not run the robot into.
+#[derive(Debug, Clone)]
+pub struct CollisionMap {
+    obstacles: Vec<Obstacle>,
+    /// The pen's extent (x, y from 0).
+    pub size_m: Vector2<f32>,
+    /// The robot's footprint (Spot: about 1.1 x 0.5 m).
+    pub footprint: Cuboid,
+    /// Clearance kept from every obstacle.
+    pub margin_m: f32,
+}
+
+impl CollisionMap {
+    /// A pen of `size_m` with 10 cm railings just outside its edges.
+    pub fn pen(size_m: Vector2<f32>, footprint_half_m: Vector2<f32>, margin_m: f32) -> Self {
+        let t = 0.05;
+        let (w, h) = (size_m.x, size_m.y);
+        let railing = |x: f32, y: f32, hx: f32, hy: f32| Obstacle {
+            obstacle_in_world: Isometry2::translation(x, y),
+            shape: Cuboid::new(Vector2::new(hx, hy)),
+        };
+        Self {
+            obstacles: vec![
+                railing(w / 2.0, -t, w / 2.0 + t, t),
+                railing(w / 2.0, h + t, w / 2.0 + t, t),
+                railing(-t, h / 2.0, t, h / 2.0 + t),
+                railing(w + t, h / 2.0, t, h / 2.0 + t),
+            ],
+            size_m,
+            footprint: Cuboid::new(footprint_half_m),
+            margin_m,
+        }
+    }
+
+    /// Adds an obstacle (for the chair prior: the table top only).
+    pub fn with_obstacle(mut self, obstacle: Obstacle) -> Self {
+        self.obstacles.push(obstacle);
+        self
+    }
+
+    /// The smallest distance from the footprint at `body_in_world` to any
+    /// obstacle (0 when touching or overlapping).
+    pub fn clearance(&self, body_in_world: &Isometry2<f32>) -> f32 {
+        self.obstacles
+            .iter()
+            .map(|o| {
+                query::distance(
+                    body_in_world,
+                    &self.footprint,
+                    &o.obstacle_in_world,
+                    &o.shape,
+                )
+                .unwrap_or(0.0)
+            })
+            .fold(f32::INFINITY, f32::min)
+    }
+
+    /// Whether the footprint at `body_in_world` keeps the margin.
+    pub fn is_free(&self, body_in_world: &Isometry2<f32>) -> bool {
+        self.clearance(body_in_world) >= self.margin_m
+    }
+
+    /// Whether the straight SE(2) motion between two poses keeps the margin,
+    /// checked every 5 cm and 5 degrees.
+    pub fn edge_is_free(&self, from: &Isometry2<f32>, to: &Isometry2<f32>) -> bool {
+        let d = (to.translation.vector - from.translation.vector).norm();
+        let turn = (to.rotation.angle() - from.rotation.angle()).abs();
+        let steps = ((d / 0.05).max(turn / 5f32.to_radians()).ceil() as usize).max(1);
+        (0..=steps).all(|i| self.is_free(&interpolate(from, to, i as f32 / steps as f32)))
+    }
+}
+
+/// The pose a fraction `s` of the way from `a` to `b` (shortest turn).
+pub fn interpolate(a: &Isometry2<f32>, b: &Isometry2<f32>, s: f32) -> Isometry2<f32> {
+    let t = a.translation.vector.lerp(&b.translation.vector, s);
+    let da = wrap(b.rotation.angle() - a.rotation.angle());
+    Isometry2::new(t, a.rotation.angle() + s * da)
+}
+
+fn wrap(angle: f32) -> f32 {
+    let tau = std::f32::consts::TAU;
+    (angle + std::f32::consts::PI).rem_euclid(tau) - std::f32::consts::PI
+}
+
+/// SE(2) distance: metres plus `TURN_WEIGHT` metres per radian.
+fn se2_distance(a: &Isometry2<f32>, b: &Isometry2<f32>) -> f32 {
+    const TURN_WEIGHT: f32 = 0.5;
+    (a.translation.vector - b.translation.vector).norm()
+        + TURN_WEIGHT * wrap(b.rotation.angle() - a.rotation.angle()).abs()
+}
+
+/// Settings of one RRT* search.
+#[derive(Debug, Clone, Copy)]
+pub struct RrtSettings {
+    /// Samples drawn at most.
+    pub iterations: usize,
+    /// Longest edge, in SE(2) distance.
+    pub step: f32,
+    /// Rewiring radius.
+    pub radius: f32,
+    /// Fraction of samples drawn at the goal.
+    pub goal_bias: f64,
+    /// How close (SE(2) distance) counts as reaching the goal.
+    pub tolerance: f32,
+}
+
+impl Default for RrtSettings {
+    fn default() -> Self {
+        Self {
+            iterations: 3000,
+            step: 0.4,
+            radius: 0.8,
+            goal_bias: 0.1,
+            tolerance: 0.15,
+        }
+    }
+}
+
+/// A collision-free path from `start` to `goal` as body waypoints in the
+/// playpen frame, or `None` when no path was found within the budget.
+pub fn rrt_star<R: Rng>(
+    map: &CollisionMap,
+    start: Isometry2<f32>,
+    goal: Isometry2<f32>,
+    settings: &RrtSettings,
+    rng: &mut R,
+) -> Option<Vec<Isometry2<f32>>> {
+    if !map.is_free(&start) || !map.is_free(&goal) {
+        return None;
+    }
+    let mut nodes = vec![start];
+    let mut parent: Vec<usize> = vec![0];
+    let mut cost: Vec<f32> = vec![0.0];
+    let mut best_goal: Option<usize> = None;
+    for _ in 0..settings.iterations {
+        let sample = if rng.random_bool(settings.goal_bias) {
+            goal
+        } else {
+            Isometry2::new(
+                Vector2::new(
+                    rng.random_range(0.0..map.size_m.x),
+                    rng.random_range(0.0..map.size_m.y),
+                ),
+                rng.random_range(-std::f32::consts::PI..std::f32::consts::PI),
+            )
+        };
+        let nearest = (0..nodes.len())
+            .min_by(|&a, &b| {
+                se2_distance(&nodes[a], &sample).total_cmp(&se2_distance(&nodes[b], &sample))
+            })
+            .unwrap_or(0);
+        let d = se2_distance(&nodes[nearest], &sample);
+        let new = if d > settings.step {
+            interpolate(&nodes[nearest], &sample, settings.step / d)
+        } else {
+            sample
+        };
+        if !map.edge_is_free(&nodes[nearest], &new) {
+            continue;
+        }
+        // Choose the cheapest parent among the neighbours, then rewire them.
+        let neighbours: Vec<usize> = (0..nodes.len())
+            .filter(|&i| se2_distance(&nodes[i], &new) <= settings.radius)
+            .collect();
+        let mut best_parent = nearest;
+        let mut best_cost = cost[nearest] + se2_distance(&nodes[nearest], &new);
+        for &i in &neighbours {
+            let c = cost[i] + se2_distance(&nodes[i], &new);
+            if c < best_cost && map.edge_is_free(&nodes[i], &new) {
+                best_parent = i;
+                best_cost = c;
+            }
+        }
+        let id = nodes.len();
+        nodes.push(new);
+        parent.push(best_parent);
+        cost.push(best_cost);
+        for &i in &neighbours {
+            let c = best_cost + se2_distance(&new, &nodes[i]);
+            if c < cost[i] && map.edge_is_free(&new, &nodes[i]) {
+                parent[i] = id;
+                cost[i] = c;
+            }
+        }
+        if se2_distance(&new, &goal) <= settings.tolerance
+            && best_goal.is_none_or(|g| cost[id] < cost[g])
+        {
+            best_goal = Some(id);
+        }
+    }
+    let mut path = vec![goal];
+    let mut at = best_goal?;
+    loop {
+        path.push(nodes[at]);
+        if at == 0 {
+            break;
+        }
+        at = parent[at];
+    }
+    path.reverse();
+    Some(path)
+}
+
+/// A playpen-frame waypoint in the body frame of a robot at `body_in_world`
+/// (the paper's `W_body = W_global T^-1`).
+pub fn waypoint_in_body(
+    body_in_world: &Isometry2<f32>,
+    waypoint_in_world: &Isometry2<f32>,
+) -> Isometry2<f32> {
+    body_in_world.inverse() * waypoint_in_world
+}
+
+/// A floor point in the body frame of a robot at `body_in_world`.
+pub fn point_in_body(body_in_world: &Isometry2<f32>, point_in_world: &Point2<f32>) -> Point2<f32> {
+    body_in_world.inverse_transform_point(point_in_world)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use rand::SeedableRng;
+    use rand::rngs::StdRng;
+
+    /// The 6 x 5 m pen with a table top of 1.2 x 2.0 m in the middle.
+    fn pen_with_table() -> CollisionMap {
+        CollisionMap::pen(Vector2::new(6.0, 5.0), Vector2::new(0.55, 0.25), 0.1).with_obstacle(
+            Obstacle {
+                obstacle_in_world: Isometry2::translation(3.0, 2.5),
+                shape: Cuboid::new(Vector2::new(0.6, 1.0)),
+            },
+        )
+    }
+
+    #[test]
+    fn a_path_around_the_table_is_found_and_is_collision_free() {
+        let map = pen_with_table();
+        let start = Isometry2::new(Vector2::new(1.0, 2.5), 0.0);
+        let goal = Isometry2::new(Vector2::new(5.0, 2.5), std::f32::consts::FRAC_PI_2);
+        assert!(
+            !map.edge_is_free(&start, &goal),
+            "the straight line crosses the table"
+        );
+        let mut rng = StdRng::seed_from_u64(3);
+        let path = rrt_star(&map, start, goal, &RrtSettings::default(), &mut rng).expect("path");
+        assert_eq!(path.first(), Some(&start));
+        assert_eq!(path.last(), Some(&goal));
+        for pair in path.windows(2) {
+            assert!(map.edge_is_free(&pair[0], &pair[1]), "{pair:?}");
+        }
+        // It went around: some waypoint is clear of the table's rows.
+        assert!(path.iter().any(|p| (p.translation.y - 2.5).abs() > 1.0));
+    }
+
+    #[test]
+    fn no_path_is_reported_when_the_goal_is_walled_off() {
+        // A wall across the whole pen at x = 3.
+        let map = CollisionMap::pen(Vector2::new(6.0, 5.0), Vector2::new(0.55, 0.25), 0.1)
+            .with_obstacle(Obstacle {
+                obstacle_in_world: Isometry2::translation(3.0, 2.5),
+                shape: Cuboid::new(Vector2::new(0.1, 2.6)),
+            });
+        let start = Isometry2::new(Vector2::new(1.0, 2.5), 0.0);
+        let goal = Isometry2::new(Vector2::new(5.0, 2.5), 0.0);
+        let settings = RrtSettings {
+            iterations: 1500,
+            ..RrtSettings::default()
+        };
+        let mut rng = StdRng::seed_from_u64(3);
+        assert_eq!(rrt_star(&map, start, goal, &settings, &mut rng), None);
+        // A goal inside an obstacle is refused outright.
+        let inside = Isometry2::new(Vector2::new(3.0, 2.5), 0.0);
+        assert_eq!(rrt_star(&map, start, inside, &settings, &mut rng), None);
+    }
+
+    #[test]
+    fn world_to_body_on_known_poses() {
+        // Robot at (2, 1) facing +y; a waypoint 1 m further along +y, facing -x.
+        let body = Isometry2::new(Vector2::new(2.0, 1.0), std::f32::consts::FRAC_PI_2);
+        let waypoint = Isometry2::new(Vector2::new(2.0, 2.0), std::f32::consts::PI);
+        let w = waypoint_in_body(&body, &waypoint);
+        assert!(
+            (w.translation.vector - Vector2::new(1.0, 0.0)).norm() < 1e-6,
+            "{w}"
+        );
+        assert!((w.rotation.angle() - std::f32::consts::FRAC_PI_2).abs() < 1e-6);
+        // A point to the robot's left (world -x) is at body +y.
+        let p = point_in_body(&body, &Point2::new(1.0, 1.0));
+        assert!((p - Point2::new(0.0, 1.0)).norm() < 1e-6, "{p}");
+        // Back to the world again.
+        assert!(((body * w).translation.vector - waypoint.translation.vector).norm() < 1e-6);
+    }
+}
