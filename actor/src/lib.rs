@@ -5,10 +5,12 @@
 //! a robot, acting with the learner's published policy: it is what
 //! `actor --synthetic` runs until the simulated playpen and the reward
 //! server exist. [`planning`] holds the chair prior's RRT* in SE(2) and
-//! the world-to-body conversion of its waypoints. The real episode loop
-//! (Algorithm 1 of the paper), the other priors, policy modes and the
-//! safety layer land here next.
+//! the world-to-body conversion of its waypoints; [`safety`] clips every
+//! base command to keep the footprint's margin. The real episode loop
+//! (Algorithm 1 of the paper), the other priors and the policy modes land
+//! here next.
 
 pub mod planning;
+pub mod safety;
 pub use shm_schemas::robots;
 pub mod synthetic;
