@@ -6,10 +6,12 @@
 //! `actor --synthetic` runs until the simulated playpen and the reward
 //! server exist. [`planning`] holds the chair prior's RRT* in SE(2) and
 //! the world-to-body conversion of its waypoints; [`safety`] clips every
-//! base command to keep the footprint's margin. The real episode loop
-//! (Algorithm 1 of the paper), the other priors and the policy modes land
-//! here next.
+//! base command to keep the footprint's margin; [`control`] composes prior
+//! and policy (separate, sequential, residual) and runs the goal cycle.
+//! The real episode loop (Algorithm 1 of the paper) and the other priors
+//! land here next.
 
+pub mod control;
 pub mod planning;
 pub mod safety;
 pub use shm_schemas::robots;

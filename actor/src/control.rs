@@ -1,0 +1,138 @@
+//! How prior and policy share control of an episode (the paper's
+//! separate / sequential / residual modes), and the goal cycle that
+//! switches the goal after a number of trajectories.
+
+use shm_schemas::Controller;
+
+/// How the behaviour prior and the learned policy are combined.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum PolicyMode {
+    /// Prior episodes fill the prior-data buffer; online episodes are the
+    /// policy's alone.
+    Separate,
+    /// The prior acts for the first `prior_steps` steps, then the policy.
+    Sequential {
+        /// Steps the prior controls at the start of each episode.
+        prior_steps: u32,
+    },
+    /// The policy's action is added to the prior's, then clipped.
+    Residual,
+}
+
+/// The action to apply at `step` and which controller produced it.
+/// Actions live in [-1, 1] per dimension; a residual sum is clipped there.
+pub fn compose(
+    mode: PolicyMode,
+    step: u32,
+    prior_action: &[f32],
+    policy_action: &[f32],
+) -> (Vec<f32>, Controller) {
+    match mode {
+        PolicyMode::Separate => (policy_action.to_vec(), Controller::Policy),
+        PolicyMode::Sequential { prior_steps } if step < prior_steps => {
+            (prior_action.to_vec(), Controller::Prior)
+        }
+        PolicyMode::Sequential { .. } => (policy_action.to_vec(), Controller::Policy),
+        PolicyMode::Residual => (
+            prior_action
+                .iter()
+                .zip(policy_action)
+                .map(|(p, r)| (p + r).clamp(-1.0, 1.0))
+                .collect(),
+            Controller::Residual,
+        ),
+    }
+}
+
+/// The goal cycle: goals in turn, `trajectories_per_goal` episodes each.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct GoalCycle {
+    goals: usize,
+    trajectories_per_goal: u64,
+    current: usize,
+    done_for_current: u64,
+    cycles: u64,
+}
+
+impl GoalCycle {
+    /// A cycle over `goals` goals (at least one), starting at goal 0.
+    pub fn new(goals: usize, trajectories_per_goal: u64) -> Self {
+        Self {
+            goals: goals.max(1),
+            trajectories_per_goal: trajectories_per_goal.max(1),
+            current: 0,
+            done_for_current: 0,
+            cycles: 0,
+        }
+    }
+
+    /// The goal being practised.
+    pub fn current(&self) -> usize {
+        self.current
+    }
+
+    /// Goal switches so far.
+    pub fn switches(&self) -> u64 {
+        self.cycles
+    }
+
+    /// Records a finished trajectory; returns the new goal when it switches.
+    pub fn trajectory_done(&mut self) -> Option<usize> {
+        self.done_for_current += 1;
+        if self.done_for_current < self.trajectories_per_goal {
+            return None;
+        }
+        self.done_for_current = 0;
+        self.current = (self.current + 1) % self.goals;
+        self.cycles += 1;
+        Some(self.current)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn sequential_hands_over_after_the_prior_steps() {
+        let mode = PolicyMode::Sequential { prior_steps: 3 };
+        let prior = [0.5, -0.5];
+        let policy = [0.1, 0.2];
+        for step in 0..3 {
+            assert_eq!(
+                compose(mode, step, &prior, &policy),
+                (prior.to_vec(), Controller::Prior)
+            );
+        }
+        assert_eq!(
+            compose(mode, 3, &prior, &policy),
+            (policy.to_vec(), Controller::Policy)
+        );
+    }
+
+    #[test]
+    fn residual_adds_and_clips() {
+        let (action, controller) = compose(
+            PolicyMode::Residual,
+            0,
+            &[0.8, -0.3, 0.0],
+            &[0.5, -0.9, 0.25],
+        );
+        assert_eq!(controller, Controller::Residual);
+        assert_eq!(action, vec![1.0, -1.0, 0.25]);
+        let (action, _) = compose(PolicyMode::Separate, 5, &[0.8], &[-0.2]);
+        assert_eq!(action, vec![-0.2]);
+    }
+
+    #[test]
+    fn the_goal_switches_after_k_trajectories_and_wraps() {
+        let mut cycle = GoalCycle::new(2, 3);
+        let switches: Vec<Option<usize>> = (0..7).map(|_| cycle.trajectory_done()).collect();
+        assert_eq!(
+            switches,
+            vec![None, None, Some(1), None, None, Some(0), None]
+        );
+        assert_eq!(cycle.current(), 0);
+        assert_eq!(cycle.switches(), 2);
+    }
+}
