@@ -10,17 +10,6 @@ use shm_schemas::config::{ConfigError, invalid, load_validated};
 use crate::nets::Precision;
 use crate::rlpd::RlpdConfig;
 
-/// Matrix-product precision as configs spell it.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Default)]
-#[serde(rename_all = "snake_case")]
-pub enum PrecisionName {
-    /// All fp32.
-    #[default]
-    Fp32,
-    /// bf16 matrix products and convolutions; fp32 weights, optimizer state and losses.
-    Bf16,
-}
-
 /// The `[learner]` section.
 #[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -57,8 +46,8 @@ pub struct LearnerConfig {
     pub image_latent: i64,
     /// DrQ random-shift padding (0: off).
     pub shift_pad: i64,
-    /// fp32 or bf16 matrix products.
-    pub precision: PrecisionName,
+    /// fp32 or bf16 matrix products (`"fp32"` or `"bf16"`).
+    pub precision: Precision,
     /// Transitions each replay buffer holds.
     pub replay_capacity: usize,
     /// Seed of networks and sampling.
@@ -91,7 +80,7 @@ impl Default for LearnerConfig {
             conv_channels: 32,
             image_latent: 50,
             shift_pad: r.shift_pad,
-            precision: PrecisionName::Fp32,
+            precision: Precision::Fp32,
             replay_capacity: 200_000,
             seed: 0,
             warmup: 256,
@@ -206,10 +195,7 @@ impl LearnerConfig {
             hidden: self.hidden.clone(),
             backup_entropy: true,
             shift_pad: self.shift_pad,
-            precision: match self.precision {
-                PrecisionName::Fp32 => Precision::Fp32,
-                PrecisionName::Bf16 => Precision::Bf16,
-            },
+            precision: self.precision,
             batched_critics: true,
         }
     }

@@ -146,15 +146,13 @@ fn run(config: Config) -> anyhow::Result<()> {
         }
         Session::new(spec, config.device)?
     };
-    {
-        let probe = learner::replay::Replay::new(session_replay_spec(&config));
-        tracing::info!(
-            capacity = lc.replay_capacity,
-            mib_per_buffer_when_full =
-                probe.bytes_per_transition() * lc.replay_capacity as f64 / (1 << 20) as f64,
-            "replay: online and prior buffers"
-        );
-    }
+    tracing::info!(
+        capacity = lc.replay_capacity,
+        mib_per_buffer_when_full = session.buffers().0.bytes_per_transition()
+            * lc.replay_capacity as f64
+            / (1 << 20) as f64,
+        "replay: online and prior buffers"
+    );
     tracing::info!(rlpd = ?lc.rlpd(), "RLPD configuration");
 
     // The node also installs the SIGINT/SIGTERM handlers the loop checks.
@@ -243,17 +241,6 @@ fn run(config: Config) -> anyhow::Result<()> {
         "learner stopped cleanly"
     );
     Ok(())
-}
-
-fn session_replay_spec(config: &Config) -> ReplaySpec {
-    ReplaySpec {
-        capacity: config.learner.replay_capacity,
-        obs_dim: config.observation.vector_dim,
-        action_dim: config.observation.action_dim,
-        layout: config.observation.frame_layout(),
-        frame_stack: config.observation.frame_stack,
-        min_episode_len: SHORTEST_EPISODE,
-    }
 }
 
 /// Redraws the learning curve; a failure is logged, never fatal.

@@ -1,9 +1,6 @@
 //! The actor network on its own: what the learner trains and publishes,
 //! and what actors load for inference (same code, same variable names).
 
-use std::collections::HashMap;
-
-use safetensors::tensor::{Dtype, SafeTensors, TensorView};
 use tch::{Device, Kind, Tensor, nn};
 
 use crate::nets::Precision;
@@ -32,61 +29,30 @@ pub enum WeightsError {
         /// What the weights hold.
         got: String,
     },
-    /// libtorch failed.
-    #[error("libtorch: {0}")]
-    Torch(#[from] tch::TchError),
 }
 
 /// Every variable of `vs` as safetensors bytes (fp32, CPU).
 pub fn to_safetensors(vs: &nn::VarStore) -> Result<Vec<u8>, WeightsError> {
-    let mut named: Vec<(String, Vec<usize>, Vec<u8>)> = Vec::new();
-    for (name, t) in vs.variables() {
-        let t = t.to_device(Device::Cpu).to_kind(Kind::Float).contiguous();
-        let shape: Vec<usize> = t.size().iter().map(|d| *d as usize).collect();
-        let values = Vec::<f32>::try_from(t.flatten(0, -1))?;
-        let bytes: Vec<u8> = values.iter().flat_map(|v| v.to_le_bytes()).collect();
-        named.push((name, shape, bytes));
-    }
-    named.sort_by(|a, b| a.0.cmp(&b.0));
-    let views: Vec<(String, TensorView<'_>)> = named
-        .iter()
-        .map(|(name, shape, bytes)| {
-            TensorView::new(Dtype::F32, shape.clone(), bytes)
-                .map(|v| (name.clone(), v))
-                .map_err(|e| WeightsError::Format(e.to_string()))
-        })
-        .collect::<Result<_, _>>()?;
-    safetensors::tensor::serialize(views, &None).map_err(|e| WeightsError::Format(e.to_string()))
+    let named: Vec<(String, Tensor)> = vs.variables().into_iter().collect();
+    crate::tensors::encode(&named).map_err(WeightsError::Format)
 }
 
 /// Loads safetensors bytes into every variable of `vs`, checking names,
 /// dtypes and shapes first so a bad file changes nothing.
 pub fn load_safetensors(vs: &nn::VarStore, bytes: &[u8]) -> Result<(), WeightsError> {
-    let file = SafeTensors::deserialize(bytes).map_err(|e| WeightsError::Format(e.to_string()))?;
+    let staged = crate::tensors::decode(bytes).map_err(WeightsError::Format)?;
     let variables = vs.variables();
-    let mut staged: HashMap<String, Tensor> = HashMap::new();
     for (name, var) in &variables {
-        let view = file
-            .tensor(name)
-            .map_err(|_| WeightsError::Missing { name: name.clone() })?;
-        let expected: Vec<usize> = var.size().iter().map(|d| *d as usize).collect();
-        if view.dtype() != Dtype::F32 || view.shape() != expected.as_slice() {
+        let src = staged
+            .get(name)
+            .ok_or_else(|| WeightsError::Missing { name: name.clone() })?;
+        if src.kind() != Kind::Float || src.size() != var.size() {
             return Err(WeightsError::Mismatch {
                 name: name.clone(),
-                expected: format!("F32 {expected:?}"),
-                got: format!("{:?} {:?}", view.dtype(), view.shape()),
+                expected: format!("Float {:?}", var.size()),
+                got: format!("{:?} {:?}", src.kind(), src.size()),
             });
         }
-        let values: Vec<f32> = view
-            .data()
-            .chunks_exact(4)
-            .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
-            .collect();
-        let shape: Vec<i64> = expected.iter().map(|d| *d as i64).collect();
-        staged.insert(
-            name.clone(),
-            Tensor::from_slice(&values).view(shape.as_slice()),
-        );
     }
     tch::no_grad(|| {
         for (name, var) in &variables {

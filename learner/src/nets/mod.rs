@@ -9,7 +9,8 @@ use tch::{Kind, Tensor};
 
 /// Matrix products in bf16 (weights, optimizer state and losses stay fp32),
 /// or all fp32.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
 pub enum Precision {
     /// Everything in fp32.
     #[default]
