@@ -1,11 +1,136 @@
-//! `robot-bridge sim|spot --config TASK`: not built yet.
+//! `robot-bridge sim --config TASK [--listen ADDR]`: the simulated playpen
+//! served over gRPC. `robot-bridge sim snapshot --config TASK --out X.png`:
+//! PNGs of every camera and a map.
 
+use std::net::SocketAddr;
+use std::path::PathBuf;
 use std::process::ExitCode;
 
-fn main() -> ExitCode {
+use clap::{Args, Parser, Subcommand};
+use robot_bridge::config::{BridgeConfig, SceneKind, StepMode};
+use robot_bridge::world::World;
+use shm_schemas::robots::Robots;
+
+#[derive(Parser, Debug)]
+#[command(name = "robot-bridge", about = "The robots' gRPC service")]
+struct Cli {
+    #[command(subcommand)]
+    backend: Backend,
+}
+
+#[derive(Subcommand, Debug)]
+enum Backend {
+    /// The simulated playpen.
+    Sim(SimArgs),
+    /// Real Spots (not built yet).
+    Spot,
+}
+
+#[derive(Args, Debug)]
+#[command(args_conflicts_with_subcommands = true)]
+struct SimArgs {
+    #[command(subcommand)]
+    action: Option<SimAction>,
+    /// Task file (deploy/tasks/<task>.toml).
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// Address to listen on (default: [bridge] listen); port 0 picks one.
+    #[arg(long)]
+    listen: Option<SocketAddr>,
+    /// Override [bridge] mode.
+    #[arg(long, value_parser = ["realtime", "lockstep"])]
+    mode: Option<String>,
+    /// Override [bridge] speedup.
+    #[arg(long)]
+    speedup: Option<f64>,
+    /// Override [bridge] seed.
+    #[arg(long)]
+    seed: Option<u64>,
+}
+
+#[derive(Subcommand, Debug)]
+enum SimAction {
+    /// Write PNGs of every camera and a top-down map.
+    Snapshot {
+        /// Task file.
+        #[arg(long)]
+        config: PathBuf,
+        /// The map's path; cameras go beside it as X-<camera>.png.
+        #[arg(long)]
+        out: PathBuf,
+        /// Simulated seconds to run before the snapshot.
+        #[arg(long, default_value_t = 0.0)]
+        after_s: f64,
+    },
+}
+
+fn load(path: &std::path::Path) -> anyhow::Result<(BridgeConfig, Robots)> {
+    let cfg = BridgeConfig::load(path)?;
+    let robots = Robots::load(path)?;
+    Ok((cfg, robots))
+}
+
+fn run(cli: Cli) -> anyhow::Result<()> {
+    let sim = match cli.backend {
+        Backend::Spot => anyhow::bail!(
+            "the real-Spot backend is not built yet; `robot-bridge sim` serves the same protocol"
+        ),
+        Backend::Sim(sim) => sim,
+    };
+    if let Some(SimAction::Snapshot {
+        config,
+        out,
+        after_s,
+    }) = sim.action
+    {
+        let (cfg, robots) = load(&config)?;
+        let mut world = World::new(cfg, robots.entries());
+        world.run_for(after_s.max(0.0));
+        for path in robot_bridge::snapshot::snapshot(&world, &out)? {
+            println!("wrote {}", path.display());
+        }
+        return Ok(());
+    }
+    let config = sim.config.ok_or_else(|| {
+        anyhow::anyhow!("`robot-bridge sim` needs --config deploy/tasks/<task>.toml")
+    })?;
+    let (mut cfg, robots) = load(&config)?;
+    if let Some(mode) = sim.mode {
+        cfg.mode = if mode == "lockstep" {
+            StepMode::Lockstep
+        } else {
+            StepMode::Realtime
+        };
+    }
+    if let Some(speedup) = sim.speedup {
+        cfg.speedup = speedup;
+    }
+    if let Some(seed) = sim.seed {
+        cfg.seed = seed;
+    }
+    cfg.validate(&config)?;
+    let listen = match sim.listen {
+        Some(addr) => addr,
+        None => cfg.listen.parse()?,
+    };
     eprintln!(
-        "robot-bridge: not built yet: the simulated playpen and the Spot backend are still to \
-         come; `deploy/launch` runs synthetic actors meanwhile"
+        "robot-bridge: {} scene, {} robot(s), {:?} at {}x, seed {}",
+        SceneKind::name(cfg.scene),
+        robots.entries().len(),
+        cfg.mode,
+        cfg.speedup,
+        cfg.seed
     );
-    ExitCode::from(2)
+    robot_bridge::server::run_sim(cfg, robots.entries(), listen)
+}
+
+fn main() -> ExitCode {
+    let cli = Cli::parse();
+    match run(cli) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("robot-bridge: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
 }

@@ -7,14 +7,20 @@ use std::path::Path;
 use crate::config::{ConfigError, invalid, load_section};
 use serde::Deserialize;
 
-/// The `[task]` section: the task's name and episode length.
-#[derive(Debug, Clone, PartialEq, Eq, Deserialize)]
+/// The `[task]` section: the task's name, episode length and the goals
+/// its goal-cycles alternate between.
+#[derive(Debug, Clone, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct TaskInfo {
     /// Task name, e.g. `sweep`.
     pub name: String,
     /// Steps per episode (the paper's H).
     pub horizon: u32,
+    /// The object's goal poses `[x_m, y_m, yaw_rad]` in the playpen frame,
+    /// one per goal of the goal-cycle (empty where the goal is fixed, as
+    /// in dustpan stand-up and sweeping).
+    #[serde(default)]
+    pub goals: Vec<[f64; 3]>,
 }
 
 impl Default for TaskInfo {
@@ -22,6 +28,7 @@ impl Default for TaskInfo {
         Self {
             name: String::new(),
             horizon: 16,
+            goals: Vec::new(),
         }
     }
 }
@@ -37,6 +44,15 @@ impl TaskInfo {
                 "horizon",
                 task.horizon,
                 "must be within 1..=1000",
+            ));
+        }
+        if let Some(goal) = task.goals.iter().find(|g| g.iter().any(|v| !v.is_finite())) {
+            return Err(invalid(
+                path,
+                "task",
+                "goals",
+                format!("{goal:?}"),
+                "every goal must be three finite numbers [x_m, y_m, yaw_rad]",
             ));
         }
         Ok(task)
