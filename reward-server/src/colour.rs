@@ -54,7 +54,9 @@ pub fn hsv(rgb: [u8; 3]) -> (f64, f64, f64) {
 pub struct Detection {
     /// Box as (x0, y0, x1, y1), pixels, exclusive upper bounds.
     pub bbox: (usize, usize, usize, usize),
-    /// Fraction of the box the region fills (a compact blob scores high).
+    /// Colour confidence in 0..=1: the region's mean saturation margin
+    /// above the model's minimum, `(s - s_min) / (1 - s_min)` (a vivid
+    /// match scores high, a washed-out one low; shading does not change it).
     pub score: f64,
     /// Pixels in the region.
     pub area: usize,
@@ -145,10 +147,17 @@ pub fn segment(
         for &p in &pixels {
             mask[p] = true;
         }
-        let box_area = (x1 - x0) * (y1 - y0);
+        let span = (1.0 - model.min_saturation).max(1e-9);
+        let margin: f64 = pixels
+            .iter()
+            .map(|&p| {
+                let (_, sat, _) = hsv([rgb[p * 3], rgb[p * 3 + 1], rgb[p * 3 + 2]]);
+                ((sat - model.min_saturation) / span).clamp(0.0, 1.0)
+            })
+            .sum();
         detections.push(Detection {
             bbox: (x0, y0, x1, y1),
-            score: pixels.len() as f64 / box_area as f64,
+            score: margin / pixels.len() as f64,
             area: pixels.len(),
             mask,
         });
@@ -208,7 +217,9 @@ mod tests {
         let d = &found[0];
         assert_eq!(d.bbox, (10, 5, 30, 20));
         assert_eq!(d.area, 300);
-        assert_eq!(d.score, 1.0);
+        // Saturation (210 - 20) / 210 against the model's minimum 0.5.
+        let expected = ((190.0 / 210.0) - 0.5) / 0.5;
+        assert!((d.score - expected).abs() < 1e-12, "{}", d.score);
         assert!(d.mask[5 * 64 + 10] && !d.mask[0]);
         assert_eq!(segment(&rgb, 64, 48, &RED, 1).expect("segment").len(), 2);
     }

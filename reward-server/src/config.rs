@@ -24,6 +24,19 @@ pub enum RewardTask {
     Sweep,
 }
 
+/// Which detection + segmentation backend serves the prompts.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum BackendKind {
+    /// The classical colour segmenter (the simulated playpen).
+    #[default]
+    Colour,
+    /// TorchScript detector + mask model through tch.
+    Torchscript,
+    /// Another reward server's `Segment` over gRPC.
+    Remote,
+}
+
 /// A colour model as written in the config.
 #[derive(Debug, Clone, Copy, PartialEq, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -84,6 +97,24 @@ pub struct RewardConfig {
     pub handle_height_threshold_m: f64,
     /// Sweeping: target rectangle centre x, y (m), yaw (rad), half extents (m).
     pub target: Option<[f64; 5]>,
+    /// Chair: points at least this high belong to the backrest, metres.
+    pub chair_back_min_height_m: f64,
+    /// Chair: from the backrest's middle to the chair's centre, metres.
+    pub chair_back_offset_m: f64,
+    /// Address the server listens on.
+    pub listen: String,
+    /// Which backend segments.
+    pub backend: BackendKind,
+    /// Deadline of one backend call, milliseconds.
+    pub backend_timeout_ms: u64,
+    /// TorchScript detector (backend = "torchscript").
+    pub detector_path: Option<std::path::PathBuf>,
+    /// TorchScript mask model (backend = "torchscript").
+    pub mask_path: Option<std::path::PathBuf>,
+    /// The remote reward server (backend = "remote"), `host:port`.
+    pub remote_addr: Option<String>,
+    /// PEM CA certificate of a remote that serves TLS.
+    pub remote_ca_path: Option<std::path::PathBuf>,
 }
 
 impl Default for RewardConfig {
@@ -99,6 +130,15 @@ impl Default for RewardConfig {
             trim_keep: 0.9,
             handle_height_threshold_m: 0.25,
             target: None,
+            chair_back_min_height_m: 0.58,
+            chair_back_offset_m: 0.22,
+            listen: "127.0.0.1:50062".to_owned(),
+            backend: BackendKind::Colour,
+            backend_timeout_ms: 2000,
+            detector_path: None,
+            mask_path: None,
+            remote_addr: None,
+            remote_ca_path: None,
         }
     }
 }
@@ -147,6 +187,20 @@ impl RewardConfig {
                 "must be within 0.1..=1",
             );
         }
+        if self.listen.parse::<std::net::SocketAddr>().is_err() {
+            return bad(
+                "listen",
+                self.listen.clone(),
+                "must be an address such as 127.0.0.1:50062",
+            );
+        }
+        if !(1..=600_000).contains(&self.backend_timeout_ms) {
+            return bad(
+                "backend_timeout_ms",
+                self.backend_timeout_ms.to_string(),
+                "must be within 1..=600000",
+            );
+        }
         if self.task == RewardTask::Sweep {
             match self.target {
                 Some(t) if t.iter().all(|v| v.is_finite()) && t[3] > 0.0 && t[4] > 0.0 => {}
@@ -159,17 +213,54 @@ impl RewardConfig {
                 }
             }
         }
+        match self.backend {
+            BackendKind::Colour if self.colours.is_empty() => {
+                return bad(
+                    "colours",
+                    "{}".to_owned(),
+                    "the colour backend needs a colour model for the prompt",
+                );
+            }
+            BackendKind::Torchscript
+                if self.detector_path.is_none() || self.mask_path.is_none() =>
+            {
+                return bad(
+                    "detector_path",
+                    format!("{:?} / mask_path {:?}", self.detector_path, self.mask_path),
+                    "the torchscript backend needs detector_path and mask_path",
+                );
+            }
+            BackendKind::Remote if self.remote_addr.is_none() => {
+                return bad(
+                    "remote_addr",
+                    "none".to_owned(),
+                    "the remote backend needs remote_addr = \"host:port\"",
+                );
+            }
+            _ => {}
+        }
         Ok(())
+    }
+
+    /// Every configured colour model, by prompt.
+    pub fn colour_models(&self) -> BTreeMap<String, ColourModel> {
+        self.colours
+            .iter()
+            .map(|(prompt, c)| {
+                let model = ColourModel {
+                    hue_from_deg: c.hue_from_deg,
+                    hue_to_deg: c.hue_to_deg,
+                    min_saturation: c.min_saturation,
+                    min_value: c.min_value,
+                };
+                (prompt.clone(), model)
+            })
+            .collect()
     }
 
     /// The colour model of the prompt, if configured.
     pub fn colour_model(&self) -> Option<ColourModel> {
-        self.colours.get(&self.prompt).map(|c| ColourModel {
-            hue_from_deg: c.hue_from_deg,
-            hue_to_deg: c.hue_to_deg,
-            min_saturation: c.min_saturation,
-            min_value: c.min_value,
-        })
+        self.colour_models().remove(&self.prompt)
     }
 
     /// Whether a floor point is inside the pen polygon (even-odd rule).

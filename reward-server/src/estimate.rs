@@ -5,8 +5,8 @@
 
 use nalgebra::Isometry3;
 
-use crate::colour::{SegmentError, segment};
-use crate::config::RewardConfig;
+use crate::colour::{Detection, SegmentError, segment};
+use crate::config::{RewardConfig, RewardTask};
 use crate::geometry::{GeometryError, Intrinsics, ObjectState, masked_points, object_state};
 
 /// One camera's frame.
@@ -57,6 +57,21 @@ pub enum RejectReason {
     OutsidePen,
     /// Its centroid lies in an exclusion zone.
     InExclusionZone,
+    /// Another detection scored higher.
+    NotBest,
+}
+
+impl RejectReason {
+    /// Its name on the wire.
+    pub fn as_str(&self) -> &'static str {
+        match self {
+            Self::BelowThreshold => "below the prompt's threshold",
+            Self::TooFewPoints => "too few points with depth",
+            Self::OutsidePen => "outside the pen",
+            Self::InExclusionZone => "in an exclusion zone",
+            Self::NotBest => "another detection scored higher",
+        }
+    }
 }
 
 /// A region that was refused.
@@ -113,23 +128,19 @@ pub enum EstimateError {
     },
 }
 
-/// Estimates the prompted object's state from `frames`.
+/// Estimates the prompted object's state from `frames` with the colour
+/// backend.
 pub fn estimate(
     config: &RewardConfig,
     frames: &[RgbdFrame<'_>],
 ) -> Result<Estimate, EstimateError> {
-    if frames.is_empty() {
-        return Err(EstimateError::NoFrames);
-    }
     let model = config
         .colour_model()
         .ok_or_else(|| EstimateError::NoColourModel {
             prompt: config.prompt.clone(),
         })?;
-    let mut best: Option<Accepted> = None;
-    let mut rejected = Vec::new();
+    let mut detections = Vec::with_capacity(frames.len());
     for frame in frames {
-        let camera = frame.camera.to_owned();
         let regions = segment(
             frame.rgb,
             frame.width,
@@ -138,9 +149,35 @@ pub fn estimate(
             config.min_area_px,
         )
         .map_err(|source| EstimateError::Image {
-            camera: camera.clone(),
+            camera: frame.camera.to_owned(),
             source,
         })?;
+        detections.push(regions);
+    }
+    estimate_with(config, frames, &detections)
+}
+
+/// Estimates the object's state from `frames` and the backend's
+/// `detections` of each frame.
+pub fn estimate_with(
+    config: &RewardConfig,
+    frames: &[RgbdFrame<'_>],
+    detections: &[Vec<Detection>],
+) -> Result<Estimate, EstimateError> {
+    if frames.is_empty() {
+        return Err(EstimateError::NoFrames);
+    }
+    let mut best: Option<Accepted> = None;
+    let mut rejected = Vec::new();
+    for (frame, regions) in frames.iter().zip(detections) {
+        let camera = frame.camera.to_owned();
+        frame
+            .intrinsics
+            .validate()
+            .map_err(|source| EstimateError::Geometry {
+                camera: camera.clone(),
+                source,
+            })?;
         for region in regions {
             let reject = |reason, position_m| Rejected {
                 camera: camera.clone(),
@@ -164,7 +201,7 @@ pub fn estimate(
                 camera: camera.clone(),
                 source,
             })?;
-            let Some(state) = object_state(&points, config.trim_keep, 0.95) else {
+            let Some(state) = task_state(config, &points) else {
                 rejected.push(reject(RejectReason::TooFewPoints, None));
                 continue;
             };
@@ -181,6 +218,15 @@ pub fn estimate(
                 .as_ref()
                 .is_none_or(|b| (region.score, region.area) > (b.score, b.area));
             if better {
+                if let Some(previous) = best.take() {
+                    rejected.push(Rejected {
+                        camera: previous.camera,
+                        bbox: previous.bbox,
+                        score: previous.score,
+                        position_m: Some((previous.state.centroid.x, previous.state.centroid.y)),
+                        reason: RejectReason::NotBest,
+                    });
+                }
                 best = Some(Accepted {
                     camera: camera.clone(),
                     bbox: region.bbox,
@@ -188,6 +234,8 @@ pub fn estimate(
                     area: region.area,
                     state,
                 });
+            } else {
+                rejected.push(reject(RejectReason::NotBest, Some((x, y))));
             }
         }
     }
@@ -195,6 +243,81 @@ pub fn estimate(
         accepted: best,
         rejected,
     })
+}
+
+/// The object's state from its points, by the task's object model:
+/// - chair: the backrest (points at least `chair_back_min_height_m` high)
+///   is a slab across the chair; its principal axis gives the chair's
+///   sideways axis, the seat's points say which way is forward (a full
+///   angle: the backrest breaks the seat's symmetry), and the centre is the
+///   middle of the points' extent along those two axes, searched from
+///   `chair_back_offset_m` ahead of the backrest's middle;
+/// - sweeping: the bag's top face, so the visible sides do not pull the
+///   centroid towards the camera;
+/// - dustpan: all points; the named part's height is the top quantile.
+pub fn task_state(config: &RewardConfig, points: &[nalgebra::Point3<f64>]) -> Option<ObjectState> {
+    let all = object_state(points, config.trim_keep, 0.95)?;
+    match config.task {
+        RewardTask::Dustpan => Some(all),
+        RewardTask::Sweep => {
+            let top: Vec<_> = points
+                .iter()
+                .copied()
+                .filter(|p| p.z >= all.height_m - 0.05)
+                .collect();
+            let face = object_state(&top, config.trim_keep, 0.95).unwrap_or(all);
+            Some(ObjectState {
+                height_m: all.height_m,
+                points: all.points,
+                ..face
+            })
+        }
+        RewardTask::Chair => {
+            let back: Vec<_> = points
+                .iter()
+                .copied()
+                .filter(|p| p.z >= config.chair_back_min_height_m)
+                .collect();
+            let seat: Vec<_> = points
+                .iter()
+                .copied()
+                .filter(|p| p.z < config.chair_back_min_height_m - 0.04)
+                .collect();
+            let Some(b) = object_state(&back, config.trim_keep, 0.95) else {
+                return Some(all);
+            };
+            // Forward is across the backrest's axis, towards the seat.
+            let (s, c) = b.yaw_rad.sin_cos();
+            let mut normal = nalgebra::Vector2::new(-s, c);
+            let seat_mid = object_state(&seat, config.trim_keep, 0.5)
+                .map(|st| st.centroid)
+                .unwrap_or(all.centroid);
+            if (seat_mid - b.centroid).dot(&normal) < 0.0 {
+                normal = -normal;
+            }
+            // The centre: the middle of the points' extent along the
+            // chair's two axes (the seat's edges and the backrest bound
+            // it), robust to the part of the chair the camera cannot see.
+            let across = nalgebra::Vector2::new(-normal.y, normal.x);
+            let origin = b.centroid + normal * config.chair_back_offset_m;
+            let mid = |axis: nalgebra::Vector2<f64>| {
+                let mut v: Vec<f64> = points
+                    .iter()
+                    .map(|p| (nalgebra::Point2::new(p.x, p.y) - origin).dot(&axis))
+                    .collect();
+                v.sort_by(f64::total_cmp);
+                let q = |f: f64| v[((v.len() - 1) as f64 * f).round() as usize];
+                0.5 * (q(0.02) + q(0.98))
+            };
+            let centre = origin + normal * mid(normal) + across * mid(across);
+            Some(ObjectState {
+                centroid: centre,
+                yaw_rad: normal.y.atan2(normal.x),
+                height_m: all.height_m,
+                points: all.points,
+            })
+        }
+    }
 }
 
 #[cfg(test)]

@@ -1,6 +1,5 @@
 //! The reward server: segmentation calls wrapped as a gRPC `RewardService`.
 //!
-//! Built so far:
 //! - [`rewards`]: the paper's per-step rewards and episode success criteria
 //!   for every task, the one implementation the server and actors share;
 //! - [`geometry`]: mask + depth + intrinsics to a playpen-frame point cloud
@@ -12,10 +11,21 @@
 //! - [`estimate`]: all of the above on RGB-D frames, reporting every refused
 //!   region and why.
 //!
-//! Still to come: the TorchScript and remote backends and the gRPC service.
+//! - [`backend`]: the colour, TorchScript and remote backends behind one
+//!   trait, each under a deadline;
+//! - [`service`]: the gRPC `RewardService` (Evaluate, Segment,
+//!   GoalFromImage) and the bearer-token check.
 
+pub mod backend;
 pub mod colour;
 pub mod config;
 pub mod estimate;
 pub mod geometry;
 pub mod rewards;
+pub mod service;
+
+/// The generated protocol (`proto/reward.proto`).
+#[allow(missing_docs, clippy::all, missing_debug_implementations)]
+pub mod pb {
+    tonic::include_proto!("autopractice.reward.v1");
+}

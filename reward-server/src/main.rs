@@ -1,12 +1,169 @@
-//! `reward-server --config TASK`: not built yet.
+//! `reward-server --config deploy/tasks/<task>.toml [--listen ADDR]
+//! [--token-file F] [--tls-cert F --tls-key F]`: the segmentation calls
+//! wrapped as the gRPC
+//! `RewardService`. Prints `reward-server: listening on ADDR` once bound
+//! (port 0 picks a free port) and stops cleanly on SIGINT/SIGTERM.
 
+use std::net::SocketAddr;
+use std::path::PathBuf;
 use std::process::ExitCode;
+use std::sync::Arc;
+use std::time::Duration;
+
+use anyhow::Context;
+use clap::Parser;
+use reward_server::backend::{ColourBackend, RemoteBackend, Segmenter, TorchScriptBackend};
+use reward_server::config::{BackendKind, RewardConfig};
+use reward_server::pb::reward_service_server::RewardServiceServer;
+use reward_server::service::{MAX_MESSAGE_BYTES, RewardServer, TokenCheck, task_name};
+
+#[derive(Parser, Debug)]
+#[command(
+    name = "reward-server",
+    about = "Text-prompted segmentation + depth -> rewards over gRPC"
+)]
+struct Args {
+    /// Task file (deploy/tasks/<task>.toml); reads its [reward] section.
+    #[arg(long)]
+    config: PathBuf,
+    /// Address to listen on (default: [reward] listen, 127.0.0.1:50062).
+    #[arg(long)]
+    listen: Option<SocketAddr>,
+    /// File holding the bearer token every call must carry (for use across
+    /// hosts); also used towards a remote backend.
+    #[arg(long)]
+    token_file: Option<PathBuf>,
+    /// PEM certificate chain: serve TLS (with --tls-key).
+    #[arg(long, requires = "tls_key")]
+    tls_cert: Option<PathBuf>,
+    /// PEM private key of --tls-cert.
+    #[arg(long, requires = "tls_cert")]
+    tls_key: Option<PathBuf>,
+}
+
+fn backend(cfg: &RewardConfig, token: Option<String>) -> anyhow::Result<Arc<dyn Segmenter>> {
+    let timeout = Duration::from_millis(cfg.backend_timeout_ms);
+    Ok(match cfg.backend {
+        BackendKind::Colour => Arc::new(ColourBackend::new(
+            cfg.colour_models(),
+            cfg.min_area_px,
+            timeout,
+        )),
+        BackendKind::Torchscript => {
+            let (Some(d), Some(m)) = (&cfg.detector_path, &cfg.mask_path) else {
+                anyhow::bail!(
+                    "[reward] backend = \"torchscript\" needs detector_path and mask_path"
+                );
+            };
+            Arc::new(TorchScriptBackend::load(d, m, timeout)?)
+        }
+        BackendKind::Remote => {
+            let Some(addr) = &cfg.remote_addr else {
+                anyhow::bail!("[reward] backend = \"remote\" needs remote_addr");
+            };
+            let ca = match &cfg.remote_ca_path {
+                Some(p) => {
+                    Some(std::fs::read(p).with_context(|| format!("cannot read {}", p.display()))?)
+                }
+                None => None,
+            };
+            Arc::new(RemoteBackend::new(addr, timeout, token, ca)?)
+        }
+    })
+}
+
+fn run(args: Args) -> anyhow::Result<()> {
+    let cfg = RewardConfig::load(&args.config)?;
+    let token = match &args.token_file {
+        Some(path) => Some(
+            std::fs::read_to_string(path)
+                .with_context(|| format!("cannot read the token file {}", path.display()))?
+                .trim()
+                .to_owned(),
+        ),
+        None => None,
+    };
+    if token.as_deref() == Some("") {
+        anyhow::bail!("the token file {:?} is empty", args.token_file);
+    }
+    let tls = match (&args.tls_cert, &args.tls_key) {
+        (Some(cert), Some(key)) => {
+            let read = |p: &PathBuf| {
+                std::fs::read(p).with_context(|| format!("cannot read {}", p.display()))
+            };
+            Some(tonic::transport::ServerTlsConfig::new().identity(
+                tonic::transport::Identity::from_pem(read(cert)?, read(key)?),
+            ))
+        }
+        _ => None,
+    };
+    let listen = match args.listen {
+        Some(a) => a,
+        None => cfg.listen.parse()?,
+    };
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()?;
+    runtime.block_on(async move {
+        let backend = backend(&cfg, token.clone())?;
+        eprintln!(
+            "reward-server: task {}, prompt {:?} (threshold {}), {}",
+            task_name(cfg.task),
+            cfg.prompt,
+            cfg.threshold,
+            backend.name()
+        );
+        let listener = tokio::net::TcpListener::bind(listen)
+            .await
+            .with_context(|| format!("cannot listen on {listen}"))?;
+        println!("reward-server: listening on {}", listener.local_addr()?);
+        use std::io::Write;
+        std::io::stdout().flush()?;
+        let server = RewardServiceServer::new(RewardServer::new(cfg, backend))
+            .max_decoding_message_size(MAX_MESSAGE_BYTES)
+            .max_encoding_message_size(MAX_MESSAGE_BYTES);
+        let service =
+            tonic::service::interceptor::InterceptedService::new(server, TokenCheck::new(token));
+        let shutdown = async {
+            let mut term =
+                tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()).ok();
+            tokio::select! {
+                _ = tokio::signal::ctrl_c() => {}
+                _ = async {
+                    match term.as_mut() {
+                        Some(t) => { t.recv().await; }
+                        None => std::future::pending::<()>().await,
+                    }
+                } => {}
+            }
+            eprintln!("reward-server: stopping");
+        };
+        let incoming =
+            tonic::transport::server::TcpIncoming::from(listener).with_nodelay(Some(true));
+        let mut builder = tonic::transport::Server::builder();
+        if let Some(tls) = tls {
+            builder = builder
+                .tls_config(tls)
+                .context("the TLS certificate or key is unusable")?;
+            eprintln!("reward-server: serving TLS");
+        }
+        builder
+            .initial_stream_window_size(Some(4 << 20))
+            .initial_connection_window_size(Some(8 << 20))
+            .add_service(service)
+            .serve_with_incoming_shutdown(incoming, shutdown)
+            .await?;
+        anyhow::Ok(())
+    })
+}
 
 fn main() -> ExitCode {
-    eprintln!(
-        "reward-server: the gRPC service is not built yet (the task rewards, the colour segmenter \
-         and the object-state estimate exist as the reward_server library); `deploy/launch` runs \
-         synthetic actors meanwhile"
-    );
-    ExitCode::from(2)
+    match run(Args::parse()) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("reward-server: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
 }

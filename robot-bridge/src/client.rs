@@ -92,6 +92,9 @@ async fn channel(addr: &str) -> Result<Channel, BridgeError> {
     Endpoint::from_shared(uri)
         .map_err(connect)?
         .connect_timeout(std::time::Duration::from_secs(5))
+        .tcp_nodelay(true)
+        .initial_stream_window_size(Some(4 << 20))
+        .initial_connection_window_size(Some(8 << 20))
         .connect()
         .await
         .map_err(connect)

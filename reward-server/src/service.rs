@@ -1,0 +1,495 @@
+//! The gRPC `RewardService`: frames in, object state, reward and success
+//! out, with every detection's fate and each stage's latency.
+//!
+//! Status mapping: bad input (no frames, an empty image, a depth or RGB
+//! size that disagrees with width x height, NaN intrinsics or extrinsics,
+//! another task than this server's, a prompt the backend does not know)
+//! is INVALID_ARGUMENT naming the field; a backend that fails or misses
+//! its deadline is UNAVAILABLE naming the backend; a wrong or missing
+//! bearer token is UNAUTHENTICATED. No reply ever carries a reward that
+//! was not computed from an accepted detection.
+
+use std::sync::Arc;
+use std::time::Instant;
+
+use nalgebra::{Isometry2, Isometry3, Point2, Quaternion, Translation3, UnitQuaternion, Vector2};
+use tonic::{Request, Response, Status};
+
+use crate::backend::{BackendError, Image, Segmenter};
+use crate::config::{RewardConfig, RewardTask};
+use crate::estimate::{Estimate, EstimateError, RgbdFrame, estimate_with};
+use crate::geometry::Intrinsics;
+use crate::pb;
+use crate::pb::reward_service_server::RewardService;
+use crate::rewards::{TargetRect, chair_reward, dustpan_reward, sweep_reward, yaw_error};
+
+/// Largest message either side accepts (several 256 px RGB-D frames).
+pub const MAX_MESSAGE_BYTES: usize = 32 << 20;
+
+/// The task's name on the wire.
+pub fn task_name(task: RewardTask) -> &'static str {
+    match task {
+        RewardTask::Chair => "chair",
+        RewardTask::Dustpan => "dustpan",
+        RewardTask::Sweep => "sweep",
+    }
+}
+
+/// A frame decoded and checked.
+#[derive(Debug, Clone)]
+pub struct DecodedFrame {
+    /// Camera name.
+    pub camera: String,
+    /// The image for the backend.
+    pub image: Image,
+    /// Depth, metres.
+    pub depth_m: Vec<f32>,
+    /// Intrinsics.
+    pub intrinsics: Intrinsics,
+    /// Camera in the playpen.
+    pub camera_in_world: Isometry3<f64>,
+}
+
+impl DecodedFrame {
+    fn view(&self) -> RgbdFrame<'_> {
+        RgbdFrame {
+            camera: &self.camera,
+            width: self.image.width,
+            height: self.image.height,
+            rgb: &self.image.rgb,
+            depth_m: &self.depth_m,
+            intrinsics: self.intrinsics,
+            camera_in_world: self.camera_in_world,
+        }
+    }
+}
+
+fn bad(field: String, reason: impl std::fmt::Display) -> Status {
+    Status::invalid_argument(format!("{field}: {reason}"))
+}
+
+/// Checks and decodes `frames[index]`; depth is required unless
+/// `rgb_only`.
+pub fn decode_frame(f: &pb::Frame, index: usize, rgb_only: bool) -> Result<DecodedFrame, Status> {
+    let field = |name: &str| format!("frames[{index}].{name}");
+    let (w, h) = (f.width as usize, f.height as usize);
+    if w == 0 || h == 0 || f.rgb.is_empty() {
+        return Err(bad(
+            field("rgb"),
+            format!("the image is empty ({w}x{h}, {} bytes)", f.rgb.len()),
+        ));
+    }
+    if f.rgb.len() != w * h * 3 {
+        return Err(bad(
+            field("rgb"),
+            format!(
+                "{} bytes, a {w}x{h} RGB image has {}",
+                f.rgb.len(),
+                w * h * 3
+            ),
+        ));
+    }
+    let image = Image {
+        width: w,
+        height: h,
+        rgb: Arc::from(f.rgb.as_slice()),
+    };
+    if rgb_only {
+        return Ok(DecodedFrame {
+            camera: f.camera.clone(),
+            image,
+            depth_m: Vec::new(),
+            intrinsics: Intrinsics {
+                fx: 1.0,
+                fy: 1.0,
+                cx: 0.0,
+                cy: 0.0,
+            },
+            camera_in_world: Isometry3::identity(),
+        });
+    }
+    if f.depth_m.len() != w * h * 4 {
+        return Err(bad(
+            field("depth_m"),
+            format!(
+                "{} bytes, a {w}x{h} f32 depth image has {} (depth size mismatch)",
+                f.depth_m.len(),
+                w * h * 4
+            ),
+        ));
+    }
+    let k = f
+        .intrinsics
+        .ok_or_else(|| bad(field("intrinsics"), "missing"))?;
+    let intrinsics = Intrinsics {
+        fx: k.fx,
+        fy: k.fy,
+        cx: k.cx,
+        cy: k.cy,
+    };
+    intrinsics
+        .validate()
+        .map_err(|e| bad(format!("frames[{index}]"), e))?;
+    let e = f
+        .extrinsics
+        .ok_or_else(|| bad(field("extrinsics"), "missing"))?;
+    for (name, v) in [
+        ("x", e.x),
+        ("y", e.y),
+        ("z", e.z),
+        ("qw", e.qw),
+        ("qx", e.qx),
+        ("qy", e.qy),
+        ("qz", e.qz),
+    ] {
+        if !v.is_finite() {
+            return Err(bad(
+                field(&format!("extrinsics.{name}")),
+                format!("{v} is not finite"),
+            ));
+        }
+    }
+    let q = Quaternion::new(e.qw, e.qx, e.qy, e.qz);
+    if (q.norm() - 1.0).abs() > 1e-3 {
+        return Err(bad(
+            field("extrinsics"),
+            format!("the quaternion has norm {:.4}, not 1", q.norm()),
+        ));
+    }
+    let depth_m: Vec<f32> = f
+        .depth_m
+        .chunks_exact(4)
+        .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+        .collect();
+    Ok(DecodedFrame {
+        camera: f.camera.clone(),
+        image,
+        depth_m,
+        intrinsics,
+        camera_in_world: Isometry3::from_parts(
+            Translation3::new(e.x, e.y, e.z),
+            UnitQuaternion::from_quaternion(q),
+        ),
+    })
+}
+
+fn backend_status(e: BackendError) -> Status {
+    match e {
+        BackendError::Unavailable { .. } => Status::unavailable(e.to_string()),
+        BackendError::UnknownPrompt { .. } | BackendError::InvalidInput { .. } => {
+            Status::invalid_argument(e.to_string())
+        }
+    }
+}
+
+fn estimate_status(e: EstimateError) -> Status {
+    Status::invalid_argument(e.to_string())
+}
+
+fn detection_out(
+    camera: &str,
+    bbox: (usize, usize, usize, usize),
+    score: f64,
+    reason: &str,
+    position: Option<(f64, f64)>,
+) -> pb::Detection {
+    pb::Detection {
+        camera: camera.to_owned(),
+        r#box: Some(pb::Box {
+            x0: bbox.0 as u32,
+            y0: bbox.1 as u32,
+            x1: bbox.2 as u32,
+            y1: bbox.3 as u32,
+        }),
+        score,
+        rejected_because: reason.to_owned(),
+        x: position.map(|p| p.0),
+        y: position.map(|p| p.1),
+    }
+}
+
+fn detections_out(est: &Estimate) -> (Vec<pb::Detection>, Vec<pb::Detection>) {
+    let accepted = est
+        .accepted
+        .iter()
+        .map(|a| {
+            let c = a.state.centroid;
+            detection_out(&a.camera, a.bbox, a.score, "", Some((c.x, c.y)))
+        })
+        .collect();
+    let rejected = est
+        .rejected
+        .iter()
+        .map(|r| detection_out(&r.camera, r.bbox, r.score, r.reason.as_str(), r.position_m))
+        .collect();
+    (accepted, rejected)
+}
+
+/// The reward server.
+#[derive(Debug, Clone)]
+pub struct RewardServer {
+    config: Arc<RewardConfig>,
+    backend: Arc<dyn Segmenter>,
+}
+
+impl RewardServer {
+    /// A server for `config` segmenting with `backend`.
+    pub fn new(config: RewardConfig, backend: Arc<dyn Segmenter>) -> Self {
+        Self {
+            config: Arc::new(config),
+            backend,
+        }
+    }
+
+    fn check_task(&self, task: &str) -> Result<(), Status> {
+        let ours = task_name(self.config.task);
+        if task != ours {
+            return Err(Status::invalid_argument(format!(
+                "task = {task:?}: this server serves {ours:?}"
+            )));
+        }
+        Ok(())
+    }
+
+    fn decode_all(&self, frames: &[pb::Frame]) -> Result<Vec<DecodedFrame>, Status> {
+        if frames.is_empty() {
+            return Err(Status::invalid_argument("frames: no frame given"));
+        }
+        frames
+            .iter()
+            .enumerate()
+            .map(|(i, f)| decode_frame(f, i, false))
+            .collect()
+    }
+
+    /// Segments every frame and estimates the object's state; returns the
+    /// estimate and the segment stage's milliseconds.
+    async fn run_estimate(&self, frames: &[DecodedFrame]) -> Result<(Estimate, f64, f64), Status> {
+        let t = Instant::now();
+        let mut detections = Vec::with_capacity(frames.len());
+        for f in frames {
+            detections.push(
+                self.backend
+                    .segment(f.image.clone(), &self.config.prompt, self.config.threshold)
+                    .await
+                    .map_err(backend_status)?,
+            );
+        }
+        let segment_ms = t.elapsed().as_secs_f64() * 1e3;
+        let t = Instant::now();
+        let views: Vec<RgbdFrame<'_>> = frames.iter().map(DecodedFrame::view).collect();
+        let est = estimate_with(&self.config, &views, &detections).map_err(estimate_status)?;
+        Ok((est, segment_ms, t.elapsed().as_secs_f64() * 1e3))
+    }
+
+    fn target(&self) -> Result<TargetRect, Status> {
+        let t = self
+            .config
+            .target
+            .ok_or_else(|| Status::failed_precondition("[reward] target is not configured"))?;
+        Ok(TargetRect {
+            rect_in_world: Isometry2::new(Vector2::new(t[0], t[1]), t[2]),
+            half_extents_m: Vector2::new(t[3], t[4]),
+        })
+    }
+}
+
+fn state_in(s: &pb::ObjectState, field: &str) -> Result<(), Status> {
+    for (name, v) in [
+        ("x", s.x),
+        ("y", s.y),
+        ("yaw", s.yaw),
+        ("part_height_m", s.part_height_m),
+    ] {
+        if !v.is_finite() {
+            return Err(bad(format!("{field}.{name}"), format!("{v} is not finite")));
+        }
+    }
+    Ok(())
+}
+
+#[tonic::async_trait]
+impl RewardService for RewardServer {
+    async fn evaluate(
+        &self,
+        request: Request<pb::EvaluateRequest>,
+    ) -> Result<Response<pb::EvaluateReply>, Status> {
+        let start = Instant::now();
+        let req = request.into_inner();
+        self.check_task(&req.task)?;
+        if let Some(p) = &req.previous {
+            state_in(p, "previous")?;
+        }
+        if let Some(g) = &req.goal {
+            state_in(g, "goal")?;
+        }
+        let goal = match (self.config.task, req.goal) {
+            (RewardTask::Chair, None) => {
+                return Err(Status::invalid_argument(
+                    "goal: the chair task needs the goal pose",
+                ));
+            }
+            (_, g) => g,
+        };
+        let frames = self.decode_all(&req.frames)?;
+        let decode_ms = start.elapsed().as_secs_f64() * 1e3;
+        let (est, segment_ms, geometry_ms) = self.run_estimate(&frames).await?;
+        let t = Instant::now();
+        let (accepted, rejected) = detections_out(&est);
+        let mut reply = pb::EvaluateReply {
+            accepted,
+            rejected,
+            ..Default::default()
+        };
+        if let Some(a) = &est.accepted {
+            let s = a.state;
+            let state = pb::ObjectState {
+                x: s.centroid.x,
+                y: s.centroid.y,
+                yaw: s.yaw_rad,
+                part_height_m: s.height_m,
+            };
+            let (reward, success) = match self.config.task {
+                RewardTask::Chair => {
+                    let g = goal.unwrap_or_default();
+                    let x = (s.centroid - Point2::new(g.x, g.y)).norm();
+                    let w = yaw_error(s.yaw_rad, g.yaw, 1);
+                    let r = chair_reward(x, w);
+                    (r, r > 1.0)
+                }
+                RewardTask::Dustpan => {
+                    let threshold = self.config.handle_height_threshold_m;
+                    let r = dustpan_reward(req.last_step, Some(s.height_m), threshold);
+                    (r, req.last_step && s.height_m >= threshold)
+                }
+                RewardTask::Sweep => {
+                    let target = self.target()?;
+                    let d = target.distance(&s.centroid);
+                    let d_prev = req
+                        .previous
+                        .map(|p| target.distance(&Point2::new(p.x, p.y)))
+                        .unwrap_or(d);
+                    reply.distance_m = Some(d);
+                    (sweep_reward(d_prev, d), d == 0.0)
+                }
+            };
+            reply.state = Some(state);
+            reply.reward = Some(reward);
+            reply.success = success;
+        }
+        let reward_ms = t.elapsed().as_secs_f64() * 1e3;
+        reply.latency = [
+            ("decode", decode_ms),
+            ("segment", segment_ms),
+            ("geometry", geometry_ms),
+            ("reward", reward_ms),
+            ("total", start.elapsed().as_secs_f64() * 1e3),
+        ]
+        .into_iter()
+        .map(|(stage, ms)| pb::StageLatency {
+            stage: stage.to_owned(),
+            ms,
+        })
+        .collect();
+        Ok(Response::new(reply))
+    }
+
+    async fn segment(
+        &self,
+        request: Request<pb::SegmentRequest>,
+    ) -> Result<Response<pb::SegmentReply>, Status> {
+        let req = request.into_inner();
+        if req.prompt.trim().is_empty() {
+            return Err(Status::invalid_argument("prompt: empty"));
+        }
+        let frame = req
+            .frame
+            .ok_or_else(|| Status::invalid_argument("frame: missing"))?;
+        let frame = decode_frame(&frame, 0, true)?;
+        let detections = self
+            .backend
+            .segment(frame.image, &req.prompt, self.config.threshold)
+            .await
+            .map_err(backend_status)?;
+        Ok(Response::new(pb::SegmentReply {
+            detections: detections
+                .into_iter()
+                .map(|d| pb::Mask {
+                    r#box: Some(pb::Box {
+                        x0: d.bbox.0 as u32,
+                        y0: d.bbox.1 as u32,
+                        x1: d.bbox.2 as u32,
+                        y1: d.bbox.3 as u32,
+                    }),
+                    score: d.score,
+                    mask: d.mask.iter().map(|m| u8::from(*m)).collect(),
+                })
+                .collect(),
+            backend: self.backend.name(),
+        }))
+    }
+
+    async fn goal_from_image(
+        &self,
+        request: Request<pb::GoalRequest>,
+    ) -> Result<Response<pb::GoalReply>, Status> {
+        let req = request.into_inner();
+        self.check_task(&req.task)?;
+        let frames = self.decode_all(&req.frames)?;
+        let (est, _, _) = self.run_estimate(&frames).await?;
+        let (accepted, rejected) = detections_out(&est);
+        let Some(a) = est.accepted else {
+            return Err(Status::not_found(format!(
+                "no {:?} detection accepted in the goal image ({} refused: {})",
+                self.config.prompt,
+                rejected.len(),
+                rejected
+                    .iter()
+                    .map(|r| r.rejected_because.as_str())
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            )));
+        };
+        Ok(Response::new(pb::GoalReply {
+            goal: Some(pb::ObjectState {
+                x: a.state.centroid.x,
+                y: a.state.centroid.y,
+                yaw: a.state.yaw_rad,
+                part_height_m: a.state.height_m,
+            }),
+            accepted,
+            rejected,
+        }))
+    }
+}
+
+/// Checks `authorization: Bearer <token>` on every call when a token is
+/// set.
+#[derive(Debug, Clone)]
+pub struct TokenCheck {
+    expected: Option<String>,
+}
+
+impl TokenCheck {
+    /// Requires `token` (none: every call passes).
+    pub fn new(token: Option<String>) -> Self {
+        Self {
+            expected: token.map(|t| format!("Bearer {t}")),
+        }
+    }
+}
+
+impl tonic::service::Interceptor for TokenCheck {
+    fn call(&mut self, request: Request<()>) -> Result<Request<()>, Status> {
+        let Some(expected) = &self.expected else {
+            return Ok(request);
+        };
+        match request.metadata().get("authorization").map(|v| v.to_str()) {
+            Some(Ok(got)) if got == expected => Ok(request),
+            Some(_) => Err(Status::unauthenticated("authorization: wrong bearer token")),
+            None => Err(Status::unauthenticated(
+                "authorization: this server needs a bearer token",
+            )),
+        }
+    }
+}

@@ -1,0 +1,788 @@
+//! The `reward-server` process over real gRPC on loopback, on frames the
+//! simulated playpen renders; the TorchScript backend against generated
+//! models; the remote backend against a slow fake server.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command as Process, Stdio};
+use std::time::{Duration, Instant};
+
+use reward_server::backend::{Image, Segmenter, TorchScriptBackend};
+use reward_server::pb;
+use reward_server::pb::reward_service_client::RewardServiceClient;
+use reward_server::rewards::{chair_reward, yaw_error};
+use robot_bridge::config::{BridgeConfig, StepMode};
+use robot_bridge::render::{Camera, Culling, Lighting, RgbdFrame, render};
+use robot_bridge::world::{ObjectId, Pose2, World};
+use shm_schemas::robots::Robots;
+use tonic::Code;
+
+fn task(name: &str) -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(format!("../deploy/tasks/{name}.toml"))
+}
+
+fn scratch(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("reward-server-test-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    dir.join(name)
+}
+
+/// A copy of a task file with `[reward]` lines replaced.
+fn task_with(name: &str, replace: &[(&str, &str)]) -> PathBuf {
+    let mut text = std::fs::read_to_string(task(name)).unwrap();
+    for (from, to) in replace {
+        assert!(text.contains(from), "{from}");
+        text = text.replace(from, to);
+    }
+    let path = scratch(&format!("{name}-{}.toml", text.len()));
+    std::fs::write(&path, text).unwrap();
+    path
+}
+
+struct Server {
+    child: Child,
+    addr: String,
+}
+
+impl Server {
+    fn start(config: &Path, extra: &[&str]) -> Self {
+        let mut child = Process::new(env!("CARGO_BIN_EXE_reward-server"))
+            .arg("--config")
+            .arg(config)
+            .args(["--listen", "127.0.0.1:0"])
+            .args(extra)
+            .stdout(Stdio::piped())
+            .spawn()
+            .unwrap();
+        let mut line = String::new();
+        BufReader::new(child.stdout.take().unwrap())
+            .read_line(&mut line)
+            .unwrap();
+        let addr = line
+            .trim()
+            .strip_prefix("reward-server: listening on ")
+            .unwrap_or_else(|| panic!("unexpected first line {line:?}"))
+            .to_owned();
+        Self { child, addr }
+    }
+
+    async fn client(&self) -> RewardServiceClient<tonic::transport::Channel> {
+        RewardServiceClient::connect(format!("http://{}", self.addr))
+            .await
+            .unwrap()
+            .max_decoding_message_size(32 << 20)
+            .max_encoding_message_size(32 << 20)
+    }
+
+    fn stop(mut self) -> std::process::ExitStatus {
+        // SAFETY: signalling our own child by its pid.
+        unsafe { libc::kill(self.child.id() as i32, libc::SIGTERM) };
+        let deadline = Instant::now() + Duration::from_secs(10);
+        loop {
+            if let Some(status) = self.child.try_wait().unwrap() {
+                return status;
+            }
+            assert!(
+                Instant::now() < deadline,
+                "the server did not stop on SIGTERM"
+            );
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+}
+
+impl Drop for Server {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+fn scene(name: &str) -> World {
+    let path = task(name);
+    let mut cfg = BridgeConfig::load(&path).unwrap();
+    cfg.mode = StepMode::Lockstep;
+    World::new(cfg, Robots::load(&path).unwrap().entries())
+}
+
+fn shot(w: &World, overrides: &[(ObjectId, Pose2)], px: u32) -> RgbdFrame {
+    render(
+        &Camera::third_person(px),
+        &w.draw_boxes(overrides),
+        Lighting::at(0.0, 0.0, 600.0),
+        0.0,
+        0,
+        Culling::Aabb,
+    )
+}
+
+/// The wire form of a rendered frame.
+fn wire(f: &RgbdFrame) -> pb::Frame {
+    let q = f.camera.pose.rotation;
+    let t = f.camera.pose.translation.vector;
+    let k = f.camera.intrinsics;
+    pb::Frame {
+        camera: f.camera.name.clone(),
+        width: f.camera.px,
+        height: f.camera.px,
+        rgb: f.rgb.clone(),
+        depth_m: f.depth_m.iter().flat_map(|d| d.to_le_bytes()).collect(),
+        intrinsics: Some(pb::Intrinsics {
+            fx: k.fx,
+            fy: k.fy,
+            cx: k.cx,
+            cy: k.cy,
+        }),
+        extrinsics: Some(pb::Pose3 {
+            x: t.x,
+            y: t.y,
+            z: t.z,
+            qw: q.w,
+            qx: q.i,
+            qy: q.j,
+            qz: q.k,
+        }),
+    }
+}
+
+fn state(x: f64, y: f64, yaw: f64) -> pb::ObjectState {
+    pb::ObjectState {
+        x,
+        y,
+        yaw,
+        part_height_m: 0.0,
+    }
+}
+
+fn expect_err<T: std::fmt::Debug>(
+    r: Result<tonic::Response<T>, tonic::Status>,
+    code: Code,
+    names: &str,
+) {
+    let status = r.expect_err("the request should be refused");
+    assert_eq!(status.code(), code, "{status:?}");
+    assert!(
+        status.message().contains(names),
+        "{:?} does not name {names:?}",
+        status.message()
+    );
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn evaluate_gives_the_paper_reward_from_the_rendered_chair() {
+    let server = Server::start(&task("chair-tablecorner"), &[]);
+    let mut client = server.client().await;
+    let mut w = scene("chair-tablecorner");
+    let chair = Pose2::new(3.0, 2.0, 0.4);
+    w.set_object_pose("chair", chair).unwrap();
+    let goal = state(3.6, 2.3, 0.9);
+    let reply = client
+        .evaluate(pb::EvaluateRequest {
+            task: "chair".into(),
+            frames: vec![wire(&shot(&w, &[], 128))],
+            previous: None,
+            goal: Some(goal),
+            last_step: false,
+        })
+        .await
+        .unwrap()
+        .into_inner();
+    let s = reply.state.unwrap_or_else(|| panic!("no chair: {reply:?}"));
+    assert!(
+        ((s.x - chair.x).powi(2) + (s.y - chair.y).powi(2)).sqrt() < 0.05,
+        "{s:?}"
+    );
+    let x = ((s.x - goal.x).powi(2) + (s.y - goal.y).powi(2)).sqrt();
+    let expected = chair_reward(x, yaw_error(s.yaw, goal.yaw, 1));
+    assert!((reply.reward.unwrap() - expected).abs() < 1e-9);
+    assert_eq!(reply.success, expected > 1.0);
+    assert_eq!(reply.accepted.len(), 1);
+    assert_eq!(reply.accepted[0].camera, "third_person");
+    let stages: Vec<&str> = reply.latency.iter().map(|l| l.stage.as_str()).collect();
+    assert_eq!(stages, ["decode", "segment", "geometry", "reward", "total"]);
+    // At the goal the step succeeds.
+    w.set_object_pose("chair", Pose2::new(3.6, 2.3, 0.9))
+        .unwrap();
+    let at_goal = client
+        .evaluate(pb::EvaluateRequest {
+            task: "chair".into(),
+            frames: vec![wire(&shot(&w, &[], 128))],
+            previous: None,
+            goal: Some(goal),
+            last_step: false,
+        })
+        .await
+        .unwrap()
+        .into_inner();
+    assert!(
+        at_goal.success && at_goal.reward.unwrap() > 1.0,
+        "{at_goal:?}"
+    );
+    // The goal from a goal image: the chair drawn at the goal pose.
+    let goal_image = shot(&w, &[(ObjectId::Chair, Pose2::new(1.4, 3.8, 1.57))], 256);
+    let g = client
+        .goal_from_image(pb::GoalRequest {
+            task: "chair".into(),
+            frames: vec![wire(&goal_image)],
+        })
+        .await
+        .unwrap()
+        .into_inner()
+        .goal
+        .unwrap();
+    assert!(
+        ((g.x - 1.4).powi(2) + (g.y - 3.8).powi(2)).sqrt() < 0.05,
+        "{g:?}"
+    );
+    assert!(yaw_error(g.yaw, 1.57, 1).to_degrees() < 10.0, "{g:?}");
+    assert!(server.stop().success());
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn no_detection_no_reward_and_the_sweep_progress_term() {
+    let server = Server::start(&task("sweep"), &[]);
+    let mut client = server.client().await;
+    let mut w = scene("sweep");
+    w.set_object_pose("bag", Pose2::new(4.0, 3.9, 0.0)).unwrap();
+    let ask = |frames, previous| pb::EvaluateRequest {
+        task: "sweep".into(),
+        frames,
+        previous,
+        goal: None,
+        last_step: false,
+    };
+    let reply = client
+        .evaluate(ask(
+            vec![wire(&shot(&w, &[], 128))],
+            Some(state(3.0, 3.9, 0.0)),
+        ))
+        .await
+        .unwrap()
+        .into_inner();
+    // The target spans x 4.3..5.3: the bag at 4.0 is 0.3 m short of it,
+    // and was 1.3 m short before: progress 1.0 m.
+    let d = reply.distance_m.unwrap();
+    assert!((d - 0.3).abs() < 0.05, "{d}");
+    let expected = reward_server::rewards::sweep_reward(1.3, d);
+    assert!((reply.reward.unwrap() - expected).abs() < 0.6, "{reply:?}");
+    assert!(reply.reward.unwrap() > 9.0);
+    // A frame without the bag: no state, no reward, nothing made up.
+    w.set_object_pose("bag", Pose2::new(0.3, 0.3, 0.0)).unwrap();
+    let mut hidden = shot(&w, &[], 64);
+    for p in hidden.rgb.chunks_exact_mut(3) {
+        p.copy_from_slice(&[120, 120, 120]);
+    }
+    let reply = client
+        .evaluate(ask(vec![wire(&hidden)], None))
+        .await
+        .unwrap()
+        .into_inner();
+    assert!(
+        reply.state.is_none() && reply.reward.is_none() && !reply.success,
+        "{reply:?}"
+    );
+    assert!(server.stop().success());
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn bad_input_is_refused_naming_the_field() {
+    let token = scratch("token");
+    std::fs::write(&token, "s3cret\n").unwrap();
+    let server = Server::start(
+        &task("chair-tablemiddle"),
+        &["--token-file", token.to_str().unwrap()],
+    );
+    let w = scene("chair-tablemiddle");
+    let good = wire(&shot(&w, &[], 64));
+    let ask = |frames: Vec<pb::Frame>| {
+        let mut r = tonic::Request::new(pb::EvaluateRequest {
+            task: "chair".into(),
+            frames,
+            previous: None,
+            goal: Some(state(4.6, 2.5, 0.0)),
+            last_step: false,
+        });
+        r.metadata_mut()
+            .insert("authorization", "Bearer s3cret".parse().unwrap());
+        r
+    };
+    let mut client = server.client().await;
+    // Without the token, or with another one: refused.
+    let plain = pb::EvaluateRequest {
+        task: "chair".into(),
+        frames: vec![good.clone()],
+        previous: None,
+        goal: Some(state(4.6, 2.5, 0.0)),
+        last_step: false,
+    };
+    expect_err(
+        client.evaluate(plain.clone()).await,
+        Code::Unauthenticated,
+        "bearer token",
+    );
+    let mut wrong = tonic::Request::new(plain);
+    wrong
+        .metadata_mut()
+        .insert("authorization", "Bearer guess".parse().unwrap());
+    expect_err(
+        client.evaluate(wrong).await,
+        Code::Unauthenticated,
+        "wrong bearer token",
+    );
+    assert!(
+        client
+            .evaluate(ask(vec![good.clone()]))
+            .await
+            .unwrap()
+            .into_inner()
+            .state
+            .is_some()
+    );
+
+    let mut empty = good.clone();
+    empty.rgb.clear();
+    expect_err(
+        client.evaluate(ask(vec![empty])).await,
+        Code::InvalidArgument,
+        "frames[0].rgb",
+    );
+    let mut short_depth = good.clone();
+    short_depth.depth_m.truncate(100);
+    expect_err(
+        client.evaluate(ask(vec![good.clone(), short_depth])).await,
+        Code::InvalidArgument,
+        "frames[1].depth_m",
+    );
+    let mut nan_k = good.clone();
+    nan_k.intrinsics.as_mut().unwrap().fx = f64::NAN;
+    expect_err(
+        client.evaluate(ask(vec![nan_k])).await,
+        Code::InvalidArgument,
+        "intrinsics.fx",
+    );
+    let mut bad_q = good.clone();
+    bad_q.extrinsics.as_mut().unwrap().qw = 3.0;
+    expect_err(
+        client.evaluate(ask(vec![bad_q])).await,
+        Code::InvalidArgument,
+        "frames[0].extrinsics",
+    );
+    let mut no_k = good.clone();
+    no_k.intrinsics = None;
+    expect_err(
+        client.evaluate(ask(vec![no_k])).await,
+        Code::InvalidArgument,
+        "frames[0].intrinsics",
+    );
+    expect_err(
+        client.evaluate(ask(vec![])).await,
+        Code::InvalidArgument,
+        "frames",
+    );
+    let mut other_task = ask(vec![good.clone()]);
+    other_task.get_mut().task = "juggling".into();
+    expect_err(
+        client.evaluate(other_task).await,
+        Code::InvalidArgument,
+        "task = \"juggling\"",
+    );
+    let mut no_goal = ask(vec![good.clone()]);
+    no_goal.get_mut().goal = None;
+    expect_err(
+        client.evaluate(no_goal).await,
+        Code::InvalidArgument,
+        "goal",
+    );
+    let mut nan_prev = ask(vec![good.clone()]);
+    nan_prev.get_mut().previous = Some(state(f64::NAN, 0.0, 0.0));
+    expect_err(
+        client.evaluate(nan_prev).await,
+        Code::InvalidArgument,
+        "previous.x",
+    );
+    let segment = |prompt: &str| {
+        let mut r = tonic::Request::new(pb::SegmentRequest {
+            frame: Some(good.clone()),
+            prompt: prompt.into(),
+        });
+        r.metadata_mut()
+            .insert("authorization", "Bearer s3cret".parse().unwrap());
+        r
+    };
+    expect_err(
+        client.segment(segment("unicorn")).await,
+        Code::InvalidArgument,
+        "prompt \"unicorn\"",
+    );
+    let masks = client.segment(segment("chair")).await.unwrap().into_inner();
+    assert_eq!(masks.backend, "colour backend");
+    assert!(!masks.detections.is_empty());
+    assert_eq!(masks.detections[0].mask.len(), 64 * 64);
+    assert!(server.stop().success());
+}
+
+/// A reward server whose `Segment` answers only after `delay`.
+#[derive(Debug, Clone)]
+struct Slow {
+    delay: Duration,
+}
+
+#[tonic::async_trait]
+impl pb::reward_service_server::RewardService for Slow {
+    async fn evaluate(
+        &self,
+        _: tonic::Request<pb::EvaluateRequest>,
+    ) -> Result<tonic::Response<pb::EvaluateReply>, tonic::Status> {
+        Err(tonic::Status::unimplemented("fake"))
+    }
+    async fn segment(
+        &self,
+        _: tonic::Request<pb::SegmentRequest>,
+    ) -> Result<tonic::Response<pb::SegmentReply>, tonic::Status> {
+        tokio::time::sleep(self.delay).await;
+        Ok(tonic::Response::new(pb::SegmentReply::default()))
+    }
+    async fn goal_from_image(
+        &self,
+        _: tonic::Request<pb::GoalRequest>,
+    ) -> Result<tonic::Response<pb::GoalReply>, tonic::Status> {
+        Err(tonic::Status::unimplemented("fake"))
+    }
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_remote_backend_forwards_and_keeps_its_deadline() {
+    let listener = tokio::net::TcpListener::bind("127.0.0.1:0").await.unwrap();
+    let slow_addr = listener.local_addr().unwrap().to_string();
+    tokio::spawn(
+        tonic::transport::Server::builder()
+            .add_service(pb::reward_service_server::RewardServiceServer::new(Slow {
+                delay: Duration::from_secs(3),
+            }))
+            .serve_with_incoming(tokio_stream::wrappers::TcpListenerStream::new(listener)),
+    );
+    let cfg = task_with(
+        "chair-tablecorner",
+        &[
+            (
+                "backend = \"colour\"",
+                &format!("backend = \"remote\"\nremote_addr = \"{slow_addr}\""),
+            ),
+            ("backend_timeout_ms = 2000", "backend_timeout_ms = 300"),
+        ],
+    );
+    let server = Server::start(&cfg, &[]);
+    let mut client = server.client().await;
+    let w = scene("chair-tablecorner");
+    let req = pb::EvaluateRequest {
+        task: "chair".into(),
+        frames: vec![wire(&shot(&w, &[], 64))],
+        previous: None,
+        goal: Some(state(4.4, 2.4, 0.0)),
+        last_step: false,
+    };
+    let start = Instant::now();
+    let err = client
+        .evaluate(req.clone())
+        .await
+        .expect_err("the remote is too slow");
+    assert_eq!(err.code(), Code::Unavailable, "{err:?}");
+    assert!(
+        err.message()
+            .contains(&format!("remote backend at {slow_addr}")),
+        "{}",
+        err.message()
+    );
+    assert!(err.message().contains("300 ms"), "{}", err.message());
+    assert!(
+        start.elapsed() < Duration::from_secs(2),
+        "the deadline was not kept"
+    );
+    assert!(server.stop().success());
+
+    // Forwarding to a real reward server (colour backend) gives its answer.
+    let remote = Server::start(&task("chair-tablecorner"), &[]);
+    let cfg = task_with(
+        "chair-tablecorner",
+        &[(
+            "backend = \"colour\"",
+            &format!("backend = \"remote\"\nremote_addr = \"{}\"", remote.addr),
+        )],
+    );
+    let front = Server::start(&cfg, &[]);
+    let via = front
+        .client()
+        .await
+        .evaluate(req.clone())
+        .await
+        .unwrap()
+        .into_inner();
+    let direct = remote
+        .client()
+        .await
+        .evaluate(req)
+        .await
+        .unwrap()
+        .into_inner();
+    assert_eq!(via.state, direct.state);
+    assert_eq!(via.reward, direct.reward);
+    assert!(front.stop().success());
+    // The remote gone: UNAVAILABLE, never a reward.
+    assert!(remote.stop().success());
+    let front = Server::start(&cfg, &[]);
+    let w = scene("chair-tablecorner");
+    let err = front
+        .client()
+        .await
+        .evaluate(pb::EvaluateRequest {
+            task: "chair".into(),
+            frames: vec![wire(&shot(&w, &[], 64))],
+            previous: None,
+            goal: Some(state(4.4, 2.4, 0.0)),
+            last_step: false,
+        })
+        .await
+        .expect_err("no remote");
+    assert_eq!(err.code(), Code::Unavailable, "{err:?}");
+    assert!(front.stop().success());
+}
+
+const MODELS: &str = r#"
+import sys, torch
+
+def red(image: torch.Tensor) -> torch.Tensor:
+    r, g, b = image[0, 0], image[0, 1], image[0, 2]
+    return (r > 0.15) & (r > 3.0 * g) & (r > 3.0 * b)
+
+class Detector(torch.nn.Module):
+    def forward(self, image: torch.Tensor, prompt: str):
+        m = red(image)
+        idx = torch.nonzero(m)
+        if idx.size(0) == 0:
+            return torch.zeros(0, 4), torch.zeros(0)
+        ys, xs = idx[:, 0], idx[:, 1]
+        box = torch.stack([xs.min(), ys.min(), xs.max() + 1, ys.max() + 1]).float().unsqueeze(0)
+        score = 0.9 if prompt == "red broom" else 0.05
+        return box, torch.tensor([score])
+
+class Masker(torch.nn.Module):
+    def forward(self, image: torch.Tensor, box: torch.Tensor):
+        m = red(image).float()
+        h, w = m.shape[0], m.shape[1]
+        ys = torch.arange(h).unsqueeze(1)
+        xs = torch.arange(w).unsqueeze(0)
+        inside = (xs >= box[0, 0]) & (xs < box[0, 2]) & (ys >= box[0, 1]) & (ys < box[0, 3])
+        return (m * inside.float() * 2.0 - 1.0).unsqueeze(0).unsqueeze(0)
+
+class BadDetector(torch.nn.Module):
+    def forward(self, image: torch.Tensor, prompt: str):
+        return torch.zeros(1, 3), torch.ones(1)
+
+out = sys.argv[1]
+torch.jit.script(Detector()).save(out + "/detector.pt")
+torch.jit.script(Masker()).save(out + "/masker.pt")
+torch.jit.script(BadDetector()).save(out + "/bad_detector.pt")
+"#;
+
+fn generate_models() -> PathBuf {
+    let dir = scratch("models");
+    std::fs::create_dir_all(&dir).unwrap();
+    let script = dir.join("make_models.py");
+    std::fs::write(&script, MODELS).unwrap();
+    // `python` is the project's torch venv (deploy/env puts it first).
+    let out = Process::new("python")
+        .arg(&script)
+        .arg(&dir)
+        .output()
+        .expect("python (deploy/env)");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    dir
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn the_torchscript_backend_keeps_its_contract() {
+    let dir = generate_models();
+    let timeout = Duration::from_secs(10);
+    let backend =
+        TorchScriptBackend::load(&dir.join("detector.pt"), &dir.join("masker.pt"), timeout)
+            .unwrap();
+    let w = scene("dustpan-standup");
+    let frame = shot(&w, &[], 128);
+    let image = Image {
+        width: 128,
+        height: 128,
+        rgb: std::sync::Arc::from(frame.rgb.as_slice()),
+    };
+    // Pre-processing (RGB order, 0..1) and box -> mask: the mask is the red
+    // dustpan's pixels, inside the detector's box.
+    let found = backend
+        .segment(image.clone(), "red broom", 0.2)
+        .await
+        .unwrap();
+    assert_eq!(found.len(), 1);
+    let d = &found[0];
+    assert!((d.score - 0.9).abs() < 1e-6);
+    let truth: usize = frame
+        .tags
+        .iter()
+        .filter(|t| **t == Some(robot_bridge::world::Tag::Object(ObjectId::Dustpan)))
+        .count();
+    assert!(
+        d.area > 0 && d.area.abs_diff(truth) <= truth / 10 + 2,
+        "{} vs {truth}",
+        d.area
+    );
+    for (i, m) in d.mask.iter().enumerate() {
+        if *m {
+            let (x, y) = (i % 128, i / 128);
+            assert!(x >= d.bbox.0 && x < d.bbox.2 && y >= d.bbox.1 && y < d.bbox.3);
+        }
+    }
+    // Below the threshold: the box is reported, no mask is computed.
+    let weak = backend.segment(image.clone(), "chair", 0.2).await.unwrap();
+    assert_eq!(weak.len(), 1);
+    assert!(weak[0].score < 0.2 && weak[0].mask.is_empty());
+    // Through the estimate, the dustpan lying on the floor is low.
+    let cfg = reward_server::config::RewardConfig::load(&task("dustpan-standup")).unwrap();
+    let k = frame.camera.intrinsics;
+    let view = reward_server::estimate::RgbdFrame {
+        camera: "third_person",
+        width: 128,
+        height: 128,
+        rgb: &frame.rgb,
+        depth_m: &frame.depth_m,
+        intrinsics: reward_server::geometry::Intrinsics {
+            fx: k.fx,
+            fy: k.fy,
+            cx: k.cx,
+            cy: k.cy,
+        },
+        camera_in_world: frame.camera.pose,
+    };
+    let est = reward_server::estimate::estimate_with(&cfg, &[view], &[found]).unwrap();
+    let s = est.accepted.unwrap().state;
+    assert!(s.height_m < cfg.handle_height_threshold_m, "{s:?}");
+    // A detector that breaks the contract is named with the shapes.
+    let bad = TorchScriptBackend::load(
+        &dir.join("bad_detector.pt"),
+        &dir.join("masker.pt"),
+        timeout,
+    )
+    .unwrap();
+    let err = bad
+        .segment(image, "red broom", 0.2)
+        .await
+        .unwrap_err()
+        .to_string();
+    assert!(
+        err.contains("torchscript backend") && err.contains("[N, 4]"),
+        "{err}"
+    );
+    // A missing model file is named.
+    let err = TorchScriptBackend::load(&dir.join("nope.pt"), &dir.join("masker.pt"), timeout)
+        .unwrap_err();
+    assert!(err.to_string().contains("nope.pt"), "{err}");
+    // The server runs the same backend from its config.
+    let cfg = task_with(
+        "dustpan-standup",
+        &[(
+            "backend = \"colour\"",
+            &format!(
+                "backend = \"torchscript\"\ndetector_path = \"{}\"\nmask_path = \"{}\"",
+                dir.join("detector.pt").display(),
+                dir.join("masker.pt").display()
+            ),
+        )],
+    );
+    let server = Server::start(&cfg, &[]);
+    let reply = server
+        .client()
+        .await
+        .evaluate(pb::EvaluateRequest {
+            task: "dustpan".into(),
+            frames: vec![wire(&frame)],
+            previous: None,
+            goal: None,
+            last_step: true,
+        })
+        .await
+        .unwrap()
+        .into_inner();
+    assert_eq!(reply.reward, Some(0.0), "lying at the end: 0, {reply:?}");
+    assert!(!reply.success);
+    assert!(server.stop().success());
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn tls_serves_and_the_remote_backend_speaks_it() {
+    let key = rcgen::generate_simple_self_signed(vec!["localhost".to_owned()]).unwrap();
+    let (cert, pem_key) = (scratch("cert.pem"), scratch("key.pem"));
+    std::fs::write(&cert, key.cert.pem()).unwrap();
+    std::fs::write(&pem_key, key.signing_key.serialize_pem()).unwrap();
+    let server = Server::start(
+        &task("chair-tablecorner"),
+        &[
+            "--tls-cert",
+            cert.to_str().unwrap(),
+            "--tls-key",
+            pem_key.to_str().unwrap(),
+        ],
+    );
+    let port = server.addr.rsplit(':').next().unwrap().to_owned();
+    let w = scene("chair-tablecorner");
+    let req = pb::EvaluateRequest {
+        task: "chair".into(),
+        frames: vec![wire(&shot(&w, &[], 64))],
+        previous: None,
+        goal: Some(state(4.4, 2.4, 0.0)),
+        last_step: false,
+    };
+    let tls = tonic::transport::ClientTlsConfig::new()
+        .ca_certificate(tonic::transport::Certificate::from_pem(key.cert.pem()))
+        .domain_name("localhost");
+    let channel = tonic::transport::Endpoint::from_shared(format!("https://localhost:{port}"))
+        .unwrap()
+        .tls_config(tls)
+        .unwrap()
+        .connect()
+        .await
+        .unwrap();
+    let reply = RewardServiceClient::new(channel)
+        .evaluate(req.clone())
+        .await
+        .unwrap()
+        .into_inner();
+    assert!(reply.state.is_some());
+    // Plain text to a TLS server gets nowhere.
+    let plain = RewardServiceClient::connect(format!("http://{}", server.addr)).await;
+    if let Ok(mut plain) = plain {
+        assert!(plain.evaluate(req.clone()).await.is_err());
+    }
+    // A reward server forwarding to it over TLS.
+    let cfg = task_with(
+        "chair-tablecorner",
+        &[(
+            "backend = \"colour\"",
+            &format!(
+                "backend = \"remote\"\nremote_addr = \"localhost:{port}\"\nremote_ca_path = \"{}\"",
+                cert.display()
+            ),
+        )],
+    );
+    let front = Server::start(&cfg, &[]);
+    let via = front
+        .client()
+        .await
+        .evaluate(req)
+        .await
+        .unwrap()
+        .into_inner();
+    assert_eq!(via.state, reply.state);
+    assert!(front.stop().success());
+    assert!(server.stop().success());
+}
