@@ -1,4 +1,7 @@
-//! `actor --config TASK --robot NAME --role learn|reset --synthetic`
+//! `actor --config TASK --robot NAME --role learn|reset [--mode ours|only-rl|only-prior]
+//! [--eval --episodes K]`: one robot, against the robot bridge and the
+//! reward server (`[actor]`), with the learner over shared memory.
+//! `--synthetic` streams synthetic episodes instead (no robot).
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -29,9 +32,22 @@ struct Args {
     /// Where the actor's summary goes.
     #[arg(long)]
     run_dir: PathBuf,
-    /// Stream synthetic episodes (the only mode until the playpen exists).
+    /// Stream synthetic episodes (no robot, no reward server).
     #[arg(long)]
     synthetic: bool,
+    /// Which controllers act: ours, only-rl, only-prior (default: [actor] mode).
+    #[arg(long)]
+    mode: Option<String>,
+    /// Evaluate: deterministic policy, object near the opposite goal,
+    /// nothing sent to the learner; writes the success rate.
+    #[arg(long)]
+    eval: bool,
+    /// The robot bridge (default: [actor] bridge).
+    #[arg(long)]
+    bridge: Option<String>,
+    /// The reward server (default: [actor] reward).
+    #[arg(long)]
+    reward: Option<String>,
     /// Steps per second (0: as fast as the learner takes them).
     #[arg(long, default_value_t = 200.0)]
     rate_hz: f64,
@@ -58,6 +74,13 @@ struct Config {
     observation: ObservationConfig,
     learner: learner::config::LearnerConfig,
     learn: SyntheticLearn,
+    synthetic: bool,
+    eval: bool,
+    actor: actor::config::ActorConfig,
+    task: actor::robots::TaskInfo,
+    others: Vec<String>,
+    handle_threshold_m: f64,
+    bridge_cfg: Option<robot_bridge::config::BridgeConfig>,
 }
 
 fn parse(args: Args) -> anyhow::Result<Config> {
@@ -77,11 +100,20 @@ fn parse(args: Args) -> anyhow::Result<Config> {
             entry.role.name()
         );
     }
-    if !args.synthetic {
-        anyhow::bail!(
-            "the real episode loop needs the simulated playpen and the reward server, which are \
-             not built yet; run with --synthetic to stream synthetic episodes"
-        );
+    let mut actor_cfg = actor::config::ActorConfig::load(&args.config)?;
+    if let Some(mode) = &args.mode {
+        actor_cfg.mode = actor::config::RunMode::from_name(mode).ok_or_else(|| {
+            anyhow::anyhow!("--mode {mode:?}: expected ours, only-rl or only-prior")
+        })?;
+    }
+    if let Some(b) = args.bridge {
+        actor_cfg.bridge = b;
+    }
+    if let Some(r) = args.reward {
+        actor_cfg.reward = r;
+    }
+    if args.eval && args.synthetic {
+        anyhow::bail!("--eval needs the robot bridge and the reward server, not --synthetic");
     }
     if !(args.rate_hz >= 0.0 && args.rate_hz.is_finite()) {
         anyhow::bail!("--rate-hz {}: must be a finite number >= 0", args.rate_hz);
@@ -91,6 +123,42 @@ fn parse(args: Args) -> anyhow::Result<Config> {
     }
     let task = actor::robots::TaskInfo::load(&args.config)?;
     let observation = ObservationConfig::load(&args.config)?;
+    // The reward section matters only to the robot loop (the dustpan's
+    // standing height); synthetic runs need no reward server.
+    let handle_threshold_m = if args.synthetic {
+        0.0
+    } else {
+        reward_server::config::RewardConfig::load(&args.config)?.handle_height_threshold_m
+    };
+    let bridge_cfg = robot_bridge::config::BridgeConfig::load(&args.config).ok();
+    if !args.synthetic {
+        if actor::episode::TaskKind::from_task_name(&task.name).is_none() {
+            anyhow::bail!(
+                "{}: [task] name {:?} is not a chair-*, dustpan-* or sweep task",
+                args.config.display(),
+                task.name
+            );
+        }
+        if observation.vector_dim != actor::episode::STATE_DIM
+            || !observation.frame_layout().sources().is_empty()
+        {
+            anyhow::bail!(
+                "{}: the robot loop acts on the state profile with vector_dim = {}; [observation] \
+                 has profile {:?}, vector_dim {} (pixel observations are not wired to the robot \
+                 loop yet)",
+                args.config.display(),
+                actor::episode::STATE_DIM,
+                observation.profile,
+                observation.vector_dim
+            );
+        }
+    }
+    let others = robots
+        .entries()
+        .iter()
+        .filter(|e| e.name != entry.name)
+        .map(|e| e.name.clone())
+        .collect();
     Ok(Config {
         robot: entry.name.clone(),
         actor_id,
@@ -111,6 +179,13 @@ fn parse(args: Args) -> anyhow::Result<Config> {
         },
         observation,
         learner: learner::config::LearnerConfig::load(&args.config)?,
+        synthetic: args.synthetic,
+        eval: args.eval,
+        actor: actor_cfg,
+        task,
+        others,
+        handle_threshold_m,
+        bridge_cfg,
     })
 }
 
@@ -134,6 +209,9 @@ fn main() -> ExitCode {
 }
 
 fn run(config: Config) -> anyhow::Result<()> {
+    if !config.synthetic {
+        return run_robot(config);
+    }
     tracing::warn!(
         robot = %config.robot,
         role = config.role.name(),
@@ -225,4 +303,153 @@ fn write_atomically(path: &std::path::Path, bytes: &[u8]) -> std::io::Result<()>
     file.write_all(bytes)?;
     file.sync_all()?;
     std::fs::rename(&tmp, path)
+}
+
+/// The learner's actor network on this CPU, receiving weights.
+fn acting_policy(
+    config: &Config,
+    transport: &Transport,
+) -> anyhow::Result<actor::synthetic::ActingPolicy> {
+    let lc = &config.learner;
+    let spec = learner::nets::encoder::EncoderSpec {
+        vector_dim: config.observation.vector_dim as i64,
+        vector_latent: lc.vector_latent,
+        images: vec![],
+        conv_channels: lc.conv_channels,
+        image_latent: lc.image_latent,
+    };
+    tch::set_num_threads(1);
+    Ok(actor::synthetic::ActingPolicy {
+        policy: learner::policy::Policy::new(
+            &spec,
+            &lc.hidden,
+            config.observation.action_dim as i64,
+            lc.rlpd().precision,
+            tch::Device::Cpu,
+        ),
+        weights: transport.weights_subscriber()?,
+        version: None,
+    })
+}
+
+/// One robot against the bridge and the reward server.
+fn run_robot(config: Config) -> anyhow::Result<()> {
+    use actor::episode::{ActionScale, LearnLoop, Links, LoopError, ResetLoop, Summary, TaskKind};
+    std::fs::create_dir_all(&config.run_dir)
+        .with_context(|| format!("creating run dir {}", config.run_dir.display()))?;
+    let node = format!("actor-{}", config.robot);
+    let transport = Transport::new(config.run_id.clone(), &node, config.transport.clone())?;
+    let task = TaskKind::from_task_name(&config.task.name).context("task kind")?;
+    let mut summary = Summary {
+        robot: config.robot.clone(),
+        role: config.role.name().to_owned(),
+        mode: format!("{:?}", config.actor.mode),
+        ..Summary::default()
+    };
+    let links = match Links::connect(&transport, &config.actor, &config.robot) {
+        Ok(l) => l,
+        Err(LoopError::Stopped) => return Ok(()),
+        Err(e) => return Err(e.into()),
+    };
+    tracing::info!(
+        robot = %config.robot,
+        bridge = %config.actor.bridge,
+        reward = %config.actor.reward,
+        "connected"
+    );
+    let bridge = config.bridge_cfg.clone().unwrap_or_default();
+    let scale = ActionScale {
+        step_m: bridge.max_speed_mps * bridge.control_dt_s,
+        turn_rad: bridge.max_yaw_rate_rps * bridge.control_dt_s,
+    };
+    let result = match config.role {
+        Role::Learn => {
+            let publisher = if config.eval {
+                None
+            } else {
+                Some(
+                    transport
+                        .transition_publisher(config.actor_id, config.observation.frame_layout())?,
+                )
+            };
+            let cycle = if config.has_resetter && !config.eval {
+                Some(transport.cycle_channel(config.actor_id)?)
+            } else {
+                None
+            };
+            let policy = if config.actor.mode == actor::config::RunMode::OnlyPrior {
+                None
+            } else {
+                Some(acting_policy(&config, &transport)?)
+            };
+            if policy.is_some() {
+                tracing::info!(
+                    "no policy weights yet: the prior acts where the mode has one, random actions otherwise"
+                );
+            }
+            let mut run = LearnLoop {
+                cfg: config.actor.clone(),
+                task,
+                horizon: config.task.horizon,
+                action_dim: config.observation.action_dim,
+                goal_poses: config.task.goals.clone(),
+                transport: &transport,
+                publisher,
+                cycle,
+                policy,
+                links,
+                scale,
+                eval: config.eval,
+                episodes: config.learn.episodes,
+                actor_id: config.actor_id,
+                handle_threshold_m: config.handle_threshold_m,
+                others: config.others.clone(),
+                last_object: None,
+            };
+            run.run(&mut summary)
+        }
+        Role::Reset => {
+            let channel = transport.cycle_channel(config.actor_id)?;
+            tracing::info!("ready: waiting for reset requests");
+            let mut run = ResetLoop {
+                cfg: config.actor.clone(),
+                transport: &transport,
+                channel,
+                links,
+                others: config.others.clone(),
+                actor_id: config.actor_id,
+            };
+            run.run(&mut summary)
+        }
+    };
+    match result {
+        Ok(()) | Err(LoopError::Stopped) => {}
+        Err(e) => {
+            write_summary(&config, &summary)?;
+            return Err(e.into());
+        }
+    }
+    write_summary(&config, &summary)?;
+    if let Some(rate) = summary.eval_success_rate {
+        println!(
+            "eval: {} episodes, success rate {:.1}%",
+            summary.episodes,
+            100.0 * rate
+        );
+    }
+    tracing::info!(
+        episodes = summary.episodes,
+        successes = summary.successes,
+        sent = summary.sent,
+        resets = summary.resets,
+        "actor stopped cleanly"
+    );
+    Ok(())
+}
+
+fn write_summary(config: &Config, summary: &actor::episode::Summary) -> anyhow::Result<()> {
+    let name = if config.eval { "eval" } else { "actor" };
+    let path = config.run_dir.join(format!("{name}-{}.json", config.robot));
+    let json = serde_json::to_string_pretty(summary)?;
+    write_atomically(&path, json.as_bytes()).with_context(|| format!("writing {}", path.display()))
 }

@@ -78,7 +78,7 @@ pub struct ActingPolicy {
 
 impl ActingPolicy {
     /// Applies the newest published weights if they are newer than ours.
-    fn refresh(&mut self, summary: &mut ActorSummary) {
+    pub fn refresh(&mut self, summary: &mut ActorSummary) {
         let update = match self.weights.latest() {
             Ok(Some(u)) => u,
             Ok(None) => return,

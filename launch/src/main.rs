@@ -1,6 +1,11 @@
-//! `launch TASK [--duration S] [--run-dir DIR]`: starts the learner and one
-//! actor per robot of the task, shows a progress line, and stops them all
-//! cleanly on Ctrl-C / SIGTERM or when the duration is up.
+//! `launch TASK [--duration S] [--run-dir DIR] [--mode M] [--gpu N]`:
+//! starts the simulated playpen (`robot-bridge sim`), the reward server,
+//! the learner and one actor per robot of the task, each on its own port
+//! and run id (so two launches share a host), waits for each to be ready,
+//! restarts a crashed process with back-off (at most `MAX_RESTARTS`
+//! times), shows a progress line, and stops them all cleanly on Ctrl-C /
+//! SIGTERM or when the duration is up. `--synthetic` runs synthetic actors
+//! (no playpen, no reward server) instead.
 
 use std::io::{BufRead, Write};
 use std::path::{Path, PathBuf};
@@ -30,7 +35,16 @@ struct Args {
     /// Folder holding the learner and actor binaries (default: this binary's folder).
     #[arg(long)]
     bin_dir: Option<PathBuf>,
+    /// Which controllers act: ours, only-rl, only-prior.
+    #[arg(long, default_value = "ours")]
+    mode: String,
+    /// Synthetic actors: no playpen and no reward server.
+    #[arg(long)]
+    synthetic: bool,
 }
+
+/// Restarts of one crashed process before the run gives up.
+const MAX_RESTARTS: u32 = 3;
 
 static STOP: AtomicBool = AtomicBool::new(false);
 
@@ -51,8 +65,11 @@ fn install_signal_handlers() {
 #[derive(Debug)]
 struct Proc {
     name: String,
+    binary: String,
+    args: Vec<String>,
     child: Child,
     log: PathBuf,
+    restarts: u32,
 }
 
 fn main() -> ExitCode {
@@ -121,23 +138,62 @@ fn run(args: Args) -> anyhow::Result<bool> {
             .context("locating the binaries next to launch")?,
     };
 
-    eprintln!(
-        "launch: {task_name}: NOTE the simulated playpen and the reward server are not built yet; \
-         this run streams SYNTHETIC episodes from {} actor(s) (random vectors and rewards, no \
-         robot) through the real shared-memory transport into the RLPD learner, which trains on \
-         them and publishes weights; nothing meaningful is learned.",
-        robots.entries().len()
-    );
+    if !["ours", "only-rl", "only-prior"].contains(&args.mode.as_str()) {
+        anyhow::bail!(
+            "--mode {:?}: expected ours, only-rl or only-prior (offline RL is not wired yet)",
+            args.mode
+        );
+    }
+    if args.synthetic {
+        eprintln!(
+            "launch: {task_name}: --synthetic: {} actor(s) stream synthetic episodes (random \
+             vectors and rewards, no robot) through the real transport into the learner",
+            robots.entries().len()
+        );
+    }
     eprintln!("launch: run {run_id}, folder {}", run_dir.display());
 
     let mut procs = Vec::new();
+    let config_arg = config.display().to_string();
+    let mut endpoints = Vec::new();
+    if !args.synthetic {
+        for (binary, name) in [
+            ("robot-bridge", "robot-bridge"),
+            ("reward-server", "reward-server"),
+        ] {
+            let mut a = Vec::new();
+            if binary == "robot-bridge" {
+                a.push("sim".to_owned());
+            }
+            a.extend([
+                "--config".to_owned(),
+                config_arg.clone(),
+                "--listen".to_owned(),
+                "127.0.0.1:0".to_owned(),
+            ]);
+            procs.push(spawn(&bin_dir, binary, name, &a, &run_dir)?);
+            let Some(addr) = wait_for_address(
+                procs.last().context("just pushed")?,
+                Duration::from_secs(30),
+            )?
+            else {
+                stop_all(&mut procs);
+                anyhow::bail!(
+                    "{name} did not start listening; see {}",
+                    run_dir.join(format!("{name}.log")).display()
+                );
+            };
+            eprintln!("launch: {name} listening on {addr}");
+            endpoints.push(addr);
+        }
+    }
     let device_args = match args.gpu {
         Some(n) => vec!["--gpu".to_owned(), n.to_string()],
         None => vec!["--cpu".to_owned()],
     };
     let mut learner_args = vec![
         "--config".to_owned(),
-        config.display().to_string(),
+        config_arg.clone(),
         "--run-dir".to_owned(),
         run_dir.display().to_string(),
         "--run-id".to_owned(),
@@ -151,18 +207,19 @@ fn run(args: Args) -> anyhow::Result<bool> {
         &learner_args,
         &run_dir,
     )?);
-    if !wait_for_line(&procs[0], "ready", Duration::from_secs(30))? {
+    let learner = procs.len() - 1;
+    if !wait_for_line(&procs[learner], "ready", Duration::from_secs(60))? {
         stop_all(&mut procs);
         anyhow::bail!(
             "the learner did not get ready; see {}",
-            procs[0].log.display()
+            procs[learner].log.display()
         );
     }
     for entry in robots.entries() {
         let name = format!("actor-{}", entry.name);
-        let actor_args = vec![
+        let mut actor_args = vec![
             "--config".to_owned(),
-            config.display().to_string(),
+            config_arg.clone(),
             "--robot".to_owned(),
             entry.name.clone(),
             "--role".to_owned(),
@@ -171,8 +228,19 @@ fn run(args: Args) -> anyhow::Result<bool> {
             run_id.clone(),
             "--run-dir".to_owned(),
             run_dir.display().to_string(),
-            "--synthetic".to_owned(),
         ];
+        if args.synthetic {
+            actor_args.push("--synthetic".to_owned());
+        } else {
+            actor_args.extend([
+                "--bridge".to_owned(),
+                endpoints[0].clone(),
+                "--reward".to_owned(),
+                endpoints[1].clone(),
+                "--mode".to_owned(),
+                args.mode.clone(),
+            ]);
+        }
         procs.push(spawn(&bin_dir, "actor", &name, &actor_args, &run_dir)?);
     }
 
@@ -183,11 +251,25 @@ fn run(args: Args) -> anyhow::Result<bool> {
         std::thread::sleep(Duration::from_millis(500));
         for p in &mut procs {
             if let Some(status) = p.child.try_wait()? {
-                failed = Some(format!(
-                    "{} exited early ({status}); see {}",
+                if p.restarts >= MAX_RESTARTS || STOP.load(Ordering::SeqCst) {
+                    failed = Some(format!(
+                        "{} exited early ({status}) after {} restart(s); see {}",
+                        p.name,
+                        p.restarts,
+                        p.log.display()
+                    ));
+                    break;
+                }
+                let backoff = Duration::from_secs(1 << p.restarts);
+                eprintln!(
+                    "\nlaunch: {} exited ({status}); restarting in {} s ({} of {MAX_RESTARTS}); see {}",
                     p.name,
+                    backoff.as_secs(),
+                    p.restarts + 1,
                     p.log.display()
-                ));
+                );
+                std::thread::sleep(backoff);
+                restart(&bin_dir, p, &run_dir)?;
             }
         }
         if failed.is_some() {
@@ -210,6 +292,23 @@ fn run(args: Args) -> anyhow::Result<bool> {
     Ok(clean && failed.is_none())
 }
 
+/// Starts a crashed process again with its arguments (the learner resumes
+/// from its checkpoint); its log is appended to.
+fn restart(bin_dir: &Path, p: &mut Proc, run_dir: &Path) -> anyhow::Result<()> {
+    let mut args = p.args.clone();
+    if p.binary == "learner"
+        && run_dir.join("checkpoint.bin").is_file()
+        && !args.iter().any(|a| a == "--resume")
+    {
+        args.push("--resume".to_owned());
+    }
+    let fresh = spawn_with(bin_dir, &p.binary, &p.name, &args, run_dir, true)?;
+    p.child = fresh.child;
+    p.args = args;
+    p.restarts += 1;
+    Ok(())
+}
+
 fn spawn(
     bin_dir: &Path,
     binary: &str,
@@ -217,8 +316,25 @@ fn spawn(
     args: &[String],
     run_dir: &Path,
 ) -> anyhow::Result<Proc> {
+    spawn_with(bin_dir, binary, name, args, run_dir, false)
+}
+
+fn spawn_with(
+    bin_dir: &Path,
+    binary: &str,
+    name: &str,
+    args: &[String],
+    run_dir: &Path,
+    append: bool,
+) -> anyhow::Result<Proc> {
     let log = run_dir.join(format!("{name}.log"));
-    let out = std::fs::File::create(&log).with_context(|| format!("creating {}", log.display()))?;
+    let out = std::fs::OpenOptions::new()
+        .create(true)
+        .append(append)
+        .write(true)
+        .truncate(!append)
+        .open(&log)
+        .with_context(|| format!("creating {}", log.display()))?;
     let err = out.try_clone()?;
     let exe = bin_dir.join(binary);
     let child = Command::new(&exe)
@@ -235,9 +351,32 @@ fn spawn(
     );
     Ok(Proc {
         name: name.to_owned(),
+        binary: binary.to_owned(),
+        args: args.to_vec(),
         child,
         log,
+        restarts: 0,
     })
+}
+
+/// Waits for the `... listening on ADDR` line of a server's log.
+fn wait_for_address(p: &Proc, timeout: Duration) -> anyhow::Result<Option<String>> {
+    let started = Instant::now();
+    while started.elapsed() < timeout && !STOP.load(Ordering::SeqCst) {
+        let file = std::fs::File::open(&p.log)?;
+        let found = std::io::BufReader::new(file)
+            .lines()
+            .map_while(Result::ok)
+            .find_map(|l| {
+                l.split_once("listening on ")
+                    .map(|(_, a)| a.trim().to_owned())
+            });
+        if found.is_some() {
+            return Ok(found);
+        }
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    Ok(None)
 }
 
 /// Waits until the process's log holds a line containing `needle`.
@@ -257,15 +396,15 @@ fn wait_for_line(p: &Proc, needle: &str, timeout: Duration) -> anyhow::Result<bo
     Ok(false)
 }
 
-/// SIGINT to every child, then wait; SIGKILL whoever is still there after
-/// 15 s. Returns whether every child exited 0.
+/// SIGINT to each child in turn and wait for it; SIGKILL whoever is still
+/// there after 15 s. Returns whether every child exited 0.
 fn stop_all(procs: &mut [Proc]) -> bool {
-    // Actors first, so their last transitions reach the learner.
-    for p in procs.iter().rev() {
-        signal(&p.child, libc::SIGINT);
-    }
+    // In reverse start order, each waited for before the next: actors
+    // first (their last transitions reach the learner, and the servers they
+    // talk to are still up), then the learner, then the servers.
     let mut clean = true;
     for p in procs.iter_mut().rev() {
+        signal(&p.child, libc::SIGINT);
         let started = Instant::now();
         let status = loop {
             match p.child.try_wait() {

@@ -214,9 +214,13 @@ pub fn estimate_with(
                 rejected.push(reject(RejectReason::InExclusionZone, Some((x, y))));
                 continue;
             }
+            // The most confident mass wins: score times pixels, so a
+            // speck of the object's colour (a chair leg seen between a
+            // robot's legs) does not beat the object itself.
+            let mass = |score: f64, area: usize| score * area as f64;
             let better = best
                 .as_ref()
-                .is_none_or(|b| (region.score, region.area) > (b.score, b.area));
+                .is_none_or(|b| mass(region.score, region.area) > mass(b.score, b.area));
             if better {
                 if let Some(previous) = best.take() {
                     rejected.push(Rejected {

@@ -146,7 +146,7 @@ fn a_standing_dustpan_is_told_from_a_lying_one() {
         x: 0.95,
         y: 0.0,
         z: 1.1,
-        yaw: 0.0,
+        yaw: std::f64::consts::FRAC_PI_2,
     };
     w.command(
         0,

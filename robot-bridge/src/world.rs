@@ -18,9 +18,11 @@
 //!   express standing up): a rigid line of length `DUSTPAN_LEN_M` from its
 //!   base on the floor to the handle's grip. While held, the base slides so
 //!   the grip stays in the hand and the tilt follows the hand's height;
-//!   released with tilt >= `DUSTPAN_STAND_TILT_DEG` and the wrist aligned
-//!   with the handle within `DUSTPAN_STAND_ROLL_DEG` it stands (handle top
-//!   at full height), otherwise it falls flat. It has no collider: robots
+//!   it lies on its side, so the wrist must also roll it a quarter turn
+//!   (`DUSTPAN_STAND_WRIST_DEG`, either way, measured from the wrist's
+//!   heading along the handle); released with tilt >=
+//!   `DUSTPAN_STAND_TILT_DEG` and that roll within `DUSTPAN_STAND_ROLL_DEG`
+//!   it stands (handle top at full height), otherwise it falls flat. It has no collider: robots
 //!   can drive over it.
 //!
 //! Everything is deterministic: the same seed and the same calls in the
@@ -82,7 +84,11 @@ pub const DUSTPAN_LEN_M: f64 = 1.05;
 pub const DUSTPAN_PAN_M: f64 = 0.25;
 /// Least tilt from the floor at which a released dustpan stands, degrees.
 pub const DUSTPAN_STAND_TILT_DEG: f64 = 75.0;
-/// Largest wrist misalignment at which a released dustpan stands, degrees.
+/// The lying dustpan rests on its side: to stand on its pan it must be
+/// rolled a quarter turn (either way) about the handle, degrees.
+pub const DUSTPAN_STAND_WRIST_DEG: f64 = 90.0;
+/// Largest error from that quarter turn at which a released dustpan
+/// stands, degrees.
 pub const DUSTPAN_STAND_ROLL_DEG: f64 = 20.0;
 /// How far from the hint a graspable part may be, metres.
 pub const GRASP_HINT_RADIUS_M: f64 = 0.35;
@@ -675,7 +681,9 @@ impl World {
     }
 
     fn build_static(&mut self) {
-        let t = 0.1;
+        // Thick walls just outside the railings: a light bag pressed
+        // against them by the broom cannot be squeezed through.
+        let t = 0.5;
         let walls = [
             (PEN_X_M / 2.0, -t / 2.0, PEN_X_M / 2.0 + t, t / 2.0),
             (PEN_X_M / 2.0, PEN_Y_M + t / 2.0, PEN_X_M / 2.0 + t, t / 2.0),
@@ -791,7 +799,9 @@ impl World {
         let handle = self.phys.bodies.insert(body);
         let collider =
             ColliderBuilder::cuboid(BROOM_HEAD_HALF_M[0] as f32, BROOM_HEAD_HALF_M[1] as f32)
-                .friction(0.2)
+                // Bristles push; they do not drag the bag sideways.
+                .friction(0.0)
+                .friction_combine_rule(rapier2d::prelude::CoefficientCombineRule::Min)
                 .collision_groups(groups(GROUP_BROOM, GROUP_BAG | GROUP_CHAIR))
                 .build();
         let collider =
@@ -896,8 +906,8 @@ impl World {
 
     /// Checks a command; every field is named when out of range.
     pub fn validate_command(&self, c: &Command) -> Result<(), WorldError> {
-        let lin = self.cfg.max_speed_mps * self.cfg.control_dt_s * (1.0 + 1e-9);
-        let ang = self.cfg.max_yaw_rate_rps * self.cfg.control_dt_s * (1.0 + 1e-9);
+        let lin = self.cfg.max_speed_mps * self.cfg.control_dt_s * (1.0 + 1e-6);
+        let ang = self.cfg.max_yaw_rate_rps * self.cfg.control_dt_s * (1.0 + 1e-6);
         let checks: [(&str, f64, f64, f64); 7] = [
             ("base_dx_m", c.base_dx_m, -lin, lin),
             ("base_dy_m", c.base_dy_m, -lin, lin),
@@ -1295,8 +1305,9 @@ impl World {
                 let Some(d) = &mut self.dustpan else {
                     return None;
                 };
+                let roll_error = (d.roll.abs().to_degrees() - DUSTPAN_STAND_WRIST_DEG).abs();
                 let stands = d.tilt.to_degrees() >= DUSTPAN_STAND_TILT_DEG
-                    && d.roll.abs().to_degrees() <= DUSTPAN_STAND_ROLL_DEG;
+                    && roll_error <= DUSTPAN_STAND_ROLL_DEG;
                 let (tilt, roll) = (d.tilt.to_degrees(), d.roll.to_degrees());
                 if stands {
                     d.state = DustpanState::Standing;
@@ -1404,7 +1415,11 @@ impl World {
     }
 
     fn apply_chair_grip(&mut self) {
-        let (Some(h), Some((robot, local, twist))) = (self.chair, self.chair_grip) else {
+        let Some(h) = self.chair else { return };
+        // User forces persist in rapier until reset: clear last step's grip
+        // force first, so a released chair is not pushed on for ever.
+        self.phys.bodies[h].reset_forces(true);
+        let Some((robot, local, twist)) = self.chair_grip else {
             return;
         };
         let hand = self.hand_world(robot);
@@ -1421,7 +1436,6 @@ impl World {
         let gp = Point2::new(g[0] as f32, g[1] as f32);
         let delta = [hand[0] - g[0], hand[1] - g[1]];
         let stretch = (delta[0] * delta[0] + delta[1] * delta[1]).sqrt();
-        chair.reset_forces(true);
         if stretch > CHAIR_SLIP_M {
             self.chair_grip = None;
             let r = &mut self.robots[robot];
@@ -1467,7 +1481,13 @@ impl World {
             return;
         };
         let hand = self.hand_world(holder);
-        let pose = Pose2::new(hand[0], hand[1], self.hand_yaw_world(holder));
+        // The broom's head slides along a railing rather than through it.
+        let inset = BROOM_HEAD_HALF_M[1] + 0.05;
+        let pose = Pose2::new(
+            hand[0].clamp(inset, PEN_X_M - inset),
+            hand[1].clamp(inset, PEN_Y_M - inset),
+            self.hand_yaw_world(holder),
+        );
         let body = &mut self.phys.bodies[h];
         if self.steps == 0 {
             body.set_position(pose.iso(), true);

@@ -125,6 +125,28 @@ fn a_chair_taken_round_the_table_arrives() {
 }
 
 #[test]
+fn a_released_chair_comes_to_rest() {
+    let mut w = holding_chair(
+        TablePlacement::None,
+        Pose2::new(1.0, 2.4, 0.0),
+        Pose2::new(2.04, 2.4, 0.0),
+    );
+    let max = w.config().max_speed_mps * w.config().control_dt_s;
+    for _ in 0..4 {
+        let hand = hand_of(&w, 0);
+        step(&mut w, 0, max, 0.0, 0.0, hand);
+    }
+    w.release(0).unwrap();
+    w.run_for(3.0);
+    let rest = truth(&w, ObjectId::Chair).pose;
+    w.run_for(5.0);
+    let later = truth(&w, ObjectId::Chair).pose;
+    let moved = ((later.x - rest.x).powi(2) + (later.y - rest.y).powi(2)).sqrt();
+    assert!(moved < 1e-3, "the released chair drifted {moved:.3} m");
+    assert!(rest.x < 3.6, "the chair slid on to x = {:.2}", rest.x);
+}
+
+#[test]
 fn a_chair_pinned_against_the_table_slips_from_the_gripper() {
     // The arm reaches forward with the chair held: in the open the chair
     // follows the hand; pinned against the table's west side the grip's
@@ -202,6 +224,32 @@ fn the_broom_pushes_the_bag_into_the_target() {
 }
 
 #[test]
+fn the_broom_cannot_push_the_bag_through_a_railing() {
+    let mut w = world(SceneKind::Sweep, TablePlacement::None, 2);
+    // Facing the south railing, the bag between broom and railing.
+    w.set_robot_pose(0, Pose2::new(2.0, 1.2, -std::f64::consts::FRAC_PI_2))
+        .unwrap();
+    w.set_object_pose("bag", Pose2::new(2.0, 0.3, 0.0)).unwrap();
+    let hand = HandPose {
+        x: 1.3,
+        y: 0.0,
+        z: 0.3,
+        yaw: 0.0,
+    };
+    let max = w.config().max_speed_mps * w.config().control_dt_s;
+    for _ in 0..20 {
+        step(&mut w, 0, max, 0.0, 0.0, hand);
+    }
+    let bag = truth(&w, ObjectId::Bag).pose;
+    assert!(
+        bag.y > 0.0,
+        "the bag went through the railing: y = {:.2}",
+        bag.y
+    );
+    assert!((0.0..=6.0).contains(&bag.x));
+}
+
+#[test]
 fn the_resetter_carries_the_bag_and_drops_it() {
     let mut w = world(SceneKind::Sweep, TablePlacement::None, 2);
     w.set_object_pose("bag", Pose2::new(3.0, 3.0, 0.3)).unwrap();
@@ -259,18 +307,24 @@ fn dustpan_release(z: f64, wrist: f64) -> (robot_bridge::world::ObjectTruth, Str
 
 #[test]
 fn the_dustpan_stands_only_when_released_upright_and_aligned() {
-    let (upright, event) = dustpan_release(1.1, 0.0);
+    let quarter = std::f64::consts::FRAC_PI_2;
+    let (upright, event) = dustpan_release(1.1, quarter);
     assert!(upright.upright, "{event}");
     assert!(upright.part_height_m > 1.0, "{upright:?}");
     assert!(event.contains("stands"), "{event}");
 
-    let (tilted, event) = dustpan_release(0.6, 0.0);
+    let (other_way, event) = dustpan_release(1.1, -quarter);
+    assert!(other_way.upright, "{event}");
+
+    let (tilted, event) = dustpan_release(0.6, quarter);
     assert!(!tilted.upright, "{event}");
     assert!(tilted.part_height_m < 0.05, "{tilted:?}");
     assert!(event.contains("fell"), "{event}");
 
-    let (twisted, event) = dustpan_release(1.1, 1.0);
+    let (twisted, event) = dustpan_release(1.1, 0.8);
     assert!(!twisted.upright, "{event}");
+    let (unturned, event) = dustpan_release(1.1, 0.0);
+    assert!(!unturned.upright, "{event}");
     assert!(event.contains("fell"), "{event}");
 }
 

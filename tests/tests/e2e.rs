@@ -155,6 +155,7 @@ fn launch(test: &str, extra: &[&str]) -> Run {
         .arg(&dir)
         .arg("--bin-dir")
         .arg(&bin_dir)
+        .arg("--synthetic")
         .args(extra)
         .current_dir(repo_root())
         .stdin(Stdio::null())
@@ -187,7 +188,7 @@ fn learner_total(dir: &std::path::Path, column: &str) -> f64 {
 fn check_run(run: &Run) {
     let launch_log = std::fs::read_to_string(run.dir.join("launch.log")).unwrap_or_default();
     assert!(
-        launch_log.contains("SYNTHETIC"),
+        launch_log.contains("synthetic episodes"),
         "launch must say what it runs"
     );
     let sweeper = json(&run.dir.join("actor-spot-1.json"));
@@ -314,4 +315,204 @@ fn two_runs_on_one_host_stay_apart() {
     // Each learner counted exactly its own actor's transitions.
     check_run(&a);
     check_run(&b);
+}
+
+/// The sweep task file with the small learner of the fixture, so the
+/// learner keeps up on a loaded 2-core machine.
+fn sweep_with_small_learner(dir: &std::path::Path) -> std::path::PathBuf {
+    let real =
+        std::fs::read_to_string(repo_root().join("deploy/tasks/sweep.toml")).expect("sweep.toml");
+    let small = std::fs::read_to_string(repo_root().join("tests/fixtures/sweep-small.toml"))
+        .expect("fixture");
+    let section = |text: &str| {
+        let start = text.find("\n[learner]").expect("[learner]");
+        let end = text[start + 1..]
+            .find("\n[")
+            .map_or(text.len(), |e| start + 1 + e);
+        (start, end)
+    };
+    let (rs, re) = section(&real);
+    let (ss, se) = section(&small);
+    let text = format!("{}{}{}", &real[..rs], &small[ss..se], &real[re..]);
+    let path = dir.join("sweep-e2e.toml");
+    std::fs::write(&path, text).expect("write task");
+    path
+}
+
+#[test]
+fn the_sweep_task_learns_end_to_end_in_the_playpen() {
+    let dir = scratch_dir("e2e-playpen");
+    let task = sweep_with_small_learner(&dir);
+    let launch = workspace_bin("launch");
+    let log = std::fs::File::create(dir.join("launch.log")).expect("log");
+    let mut child = Command::new(&launch)
+        .arg(&task)
+        .arg("--run-dir")
+        .arg(&dir)
+        .arg("--bin-dir")
+        .arg(launch.parent().expect("bin dir"))
+        .current_dir(repo_root())
+        .stdin(Stdio::null())
+        .stdout(log.try_clone().expect("log"))
+        .stderr(log)
+        .spawn()
+        .expect("start launch");
+    // Run until the resetting robot has done a reset cycle (the sweeper
+    // asks for one after each success and each goal cycle), then SIGINT.
+    let deadline = Instant::now() + Duration::from_secs(150);
+    let resets_done = |dir: &std::path::Path| {
+        std::fs::read_to_string(dir.join("actor-spot-2.log"))
+            .map(|l| l.matches("reset done").count() + l.matches("bag put back").count())
+            .unwrap_or(0)
+    };
+    while Instant::now() < deadline && resets_done(&dir) == 0 {
+        std::thread::sleep(Duration::from_millis(500));
+    }
+    std::thread::sleep(Duration::from_secs(5));
+    signal(&child, libc::SIGINT);
+    let status = wait_with_timeout(&mut child, Duration::from_secs(90)).expect("launch stops");
+    let launch_log = std::fs::read_to_string(dir.join("launch.log")).unwrap_or_default();
+    assert!(status.success(), "launch exited {status}:\n{launch_log}");
+    for name in [
+        "robot-bridge",
+        "reward-server",
+        "learner",
+        "actor-spot-1",
+        "actor-spot-2",
+    ] {
+        assert!(
+            launch_log.contains(&format!("{name} stopped cleanly")),
+            "{name} did not stop cleanly:\n{launch_log}"
+        );
+    }
+    let sweeper = json(&dir.join("actor-spot-1.json"));
+    let resetter = json(&dir.join("actor-spot-2.json"));
+    // Transitions: sent = received, nothing dropped, rejected or lost.
+    let sent = sweeper["sent"].as_u64().expect("sent");
+    let received = learner_total(&dir, "transitions") as u64;
+    assert!(sent > 50, "too few transitions: {sent}\n{sweeper}");
+    assert_eq!(sweeper["dropped"].as_u64(), Some(0));
+    assert_eq!(
+        (
+            received,
+            learner_total(&dir, "rejected") as u64,
+            learner_total(&dir, "lost") as u64
+        ),
+        (sent, 0, 0),
+        "sent = received + drops, drops = 0"
+    );
+    // Rewards came from the reward server: episodes were scored, and the
+    // actor never scored a step it could not get a reward for.
+    assert!(
+        sweeper["episodes"].as_u64().expect("episodes") >= 3,
+        "{sweeper}"
+    );
+    let reward_log = std::fs::read_to_string(dir.join("reward-server.log")).unwrap_or_default();
+    assert!(reward_log.contains("listening on"), "{reward_log}");
+    assert!(learner_total(&dir, "episodes") >= 3.0);
+    // Weights went out and the actor acts with a newer version.
+    assert!(learner_total(&dir, "updates") > 0.0, "the learner trained");
+    assert!(
+        sweeper["weights_version"]
+            .as_u64()
+            .expect("weights_version")
+            > 0,
+        "the actor applied no weights newer than the initial ones: {sweeper}"
+    );
+    // The resetting robot completed a reset cycle in the shared world.
+    assert!(
+        resetter["resets"].as_u64().expect("resets") >= 1,
+        "the reset robot completed no reset: {resetter}"
+    );
+    let rows = std::fs::read_to_string(dir.join("metrics.csv"))
+        .expect("metrics")
+        .lines()
+        .count();
+    assert!(rows > 3, "metrics.csv has {rows} lines");
+}
+
+#[test]
+fn an_actor_against_a_stopped_reward_server_sends_no_transition() {
+    let dir = scratch_dir("e2e-no-reward");
+    let task = sweep_with_small_learner(&dir);
+    let run_id = format!("no-reward-{}", std::process::id());
+    let spawn = |bin: &str, args: &[&str], log: &str| {
+        let log = std::fs::File::create(dir.join(log)).expect("log");
+        Command::new(workspace_bin(bin))
+            .args(args)
+            .current_dir(repo_root())
+            .stdin(Stdio::null())
+            .stdout(log.try_clone().expect("log"))
+            .stderr(log)
+            .spawn()
+            .expect("spawn")
+    };
+    let task_arg = task.to_str().expect("utf-8 path");
+    let dir_arg = dir.to_str().expect("utf-8 path");
+    let mut bridge = Command::new(workspace_bin("robot-bridge"))
+        .args(["sim", "--config", task_arg, "--listen", "127.0.0.1:0"])
+        .stdout(Stdio::piped())
+        .spawn()
+        .expect("bridge");
+    let lines = forward_lines(bridge.stdout.take().expect("stdout"));
+    let addr = wait_for(&lines, "robot-bridge: listening on ")
+        .trim_start_matches("robot-bridge: listening on ")
+        .to_owned();
+    // A port nobody listens on: the reward server is down.
+    let dead = std::net::TcpListener::bind("127.0.0.1:0").expect("port");
+    let dead_addr = dead.local_addr().expect("addr").to_string();
+    drop(dead);
+    let mut learner = spawn(
+        "learner",
+        &[
+            "--config",
+            task_arg,
+            "--cpu",
+            "--run-dir",
+            dir_arg,
+            "--run-id",
+            &run_id,
+        ],
+        "learner.log",
+    );
+    let mut actor = spawn(
+        "actor",
+        &[
+            "--config",
+            task_arg,
+            "--robot",
+            "spot-1",
+            "--role",
+            "learn",
+            "--run-id",
+            &run_id,
+            "--run-dir",
+            dir_arg,
+            "--bridge",
+            &addr,
+            "--reward",
+            &dead_addr,
+        ],
+        "actor.log",
+    );
+    std::thread::sleep(Duration::from_secs(12));
+    for child in [&actor, &learner, &bridge] {
+        signal(child, libc::SIGINT);
+    }
+    for child in [&mut actor, &mut learner, &mut bridge] {
+        let status = wait_with_timeout(child, Duration::from_secs(30)).expect("stops");
+        assert!(status.success(), "exit {status}");
+    }
+    let summary = json(&dir.join("actor-spot-1.json"));
+    assert_eq!(summary["sent"].as_u64(), Some(0), "{summary}");
+    assert_eq!(learner_total(&dir, "transitions"), 0.0);
+    let log = std::fs::read_to_string(dir.join("actor.log")).unwrap_or_default();
+    assert!(
+        log.contains(&format!("reward server at {dead_addr} unavailable")),
+        "the outage is not reported by address:\n{log}"
+    );
+    assert!(
+        summary["skipped"].as_u64().expect("skipped") >= 1,
+        "{summary}"
+    );
 }
