@@ -986,14 +986,7 @@ impl LearnLoop<'_> {
                     if reply.success {
                         if self.task == TaskKind::Dustpan {
                             // Lift the handle to a working height.
-                            let obs = self.links.observe()?;
-                            self.links.command(&Command {
-                                hand: HandPose {
-                                    z: 0.6,
-                                    ..hand_of(&obs)
-                                },
-                                ..Command::default()
-                            })?;
+                            self.hand_to(0.6)?;
                         }
                         return Ok(Some(object));
                     }
@@ -1020,16 +1013,19 @@ impl LearnLoop<'_> {
         if self.go_to(&map, stand, &mut rng)?
             && self.links.grasp([object.x, object.y, 1.0])?.success
         {
-            let obs = self.links.observe()?;
-            self.links.command(&Command {
-                hand: HandPose {
-                    z: 0.1,
-                    ..hand_of(&obs)
-                },
-                ..Command::default()
-            })?;
+            self.hand_to(0.1)?;
         }
         self.links.release()?;
+        Ok(())
+    }
+
+    /// One control step moving only the hand, to height `z`.
+    fn hand_to(&mut self, z: f64) -> Result<(), LoopError> {
+        let obs = self.links.observe()?;
+        self.links.command(&Command {
+            hand: HandPose { z, ..hand_of(&obs) },
+            ..Command::default()
+        })?;
         Ok(())
     }
 

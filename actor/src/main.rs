@@ -237,26 +237,7 @@ fn run(config: Config) -> anyhow::Result<()> {
                 None
             };
             let policy = if config.observation.frame_layout().sources().is_empty() {
-                let lc = &config.learner;
-                let spec = learner::nets::encoder::EncoderSpec {
-                    vector_dim: config.observation.vector_dim as i64,
-                    vector_latent: lc.vector_latent,
-                    images: vec![],
-                    conv_channels: lc.conv_channels,
-                    image_latent: lc.image_latent,
-                };
-                tch::set_num_threads(1);
-                Some(actor::synthetic::ActingPolicy {
-                    policy: learner::policy::Policy::new(
-                        &spec,
-                        &lc.hidden,
-                        config.observation.action_dim as i64,
-                        lc.rlpd().precision,
-                        tch::Device::Cpu,
-                    ),
-                    weights: transport.weights_subscriber()?,
-                    version: None,
-                })
+                Some(acting_policy(&config, &transport)?)
             } else {
                 tracing::warn!("pixel profile: synthetic frames; actions stay random");
                 None
