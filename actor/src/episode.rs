@@ -1583,11 +1583,12 @@ impl ResetLoop<'_> {
             let pose = self.links.other_pose(&name)?;
             map = map.with_obstacle(Obstacle {
                 obstacle_in_world: iso(pose),
-                shape: Cuboid::new(Vector2::new(0.75, 0.45)),
+                shape: Cuboid::new(Vector2::new(0.65, 0.35)),
             });
         }
         if let Some(b) = bag {
-            map = LearnLoop::with_object(map, b, 0.2);
+            // The bag itself (0.3 x 0.2 m): walked up to, not into.
+            map = LearnLoop::with_object(map, b, 0.15);
         }
         Ok(map)
     }

@@ -1195,6 +1195,15 @@ impl World {
             )));
         }
         let mut best: Option<(ObjectId, [f64; 3], f64)> = None;
+        let held_by_other = |id: ObjectId| {
+            self.robots
+                .iter()
+                .enumerate()
+                .any(|(i, r)| i != index && r.holding == Some(id))
+        };
+        // The nearest part nobody else holds; a part another robot holds
+        // is reported only when nothing else is there.
+        let mut held_near = None;
         for id in self.objects() {
             if seen.is_some() && seen != Some(id) {
                 continue;
@@ -1204,9 +1213,25 @@ impl World {
             };
             let d = ((g[0] - point[0]).powi(2) + (g[1] - point[1]).powi(2)).sqrt();
             let near = d <= GRASP_HINT_RADIUS_M || seen == Some(id);
+            if held_by_other(id) {
+                if near {
+                    held_near = held_near.or(Some(id));
+                }
+                continue;
+            }
             if near && best.is_none_or(|(_, _, bd)| d < bd) {
                 best = Some((id, g, d));
             }
+        }
+        if best.is_none()
+            && let Some(id) = held_near
+            && let Some(other) = self.robots.iter().find(|r| r.holding == Some(id))
+        {
+            return Ok(GraspOutcome::Failed(format!(
+                "the {} is held by {}",
+                id.name(),
+                other.name
+            )));
         }
         let Some((id, g, _)) = best else {
             return Ok(GraspOutcome::Failed(format!(
@@ -1214,13 +1239,6 @@ impl World {
                 point[0], point[1], point[2]
             )));
         };
-        if let Some(other) = self.robots.iter().find(|r| r.holding == Some(id)) {
-            return Ok(GraspOutcome::Failed(format!(
-                "the {} is held by {}",
-                id.name(),
-                other.name
-            )));
-        }
         let body = self.robot_pose(index);
         let local = body.inverse_apply(g[0], g[1]);
         let in_reach = (HAND_X_RANGE[0]..=HAND_X_RANGE[1]).contains(&local[0])

@@ -255,8 +255,13 @@ fn the_resetter_carries_the_bag_and_drops_it() {
     w.set_object_pose("bag", Pose2::new(3.0, 3.0, 0.3)).unwrap();
     w.set_robot_pose(1, Pose2::new(3.8, 3.0, std::f64::consts::PI))
         .unwrap();
-    let out = w.grasp(1, GraspHint::Point([3.0, 3.0, 0.1])).unwrap();
+    // The sweeper's broom right beside the bag: the resetter takes the bag.
+    w.set_robot_pose(0, Pose2::new(2.0, 3.2, 0.0)).unwrap();
+    w.run_for(0.1);
+    assert!(((w.object_truth("broom").unwrap().pose.x) - 2.8).abs() < 0.2);
+    let out = w.grasp(1, GraspHint::Point([2.9, 3.1, 0.1])).unwrap();
     assert_eq!(out, GraspOutcome::Grasped(ObjectId::Bag));
+    w.set_robot_pose(0, Pose2::new(1.0, 1.0, 0.0)).unwrap();
     let mut hand = hand_of(&w, 1);
     hand.z = 0.8;
     let max = w.config().max_speed_mps * w.config().control_dt_s;
