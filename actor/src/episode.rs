@@ -844,9 +844,9 @@ impl LearnLoop<'_> {
         object: &rpb::ObjectState,
         goal: &rpb::ObjectState,
         body: Pose2,
-    ) -> (Pose2, [f64; 3]) {
+    ) -> Vec<(Pose2, [f64; 3])> {
         match self.task {
-            TaskKind::Chair => {
+            TaskKind::Chair => vec![{
                 // Facing the chair's forward direction, hand at the backrest.
                 let o = Pose2::new(object.x, object.y, object.yaw);
                 let back = o.apply(-0.22, 0.0);
@@ -855,8 +855,8 @@ impl LearnLoop<'_> {
                     Pose2::new(stand[0], stand[1], object.yaw),
                     [back[0], back[1], 0.85],
                 )
-            }
-            TaskKind::Sweep => {
+            }],
+            TaskKind::Sweep => vec![{
                 // Behind the bag, looking at the target.
                 let (dx, dy) = (goal.x - object.x, goal.y - object.y);
                 let yaw = dy.atan2(dx);
@@ -869,7 +869,7 @@ impl LearnLoop<'_> {
                     ),
                     [object.x, object.y, 0.1],
                 )
-            }
+            }],
             TaskKind::Dustpan => {
                 // Beyond the handle's free end, looking back along it; the
                 // end nearer the robot is tried first.
@@ -883,20 +883,21 @@ impl LearnLoop<'_> {
                     ),
                 ];
                 let d = |e: &(f64, f64, f64)| (e.0 - body.x).powi(2) + (e.1 - body.y).powi(2);
-                let end = if d(&ends[0]) <= d(&ends[1]) {
-                    ends[0]
-                } else {
-                    ends[1]
-                };
-                let (s, c) = end.2.sin_cos();
-                (
-                    Pose2::new(
-                        end.0 + 0.9 * c,
-                        end.1 + 0.9 * s,
-                        end.2 + std::f64::consts::PI,
-                    ),
-                    [end.0, end.1, 0.05],
-                )
+                let mut ends = ends.to_vec();
+                ends.sort_by(|a, b| d(a).total_cmp(&d(b)));
+                ends.into_iter()
+                    .map(|end| {
+                        let (s, c) = end.2.sin_cos();
+                        (
+                            Pose2::new(
+                                end.0 + 0.9 * c,
+                                end.1 + 0.9 * s,
+                                end.2 + std::f64::consts::PI,
+                            ),
+                            [end.0, end.1, 0.05],
+                        )
+                    })
+                    .collect()
             }
         }
     }
@@ -944,7 +945,12 @@ impl LearnLoop<'_> {
                 self.lay_down_dustpan(&object)?;
                 continue;
             }
-            let (stand, grip) = self.approach(&object, goal, body_of(&obs));
+            let mut candidates = self.approach(&object, goal, body_of(&obs));
+            // After a failed grasp, try the other end first (the dustpan's
+            // free end is not known from its axis alone).
+            if attempt % 2 == 0 {
+                candidates.reverse();
+            }
             let mut map = Self::with_object(self.prior_map(), (object.x, object.y), 0.3);
             for other in self.other_robots()? {
                 map = map.with_obstacle(Obstacle {
@@ -955,17 +961,20 @@ impl LearnLoop<'_> {
             // Near a railing the ideal pose may be blocked: turn the
             // approach (the chair's backrest can be reached from up to 30
             // degrees aside; the bag can be pushed from any side).
-            let target = match self.task {
-                TaskKind::Chair | TaskKind::Dustpan => (grip[0], grip[1]),
-                TaskKind::Sweep => (object.x, object.y),
-            };
-            let dist = ((stand.x - target.0).powi(2) + (stand.y - target.1).powi(2)).sqrt();
             let max_turn = match self.task {
                 TaskKind::Chair => 30.0,
                 TaskKind::Sweep => 180.0,
                 TaskKind::Dustpan => 45.0,
             };
-            let Some(stand) = free_pose_facing(&map, target, stand.yaw, dist, max_turn) else {
+            let free = candidates.iter().find_map(|(stand, grip)| {
+                let target = match self.task {
+                    TaskKind::Chair | TaskKind::Dustpan => (grip[0], grip[1]),
+                    TaskKind::Sweep => (object.x, object.y),
+                };
+                let dist = ((stand.x - target.0).powi(2) + (stand.y - target.1).powi(2)).sqrt();
+                free_pose_facing(&map, target, stand.yaw, dist, max_turn).map(|p| (p, *grip))
+            });
+            let Some((stand, grip)) = free else {
                 tracing::warn!(
                     attempt,
                     "no free pose to approach the {} from",
