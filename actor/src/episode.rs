@@ -290,16 +290,32 @@ impl Links {
 
     /// Another robot's body pose (to plan around it).
     pub fn other_pose(&mut self, name: &str) -> Result<Pose2, LoopError> {
-        let addr = self.bridge_addr.clone();
-        let mut other = self
-            .rt
-            .block_on(Robot::connect(&addr, name))
-            .map_err(|e| bridge_err(&addr, e))?;
-        let obs = self
-            .rt
-            .block_on(other.observe(false))
-            .map_err(|e| bridge_err(&addr, e))?;
+        let mut other = self.robot.peer(name);
+        let obs = Self::call(&self.rt, &self.bridge_addr, other.observe(false))?;
         Ok(body_of(&obs))
+    }
+
+    /// Plans with RRT* over `map` from where the robot is to `goal` and
+    /// walks the path; `false` when no path was found or the walk did not
+    /// arrive. A start inside the margin (which the planner refuses) walks
+    /// straight to a free goal.
+    pub fn walk_to(
+        &mut self,
+        map: &CollisionMap,
+        goal: Pose2,
+        settings: &RrtSettings,
+        rng: &mut StdRng,
+    ) -> Result<bool, LoopError> {
+        let start = iso(body_of(&self.observe()?));
+        let waypoints: Vec<Pose2> = match rrt_star(map, start, iso(goal), settings, rng) {
+            Some(path) => path.iter().skip(1).map(pose_of).collect(),
+            None if map.is_free(&iso(goal)) && !map.is_free(&start) => vec![goal],
+            None => return Ok(false),
+        };
+        if waypoints.is_empty() {
+            return Ok(true);
+        }
+        Ok(self.navigate(&waypoints, 60.0)? == bpb::NavStatus::NavArrived as i32)
     }
 
     /// One control step.
@@ -810,31 +826,11 @@ impl LearnLoop<'_> {
         goal: Pose2,
         rng: &mut StdRng,
     ) -> Result<bool, LoopError> {
-        let obs = self.links.observe()?;
-        let start = iso(body_of(&obs));
-        let goal = iso(goal);
         let settings = RrtSettings {
             iterations: 2500,
             ..RrtSettings::default()
         };
-        let path = match rrt_star(map, start, goal, &settings, rng) {
-            Some(p) => p,
-            None => {
-                // Straight there when the start itself is inside the margin
-                // (the planner refuses such a start).
-                if map.is_free(&goal) && !map.is_free(&start) {
-                    vec![start, goal]
-                } else {
-                    return Ok(false);
-                }
-            }
-        };
-        let waypoints: Vec<Pose2> = path.iter().skip(1).map(pose_of).collect();
-        if waypoints.is_empty() {
-            return Ok(true);
-        }
-        let status = self.links.navigate(&waypoints, 60.0)?;
-        Ok(status == bpb::NavStatus::NavArrived as i32)
+        self.links.walk_to(map, goal, &settings, rng)
     }
 
     /// Where the robot stands to grasp or push the object, and the grasp
@@ -1609,17 +1605,7 @@ impl ResetLoop<'_> {
         rng: &mut StdRng,
     ) -> Result<bool, LoopError> {
         let map = self.map(bag)?;
-        let start = iso(body_of(&self.links.observe()?));
-        let path = rrt_star(&map, start, iso(goal), &RrtSettings::default(), rng);
-        let waypoints: Vec<Pose2> = match path {
-            Some(p) => p.iter().skip(1).map(pose_of).collect(),
-            None if map.is_free(&iso(goal)) && !map.is_free(&start) => vec![goal],
-            None => return Ok(false),
-        };
-        if waypoints.is_empty() {
-            return Ok(true);
-        }
-        Ok(self.links.navigate(&waypoints, 60.0)? == bpb::NavStatus::NavArrived as i32)
+        self.links.walk_to(&map, goal, &RrtSettings::default(), rng)
     }
 
     fn reset_once(

@@ -130,6 +130,14 @@ impl Robot {
         Ok(robot)
     }
 
+    /// Another robot of the same bridge, over this robot's connection.
+    pub fn peer(&self, name: &str) -> Self {
+        Self {
+            name: name.to_owned(),
+            robots: self.robots.clone(),
+        }
+    }
+
     /// The robot's name.
     pub fn name(&self) -> &str {
         &self.name
