@@ -43,33 +43,39 @@ impl Adam {
         self.step
     }
 
-    /// Clears gradients, backpropagates `loss`, steps every parameter that
-    /// received a gradient (frozen ones are left alone).
+    /// Backpropagates `loss` to the parameters that require gradients and
+    /// steps each one that received a gradient (frozen ones are left alone).
+    /// The gradients are returned by the autograd engine rather than
+    /// accumulated into `.grad`, which saves zeroing and adding into a
+    /// buffer per parameter and step.
     pub fn backward_step(&mut self, loss: &Tensor) {
-        for p in &mut self.params {
-            p.zero_grad();
-        }
-        loss.backward();
+        let live: Vec<usize> = (0..self.params.len())
+            .filter(|&i| self.params[i].requires_grad())
+            .collect();
+        let inputs: Vec<&Tensor> = live.iter().map(|&i| &self.params[i]).collect();
+        let grads = Tensor::run_backward(&[loss], &inputs, false, false);
         self.step += 1;
         let t = self.step as i32;
         let bias1 = 1.0 - self.beta1.powi(t);
         let bias2_sqrt = (1.0 - self.beta2.powi(t)).sqrt();
-        let step_size = self.lr / bias1;
+        // p <- p - lr/bias1 * m / (sqrt(v)/sqrt(bias2) + eps), written as
+        // p + m / d with d = -(sqrt(v)/sqrt(bias2) + eps) * bias1/lr: seven
+        // kernels per parameter instead of nine.
+        let scale = bias1 / self.lr;
+        let (d_mul, d_add) = (-scale / bias2_sqrt, -self.eps * scale);
         tch::no_grad(|| {
-            for ((p, m), v) in self.params.iter_mut().zip(&mut self.m).zip(&mut self.v) {
-                let g = p.grad();
+            for (&i, g) in live.iter().zip(&grads) {
                 if !g.defined() {
                     continue;
                 }
+                let (p, m, v) = (&mut self.params[i], &mut self.m[i], &mut self.v[i]);
                 // m <- b1 m + (1 - b1) g and v <- b2 v + (1 - b2) g^2, in place.
-                let _ = m.lerp_(&g, 1.0 - self.beta1);
+                let _ = m.lerp_(g, 1.0 - self.beta1);
                 let _ = v.lerp_(&g.square(), 1.0 - self.beta2);
                 let mut denom = v.sqrt();
-                let _ = denom.g_mul_scalar_(1.0 / bias2_sqrt);
-                let _ = denom.g_add_scalar_(self.eps);
-                let mut delta = &*m / &denom;
-                let _ = delta.g_mul_scalar_(step_size);
-                let _ = p.g_sub_(&delta);
+                let _ = denom.g_mul_scalar_(d_mul);
+                let _ = denom.g_add_scalar_(d_add);
+                let _ = p.addcdiv_(m, &denom);
             }
         });
     }

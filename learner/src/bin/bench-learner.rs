@@ -16,9 +16,12 @@ struct Args {
     /// Where the JSON goes.
     #[arg(long, default_value = "target/bench/learner.json")]
     out: std::path::PathBuf,
-    /// Timed updates per state configuration.
+    /// Timed updates per state configuration and round.
     #[arg(long, default_value_t = 30)]
     state_updates: usize,
+    /// Rounds per state configuration (the median is reported).
+    #[arg(long, default_value_t = 5)]
+    rounds: usize,
     /// libtorch intra-op threads (default: every core).
     #[arg(long)]
     threads: Option<i32>,
@@ -33,6 +36,8 @@ struct Row {
     critics: &'static str,
     precision: &'static str,
     updates_per_s: f64,
+    slowest: f64,
+    fastest: f64,
     ms_per_update: f64,
 }
 
@@ -59,23 +64,41 @@ fn batch(rows: i64, vector_dim: i64, action_dim: i64, image: Option<ImageSpec>) 
     }
 }
 
-fn measure(
-    spec: &EncoderSpec,
-    config: RlpdConfig,
-    image: Option<ImageSpec>,
-    updates: usize,
-) -> anyhow::Result<f64> {
-    let rows = config.batch_size * config.utd;
-    let mut agent = Rlpd::new(spec, 5, config, Device::Cpu, 0)?;
-    let data = batch(rows, spec.vector_dim, 5, image);
-    for _ in 0..3 {
-        agent.update(&data)?;
+/// One agent and its batch, ready to time.
+struct Timed {
+    agent: Rlpd,
+    data: Batch,
+}
+
+impl Timed {
+    fn new(
+        spec: &EncoderSpec,
+        config: RlpdConfig,
+        image: Option<ImageSpec>,
+    ) -> anyhow::Result<Self> {
+        let rows = config.batch_size * config.utd;
+        let mut agent = Rlpd::new(spec, 5, config, Device::Cpu, 0)?;
+        let data = batch(rows, spec.vector_dim, 5, image);
+        for _ in 0..3 {
+            agent.update(&data)?;
+        }
+        Ok(Self { agent, data })
     }
-    let started = Instant::now();
-    for _ in 0..updates {
-        agent.update(&data)?;
+
+    /// Updates per second over `updates` updates.
+    fn round(&mut self, updates: usize) -> anyhow::Result<f64> {
+        let started = Instant::now();
+        for _ in 0..updates {
+            self.agent.update(&self.data)?;
+        }
+        Ok(updates as f64 / started.elapsed().as_secs_f64())
     }
-    Ok(updates as f64 / started.elapsed().as_secs_f64())
+}
+
+/// Median, minimum and maximum.
+fn spread(mut xs: Vec<f64>) -> (f64, f64, f64) {
+    xs.sort_by(f64::total_cmp);
+    (xs[xs.len() / 2], xs[0], xs[xs.len() - 1])
 }
 
 fn main() -> anyhow::Result<()> {
@@ -100,7 +123,10 @@ fn main() -> anyhow::Result<()> {
         min_q: 2,
         ..RlpdConfig::default()
     };
-    let mut rows = Vec::new();
+    // The state configurations take turns, round after round, so a slow
+    // spell of this shared machine hits them alike; each reports the median
+    // round (and the slowest and fastest).
+    let mut state_runs = Vec::new();
     for (critics, batched) in [("batched", true), ("loop of 10", false)] {
         for (precision_name, precision) in [("fp32", Precision::Fp32), ("bf16", Precision::Bf16)] {
             let config = RlpdConfig {
@@ -108,16 +134,30 @@ fn main() -> anyhow::Result<()> {
                 precision,
                 ..base.clone()
             };
-            let ups = measure(&state, config, None, args.state_updates)?;
-            eprintln!("state {critics} {precision_name}: {ups:.1} updates/s");
-            rows.push(Row {
-                name: "state",
-                critics,
-                precision: precision_name,
-                updates_per_s: ups,
-                ms_per_update: 1e3 / ups,
-            });
+            let timed = Timed::new(&state, config, None)?;
+            state_runs.push((critics, precision_name, timed, Vec::new()));
         }
+    }
+    for _ in 0..args.rounds {
+        for (_, _, timed, samples) in &mut state_runs {
+            samples.push(timed.round(args.state_updates)?);
+        }
+    }
+    let mut rows = Vec::new();
+    for (critics, precision_name, _, samples) in state_runs {
+        let (ups, slowest, fastest) = spread(samples);
+        eprintln!(
+            "state {critics} {precision_name}: {ups:.1} updates/s (rounds {slowest:.1}..{fastest:.1})"
+        );
+        rows.push(Row {
+            name: "state",
+            critics,
+            precision: precision_name,
+            updates_per_s: ups,
+            slowest,
+            fastest,
+            ms_per_update: 1e3 / ups,
+        });
     }
     let image = ImageSpec {
         channels: 9,
@@ -132,13 +172,15 @@ fn main() -> anyhow::Result<()> {
             precision,
             ..base.clone()
         };
-        let ups = measure(&pixels, config, Some(image), args.pixel_updates)?;
+        let ups = Timed::new(&pixels, config, Some(image))?.round(args.pixel_updates)?;
         eprintln!("pixel64 batched {precision_name}: {ups:.1} updates/s");
         rows.push(Row {
             name: "pixel64",
             critics: "batched",
             precision: precision_name,
             updates_per_s: ups,
+            slowest: ups,
+            fastest: ups,
             ms_per_update: 1e3 / ups,
         });
     }
@@ -147,12 +189,16 @@ fn main() -> anyhow::Result<()> {
     println!(
         "obs 30-D (+ one 64x64 RGB source x 3 frames for pixel64), action 5-D, batch 256, 10 critics, #MinQ 2, UTD 4; one update = 4 critic steps + actor + temperature"
     );
-    println!("| config | critics | precision | updates/s | ms/update |");
-    println!("|---|---|---|---:|---:|");
+    println!(
+        "state rows: median of {} rounds of {} updates (slowest..fastest round); pixel64: one round of {}",
+        args.rounds, args.state_updates, args.pixel_updates
+    );
+    println!("| config | critics | precision | updates/s | rounds | ms/update |");
+    println!("|---|---|---|---:|---:|---:|");
     for r in &rows {
         println!(
-            "| {} | {} | {} | {:.1} | {:.1} |",
-            r.name, r.critics, r.precision, r.updates_per_s, r.ms_per_update
+            "| {} | {} | {} | {:.1} | {:.1}..{:.1} | {:.1} |",
+            r.name, r.critics, r.precision, r.updates_per_s, r.slowest, r.fastest, r.ms_per_update
         );
     }
     // Replay memory for the paper's image set: ego front-left, ego

@@ -63,9 +63,13 @@ impl EnsembleLayerNorm {
     /// `x: [E', B, features]`.
     pub fn forward(&self, x: &Tensor, index: Option<&Tensor>) -> Tensor {
         let normed = x.layer_norm([self.features], None::<Tensor>, None::<Tensor>, 1e-5, false);
+        // One fused kernel for the per-member affine.
         match index {
-            None => normed * &self.gamma + &self.beta,
-            Some(i) => normed * self.gamma.index_select(0, i) + self.beta.index_select(0, i),
+            None => self.beta.addcmul(&normed, &self.gamma),
+            Some(i) => self
+                .beta
+                .index_select(0, i)
+                .addcmul(&normed, &self.gamma.index_select(0, i)),
         }
     }
 }
@@ -110,9 +114,10 @@ impl CriticEnsemble {
         let size = x.size();
         let mut h = x.unsqueeze(0).expand([e, size[0], size[1]], false);
         for (dense, norm) in &self.layers {
+            // In place: the affine's backward needs its inputs, not its output.
             h = norm
                 .forward(&dense.forward(&h, index, precision), index)
-                .relu();
+                .relu_();
         }
         self.head.forward(&h, index, precision).squeeze_dim(-1)
     }

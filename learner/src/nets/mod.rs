@@ -65,8 +65,11 @@ impl Dense {
         }
     }
 
-    /// `x @ w + b`.
+    /// `x @ w + b` (one fused `addmm` for a matrix in fp32).
     pub fn forward(&self, x: &Tensor, precision: Precision) -> Tensor {
+        if precision == Precision::Fp32 && x.dim() == 2 {
+            return self.bias.addmm(x, &self.weight);
+        }
         precision.matmul(x, &self.weight) + &self.bias
     }
 }
