@@ -7,6 +7,8 @@ use std::path::Path;
 use serde::Deserialize;
 use shm_schemas::config::{ConfigError, invalid, load_validated};
 
+use crate::control::PolicyMode;
+
 /// Which controllers act (the paper's comparison).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Default)]
 #[serde(rename_all = "kebab-case")]
@@ -18,16 +20,34 @@ pub enum RunMode {
     OnlyRl,
     /// The prior alone.
     OnlyPrior,
+    /// Offline RL baseline: in training the prior alone acts and every
+    /// transition goes to the learner's prior-data buffer (the learner
+    /// never sees online data); in eval the learned policy acts alone.
+    OfflineRl,
 }
 
 impl RunMode {
-    /// The mode called `name` (`ours`, `only-rl`, `only-prior`).
+    /// Every mode's name, as `from_name` takes them.
+    pub const NAMES: [&'static str; 4] = ["ours", "only-rl", "only-prior", "offline-rl"];
+
+    /// The mode called `name` (`ours`, `only-rl`, `only-prior`, `offline-rl`).
     pub fn from_name(name: &str) -> Option<Self> {
         match name {
             "ours" => Some(Self::Ours),
             "only-rl" => Some(Self::OnlyRl),
             "only-prior" => Some(Self::OnlyPrior),
+            "offline-rl" => Some(Self::OfflineRl),
             _ => None,
+        }
+    }
+
+    /// Whether this mode acts with a policy during training (`eval`: false)
+    /// or evaluation (`eval`: true).
+    pub fn uses_policy(self, eval: bool) -> bool {
+        match self {
+            Self::Ours | Self::OnlyRl => true,
+            Self::OnlyPrior => false,
+            Self::OfflineRl => eval,
         }
     }
 }
@@ -43,6 +63,15 @@ pub enum Combine {
     Sequential,
     /// Prior action + policy action, clipped.
     Residual,
+}
+
+/// Who acts in one episode, and where its transitions go.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct EpisodeControl {
+    /// How the policy takes part (None: the prior alone).
+    pub policy: Option<PolicyMode>,
+    /// The episode's transitions go to the learner's prior-data buffer.
+    pub prior_data: bool,
 }
 
 /// The `[actor]` section.
@@ -114,6 +143,34 @@ impl Default for ActorConfig {
 }
 
 impl ActorConfig {
+    /// Who acts in episode `episode` (counted from 0) under this mode:
+    /// `ours` runs `prior_episodes` prior-only episodes first when combining
+    /// separately, and the prior alone until weights arrive; offline RL
+    /// collects with the prior alone and evaluates the policy alone; eval
+    /// never runs prior-data episodes.
+    pub fn episode_control(&self, episode: u64, eval: bool, no_weights: bool) -> EpisodeControl {
+        let separate_prior = self.mode == RunMode::Ours
+            && self.combine == Combine::Separate
+            && episode < self.prior_episodes
+            && !eval;
+        let offline_data = self.mode == RunMode::OfflineRl && !eval;
+        let policy = match (self.mode, self.combine) {
+            (RunMode::OnlyPrior, _) => None,
+            (RunMode::OfflineRl, _) if offline_data => None,
+            (RunMode::OfflineRl | RunMode::OnlyRl, _) => Some(PolicyMode::Separate),
+            (RunMode::Ours, _) if no_weights || separate_prior => None,
+            (RunMode::Ours, Combine::Separate) => Some(PolicyMode::Separate),
+            (RunMode::Ours, Combine::Sequential) => Some(PolicyMode::Sequential {
+                prior_steps: self.prior_steps,
+            }),
+            (RunMode::Ours, Combine::Residual) => Some(PolicyMode::Residual),
+        };
+        EpisodeControl {
+            policy,
+            prior_data: separate_prior || offline_data,
+        }
+    }
+
     /// Reads and checks `[actor]` of a task file.
     pub fn load(path: &Path) -> Result<Self, ConfigError> {
         load_validated(path, "actor", Self::validate)
@@ -172,5 +229,83 @@ impl ActorConfig {
             );
         }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn with(mode: RunMode, combine: Combine) -> ActorConfig {
+        ActorConfig {
+            mode,
+            combine,
+            prior_episodes: 2,
+            prior_steps: 8,
+            ..ActorConfig::default()
+        }
+    }
+
+    #[test]
+    fn every_mode_has_its_name() {
+        for name in RunMode::NAMES {
+            assert!(RunMode::from_name(name).is_some(), "{name}");
+        }
+        assert_eq!(RunMode::from_name("offline-rl"), Some(RunMode::OfflineRl));
+        assert_eq!(RunMode::from_name("offline"), None);
+    }
+
+    #[test]
+    fn offline_rl_collects_with_the_prior_into_prior_data_and_evaluates_the_policy() {
+        let cfg = with(RunMode::OfflineRl, Combine::Sequential);
+        for episode in [0, 5, 500] {
+            let train = cfg.episode_control(episode, false, false);
+            assert_eq!(train.policy, None, "the prior alone collects");
+            assert!(train.prior_data, "never online data");
+        }
+        let eval = cfg.episode_control(0, true, false);
+        assert_eq!(eval.policy, Some(PolicyMode::Separate), "the policy alone");
+        assert!(!eval.prior_data);
+        assert!(!RunMode::OfflineRl.uses_policy(false));
+        assert!(RunMode::OfflineRl.uses_policy(true));
+    }
+
+    #[test]
+    fn ours_and_the_baselines_pick_their_controllers() {
+        // Separate: prior-data episodes first, then the policy alone.
+        let sep = with(RunMode::Ours, Combine::Separate);
+        let first = sep.episode_control(0, false, false);
+        assert_eq!((first.policy, first.prior_data), (None, true));
+        let later = sep.episode_control(2, false, false);
+        assert_eq!(
+            (later.policy, later.prior_data),
+            (Some(PolicyMode::Separate), false)
+        );
+        // Eval runs no prior-data episodes.
+        assert_eq!(
+            sep.episode_control(0, true, false).policy,
+            Some(PolicyMode::Separate)
+        );
+        // Sequential and residual; without weights the prior acts alone.
+        let seq = with(RunMode::Ours, Combine::Sequential);
+        assert_eq!(
+            seq.episode_control(0, false, false).policy,
+            Some(PolicyMode::Sequential { prior_steps: 8 })
+        );
+        assert_eq!(seq.episode_control(0, false, true).policy, None);
+        assert_eq!(
+            with(RunMode::Ours, Combine::Residual)
+                .episode_control(9, false, false)
+                .policy,
+            Some(PolicyMode::Residual)
+        );
+        let only_rl = with(RunMode::OnlyRl, Combine::Residual).episode_control(0, false, true);
+        assert_eq!(
+            (only_rl.policy, only_rl.prior_data),
+            (Some(PolicyMode::Separate), false)
+        );
+        let only_prior =
+            with(RunMode::OnlyPrior, Combine::Residual).episode_control(0, true, false);
+        assert_eq!((only_prior.policy, only_prior.prior_data), (None, false));
     }
 }

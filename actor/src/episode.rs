@@ -35,8 +35,8 @@ use shm_schemas::{
 use tonic::transport::Channel;
 
 use crate::chair_prior::{BaseLimits, ChairPrior};
-use crate::config::{ActorConfig, Combine, RunMode};
-use crate::control::{GoalCycle, PolicyMode, compose};
+use crate::config::{ActorConfig, EpisodeControl};
+use crate::control::{GoalCycle, compose};
 use crate::planning::{CollisionMap, Obstacle, RrtSettings, rrt_star};
 use crate::safety::{BaseCommand, SafetyLayer};
 use crate::synthetic::ActingPolicy;
@@ -1176,27 +1176,44 @@ impl LearnLoop<'_> {
         Ok(())
     }
 
-    /// Eval: the object near the goal opposite the current one.
+    /// Eval: the chair near the goal opposite the current one; the bag at a
+    /// random point of the reset region (where the resetting robot drops
+    /// it in training). The dustpan starts where it lies (the episode lays
+    /// a standing one down first).
     fn eval_start(
         &mut self,
         _goals: &[rpb::ObjectState],
         current: usize,
         rng: &mut StdRng,
     ) -> Result<(), LoopError> {
-        if self.task != TaskKind::Chair || self.goal_poses.len() < 2 {
-            return Ok(());
-        }
-        let other = self.goal_poses[(current + 1) % self.goal_poses.len()];
         let jitter = |rng: &mut StdRng, r: f64| rng.random_range(-r..=r);
-        let pose = Pose2::new(
-            other[0] + jitter(rng, 0.15),
-            other[1] + jitter(rng, 0.15),
-            other[2] + jitter(rng, 0.3),
-        );
+        let (object, pose) = match self.task {
+            TaskKind::Chair if self.goal_poses.len() >= 2 => {
+                let other = self.goal_poses[(current + 1) % self.goal_poses.len()];
+                let pose = Pose2::new(
+                    other[0] + jitter(rng, 0.15),
+                    other[1] + jitter(rng, 0.15),
+                    other[2] + jitter(rng, 0.3),
+                );
+                ("chair", pose)
+            }
+            TaskKind::Sweep => {
+                let [x0, y0, x1, y1] = self.cfg.reset_region;
+                let pose = Pose2::new(
+                    rng.random_range(x0.min(x1)..=x0.max(x1)),
+                    rng.random_range(y0.min(y1)..=y0.max(y1)),
+                    jitter(rng, std::f64::consts::PI),
+                );
+                ("bag", pose)
+            }
+            _ => return Ok(()),
+        };
         let addr = self.links.bridge_addr.clone();
-        let _ = self.links.release();
+        if object == "chair" {
+            let _ = self.links.release();
+        }
         let req = bpb::ObjectPose {
-            object: "chair".into(),
+            object: object.into(),
             pose: Some(bpb::Pose2 {
                 x: pose.x,
                 y: pose.y,
@@ -1311,25 +1328,14 @@ impl LearnLoop<'_> {
         };
         let obs0 = self.links.observe()?;
         let grip_z = hand_of(&obs0).z;
-        // Which controller acts this episode.
-        let separate_prior = self.cfg.mode == RunMode::Ours
-            && self.cfg.combine == Combine::Separate
-            && episode < self.cfg.prior_episodes
-            && !self.eval;
-        // A fresh actor without weights runs the prior alone in `ours` (the
-        // policy would be random); `only-rl` acts randomly until weights come.
+        // Which controller acts this episode. A fresh actor without weights
+        // runs the prior alone in `ours` (the policy would be random);
+        // `only-rl` acts randomly until weights come.
         let no_weights = self.policy.as_ref().is_none_or(|p| p.version.is_none());
-        let mode = match (self.cfg.mode, self.cfg.combine) {
-            (RunMode::OnlyPrior, _) => None,
-            (RunMode::Ours, _) if no_weights => None,
-            (RunMode::OnlyRl, _) => Some(PolicyMode::Separate),
-            (RunMode::Ours, _) if separate_prior => None,
-            (RunMode::Ours, Combine::Separate) => Some(PolicyMode::Separate),
-            (RunMode::Ours, Combine::Sequential) => Some(PolicyMode::Sequential {
-                prior_steps: self.cfg.prior_steps,
-            }),
-            (RunMode::Ours, Combine::Residual) => Some(PolicyMode::Residual),
-        };
+        let EpisodeControl {
+            policy: mode,
+            prior_data,
+        } = self.cfg.episode_control(episode, self.eval, no_weights);
         // The chair prior: RRT* over the table-top map to the body pose
         // that would put the chair at the goal.
         let mut chair_prior = None;
@@ -1463,7 +1469,7 @@ impl LearnLoop<'_> {
             if step == 0 {
                 flags = flags | TransitionFlags::FIRST;
             }
-            if separate_prior {
+            if prior_data {
                 flags = flags | TransitionFlags::PRIOR_DATA;
             }
             let end_now = stop_early || step + 1 == self.horizon;

@@ -57,9 +57,14 @@ struct Args {
     /// Episodes per goal cycle.
     #[arg(long, default_value_t = 5)]
     episodes_per_cycle: u64,
-    /// Seed of the synthetic data.
-    #[arg(long, default_value_t = 0)]
-    seed: u64,
+    /// Seed of the episodes' random draws (default: [actor] seed; 0 for
+    /// synthetic data).
+    #[arg(long)]
+    seed: Option<u64>,
+    /// Act with the policy weights in this file (the learner's
+    /// `policy.safetensors`) instead of those the learner publishes.
+    #[arg(long)]
+    weights: Option<PathBuf>,
 }
 
 #[derive(Debug)]
@@ -81,6 +86,7 @@ struct Config {
     others: Vec<String>,
     handle_threshold_m: f64,
     bridge_cfg: Option<robot_bridge::config::BridgeConfig>,
+    weights_file: Option<PathBuf>,
 }
 
 fn parse(args: Args) -> anyhow::Result<Config> {
@@ -103,14 +109,25 @@ fn parse(args: Args) -> anyhow::Result<Config> {
     let mut actor_cfg = actor::config::ActorConfig::load(&args.config)?;
     if let Some(mode) = &args.mode {
         actor_cfg.mode = actor::config::RunMode::from_name(mode).ok_or_else(|| {
-            anyhow::anyhow!("--mode {mode:?}: expected ours, only-rl or only-prior")
+            anyhow::anyhow!(
+                "--mode {mode:?}: expected one of {}",
+                actor::config::RunMode::NAMES.join(", ")
+            )
         })?;
+    }
+    if let Some(seed) = args.seed {
+        actor_cfg.seed = seed;
     }
     if let Some(b) = args.bridge {
         actor_cfg.bridge = b;
     }
     if let Some(r) = args.reward {
         actor_cfg.reward = r;
+    }
+    if let Some(w) = &args.weights
+        && !w.is_file()
+    {
+        anyhow::bail!("--weights {}: no such file", w.display());
     }
     if args.eval && args.synthetic {
         anyhow::bail!("--eval needs the robot bridge and the reward server, not --synthetic");
@@ -175,7 +192,7 @@ fn parse(args: Args) -> anyhow::Result<Config> {
             episodes: args.episodes,
             episodes_per_cycle: args.episodes_per_cycle,
             reset_timeout: Duration::from_secs(30),
-            seed: args.seed.wrapping_add(u64::from(actor_id)),
+            seed: args.seed.unwrap_or(0).wrapping_add(u64::from(actor_id)),
         },
         observation,
         learner: learner::config::LearnerConfig::load(&args.config)?,
@@ -186,6 +203,7 @@ fn parse(args: Args) -> anyhow::Result<Config> {
         others,
         handle_threshold_m,
         bridge_cfg,
+        weights_file: args.weights,
     })
 }
 
@@ -300,15 +318,34 @@ fn acting_policy(
         image_latent: lc.image_latent,
     };
     tch::set_num_threads(1);
+    let policy = learner::policy::Policy::new(
+        &spec,
+        &lc.hidden,
+        config.observation.action_dim as i64,
+        lc.rlpd().precision,
+        tch::Device::Cpu,
+    );
+    if let Some(file) = &config.weights_file {
+        let bytes =
+            std::fs::read(file).with_context(|| format!("reading weights {}", file.display()))?;
+        policy
+            .load_weights(&bytes)
+            .with_context(|| format!("weights {}", file.display()))?;
+        let version = learner::policy::saved_version(file);
+        tracing::info!(
+            file = %file.display(),
+            version,
+            "policy weights loaded from file (nothing is taken from the learner)"
+        );
+        return Ok(actor::synthetic::ActingPolicy {
+            policy,
+            weights: None,
+            version: Some(version),
+        });
+    }
     Ok(actor::synthetic::ActingPolicy {
-        policy: learner::policy::Policy::new(
-            &spec,
-            &lc.hidden,
-            config.observation.action_dim as i64,
-            lc.rlpd().precision,
-            tch::Device::Cpu,
-        ),
-        weights: transport.weights_subscriber()?,
+        policy,
+        weights: Some(transport.weights_subscriber()?),
         version: None,
     })
 }
@@ -358,12 +395,12 @@ fn run_robot(config: Config) -> anyhow::Result<()> {
             } else {
                 None
             };
-            let policy = if config.actor.mode == actor::config::RunMode::OnlyPrior {
-                None
-            } else {
+            let policy = if config.actor.mode.uses_policy(config.eval) {
                 Some(acting_policy(&config, &transport)?)
+            } else {
+                None
             };
-            if policy.is_some() {
+            if policy.as_ref().is_some_and(|p| p.version.is_none()) {
                 tracing::info!(
                     "no policy weights yet: the prior acts where the mode has one, random actions otherwise"
                 );

@@ -70,8 +70,8 @@ pub struct ActorSummary {
 pub struct ActingPolicy {
     /// The network.
     pub policy: Policy,
-    /// Where weights arrive.
-    pub weights: WeightsSubscriber,
+    /// Where weights arrive (None: fixed weights loaded from a file).
+    pub weights: Option<WeightsSubscriber>,
     /// Version loaded, if any.
     pub version: Option<u64>,
 }
@@ -79,7 +79,10 @@ pub struct ActingPolicy {
 impl ActingPolicy {
     /// Applies the newest published weights if they are newer than ours.
     pub fn refresh(&mut self, summary: &mut ActorSummary) {
-        let update = match self.weights.latest() {
+        let Some(weights) = &mut self.weights else {
+            return;
+        };
+        let update = match weights.latest() {
             Ok(Some(u)) => u,
             Ok(None) => return,
             Err(e) => {

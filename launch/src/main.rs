@@ -35,13 +35,31 @@ struct Args {
     /// Folder holding the learner and actor binaries (default: this binary's folder).
     #[arg(long)]
     bin_dir: Option<PathBuf>,
-    /// Which controllers act: ours, only-rl, only-prior.
+    /// Which controllers act: ours, only-rl, only-prior, offline-rl
+    /// (offline RL: the prior acts, the learner trains on that data alone).
     #[arg(long, default_value = "ours")]
     mode: String,
+    /// Stop once the learner has received this many transitions.
+    #[arg(long)]
+    samples: Option<u64>,
+    /// Seed of the playpen, the learner and the actors (default: the task file's).
+    #[arg(long)]
+    seed: Option<u64>,
+    /// Evaluate instead of training: the learning robot runs this many
+    /// deterministic episodes from the opposite start (no learner, no
+    /// resetting robot) and its success rate goes to DIR/eval-<robot>.json.
+    #[arg(long)]
+    eval_episodes: Option<u64>,
+    /// Eval: the policy file to act with (a run's policy.safetensors).
+    #[arg(long, requires = "eval_episodes")]
+    weights: Option<PathBuf>,
     /// Synthetic actors: no playpen and no reward server.
     #[arg(long)]
     synthetic: bool,
 }
+
+/// The actor's `--mode` names (the paper's comparison).
+const MODES: [&str; 4] = ["ours", "only-rl", "only-prior", "offline-rl"];
 
 /// Restarts of one crashed process before the run gives up.
 const MAX_RESTARTS: u32 = 3;
@@ -138,9 +156,28 @@ fn run(args: Args) -> anyhow::Result<bool> {
             .context("locating the binaries next to launch")?,
     };
 
-    if !["ours", "only-rl", "only-prior"].contains(&args.mode.as_str()) {
+    if !MODES.contains(&args.mode.as_str()) {
         anyhow::bail!(
-            "--mode {:?}: expected ours, only-rl or only-prior (offline RL is not wired yet)",
+            "--mode {:?}: expected one of {}",
+            args.mode,
+            MODES.join(", ")
+        );
+    }
+    let eval = args.eval_episodes.is_some();
+    if args.eval_episodes == Some(0) {
+        anyhow::bail!("--eval-episodes 0: must be positive");
+    }
+    if eval && args.synthetic {
+        anyhow::bail!("--eval-episodes needs the playpen, not --synthetic");
+    }
+    if let Some(w) = &args.weights
+        && !w.is_file()
+    {
+        anyhow::bail!("--weights {}: no such file", w.display());
+    }
+    if eval && args.mode != "only-prior" && args.weights.is_none() {
+        anyhow::bail!(
+            "--mode {} evaluates a policy: say which with --weights FILE (a run's policy.safetensors)",
             args.mode
         );
     }
@@ -171,6 +208,9 @@ fn run(args: Args) -> anyhow::Result<bool> {
                 "--listen".to_owned(),
                 "127.0.0.1:0".to_owned(),
             ]);
+            if let (Some(seed), "robot-bridge") = (args.seed, binary) {
+                a.extend(["--seed".to_owned(), seed.to_string()]);
+            }
             procs.push(spawn(&bin_dir, binary, name, &a, &run_dir)?);
             let Some(addr) = wait_for_address(
                 procs.last().context("just pushed")?,
@@ -200,22 +240,31 @@ fn run(args: Args) -> anyhow::Result<bool> {
         run_id.clone(),
     ];
     learner_args.extend(device_args);
-    procs.push(spawn(
-        &bin_dir,
-        "learner",
-        "learner",
-        &learner_args,
-        &run_dir,
-    )?);
-    let learner = procs.len() - 1;
-    if !wait_for_line(&procs[learner], "ready", Duration::from_secs(60))? {
-        stop_all(&mut procs);
-        anyhow::bail!(
-            "the learner did not get ready; see {}",
-            procs[learner].log.display()
-        );
+    if let Some(seed) = args.seed {
+        learner_args.extend(["--seed".to_owned(), seed.to_string()]);
     }
+    if !eval {
+        procs.push(spawn(
+            &bin_dir,
+            "learner",
+            "learner",
+            &learner_args,
+            &run_dir,
+        )?);
+        let learner = procs.len() - 1;
+        if !wait_for_line(&procs[learner], "ready", Duration::from_secs(60))? {
+            stop_all(&mut procs);
+            anyhow::bail!(
+                "the learner did not get ready; see {}",
+                procs[learner].log.display()
+            );
+        }
+    }
+    let mut eval_actor = None;
     for entry in robots.entries() {
+        if eval && entry.role.name() != "learn" {
+            continue;
+        }
         let name = format!("actor-{}", entry.name);
         let mut actor_args = vec![
             "--config".to_owned(),
@@ -241,6 +290,16 @@ fn run(args: Args) -> anyhow::Result<bool> {
                 args.mode.clone(),
             ]);
         }
+        if let Some(seed) = args.seed {
+            actor_args.extend(["--seed".to_owned(), seed.to_string()]);
+        }
+        if let Some(k) = args.eval_episodes {
+            actor_args.extend(["--eval".to_owned(), "--episodes".to_owned(), k.to_string()]);
+            if let Some(w) = &args.weights {
+                actor_args.extend(["--weights".to_owned(), w.display().to_string()]);
+            }
+            eval_actor = Some(procs.len());
+        }
         procs.push(spawn(&bin_dir, "actor", &name, &actor_args, &run_dir)?);
     }
 
@@ -249,6 +308,25 @@ fn run(args: Args) -> anyhow::Result<bool> {
     let mut failed = None;
     while !STOP.load(Ordering::SeqCst) && deadline.is_none_or(|d| started.elapsed() < d) {
         std::thread::sleep(Duration::from_millis(500));
+        if let Some(i) = eval_actor
+            && let Some(status) = procs[i].child.try_wait()?
+        {
+            // The evaluation is over (or failed: its log says why).
+            if !status.success() {
+                failed = Some(format!(
+                    "{} exited with {status}; see {}",
+                    procs[i].name,
+                    procs[i].log.display()
+                ));
+            }
+            break;
+        }
+        if let Some(n) = args.samples
+            && transitions_so_far(&run_dir) >= n
+        {
+            eprintln!("\nlaunch: {n} samples reached");
+            break;
+        }
         for p in &mut procs {
             if let Some(status) = p.child.try_wait()? {
                 if p.restarts >= MAX_RESTARTS || STOP.load(Ordering::SeqCst) {
@@ -442,6 +520,26 @@ fn signal(child: &Child, sig: libc::c_int) {
         unsafe {
             libc::kill(pid, sig);
         }
+    }
+}
+
+/// The learner's newest `transitions` count in DIR/metrics.csv (0 before
+/// the first row).
+fn transitions_so_far(run_dir: &Path) -> u64 {
+    let Ok(text) = std::fs::read_to_string(run_dir.join("metrics.csv")) else {
+        return 0;
+    };
+    let mut lines = text.lines();
+    let column = lines
+        .next()
+        .and_then(|h| h.split(',').position(|n| n == "transitions"));
+    match (column, lines.last()) {
+        (Some(c), Some(last)) => last
+            .split(',')
+            .nth(c)
+            .and_then(|v| v.parse().ok())
+            .unwrap_or(0),
+        _ => 0,
     }
 }
 

@@ -35,6 +35,9 @@ struct Args {
     /// Seconds between metrics rows.
     #[arg(long, default_value_t = 1.0)]
     metrics_interval_s: f64,
+    /// Override [learner] seed.
+    #[arg(long)]
+    seed: Option<u64>,
 }
 
 /// Everything `run` needs, validated.
@@ -67,7 +70,13 @@ fn parse(args: Args) -> anyhow::Result<Config> {
         run_id: RunId::new(&args.run_id)?,
         transport: TransportConfig::load(&args.config)?,
         observation: ObservationConfig::load(&args.config)?,
-        learner: learner::config::LearnerConfig::load(&args.config)?,
+        learner: {
+            let mut lc = learner::config::LearnerConfig::load(&args.config)?;
+            if let Some(seed) = args.seed {
+                lc.seed = seed;
+            }
+            lc
+        },
         metrics_interval: Duration::from_secs_f64(args.metrics_interval_s),
         resume: args.resume,
     })
@@ -254,6 +263,11 @@ fn plot(run_dir: &std::path::Path) {
 fn save(session: &mut Session, path: &std::path::Path) -> anyhow::Result<()> {
     let started = Instant::now();
     session.save_checkpoint(path)?;
+    // The policy on its own, for evaluation and deployment (`actor --weights`).
+    if let Some(dir) = path.parent() {
+        let bytes = session.agent().policy().weights()?;
+        learner::policy::save_policy_file(dir, session.agent().updates(), &bytes)?;
+    }
     tracing::info!(
         updates = session.agent().updates(),
         ms = started.elapsed().as_millis() as u64,

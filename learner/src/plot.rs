@@ -114,6 +114,94 @@ pub fn draw_learning_curve(csv_path: &Path, png: &Path) -> Result<(), PlotError>
     Ok(())
 }
 
+/// One method's line in [`draw_success_curves`]: its training curve read
+/// from a metrics CSV, or a constant (a method evaluated without training).
+#[derive(Debug, Clone)]
+pub struct Curve {
+    /// Legend name.
+    pub name: String,
+    /// Points `(samples, success rate in %)`.
+    pub points: Vec<(f64, f64)>,
+}
+
+impl Curve {
+    /// `success_rate` (x100) against `transitions` of the metrics CSV at `csv`.
+    pub fn from_metrics(name: &str, csv: &Path) -> Self {
+        let points = std::fs::read_to_string(csv)
+            .map(|t| columns(&t, "transitions", "success_rate"))
+            .unwrap_or_default()
+            .into_iter()
+            .map(|(x, y)| (x, 100.0 * y))
+            .collect();
+        Self {
+            name: name.to_owned(),
+            points,
+        }
+    }
+}
+
+/// The paper's Figure 4 for one task: success rate against samples, one
+/// line per method.
+pub fn draw_success_curves(png: &Path, title: &str, curves: &[Curve]) -> Result<(), PlotError> {
+    let err = |why: String| PlotError {
+        path: png.display().to_string(),
+        why,
+    };
+    let labels = font_available();
+    let root = BitMapBackend::new(png, (900, 500)).into_drawing_area();
+    root.fill(&WHITE).map_err(|e| err(e.to_string()))?;
+    let x_max = curves
+        .iter()
+        .flat_map(|c| c.points.iter().map(|p| p.0))
+        .fold(1.0, f64::max);
+    let mut builder = ChartBuilder::on(&root);
+    builder.margin(15);
+    if labels {
+        builder
+            .caption(title, ("sans-serif", 22))
+            .x_label_area_size(40)
+            .y_label_area_size(55);
+    }
+    let mut chart = builder
+        .build_cartesian_2d(0.0..x_max, 0.0..100.0)
+        .map_err(|e| err(e.to_string()))?;
+    if labels {
+        chart
+            .configure_mesh()
+            .x_desc("samples (transitions)")
+            .y_desc("success rate, last 20 training episodes (%)")
+            .label_style(("sans-serif", 13))
+            .draw()
+            .map_err(|e| err(e.to_string()))?;
+    }
+    for (i, curve) in curves.iter().enumerate() {
+        let colour = Palette99::pick(i).to_rgba();
+        let series = chart
+            .draw_series(LineSeries::new(
+                curve.points.iter().copied(),
+                colour.stroke_width(2),
+            ))
+            .map_err(|e| err(e.to_string()))?;
+        if labels {
+            series.label(curve.name.clone()).legend(move |(x, y)| {
+                PathElement::new(vec![(x, y), (x + 20, y)], colour.stroke_width(2))
+            });
+        }
+    }
+    if labels {
+        chart
+            .configure_series_labels()
+            .background_style(WHITE.mix(0.8))
+            .border_style(BLACK)
+            .label_font(("sans-serif", 14))
+            .position(SeriesLabelPosition::UpperLeft)
+            .draw()
+            .map_err(|e| err(e.to_string()))?;
+    }
+    root.present().map_err(|e| err(e.to_string()))?;
+    Ok(())
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -136,6 +136,39 @@ impl Policy {
     }
 }
 
+/// The file name the learner writes the newest policy to, in its run folder.
+pub const POLICY_FILE: &str = "policy.safetensors";
+
+/// Writes `bytes` (a policy's safetensors) to `dir/policy.safetensors` and
+/// its version to `dir/policy.json`, each through a temporary file, fsync
+/// and rename, so a reader sees the old pair or the new one, never half a file.
+pub fn save_policy_file(dir: &std::path::Path, version: u64, bytes: &[u8]) -> std::io::Result<()> {
+    use std::io::Write;
+    let write = |name: &str, data: &[u8]| -> std::io::Result<()> {
+        let path = dir.join(name);
+        let tmp = dir.join(format!("{name}.tmp"));
+        let mut file = std::fs::File::create(&tmp)?;
+        file.write_all(data)?;
+        file.sync_all()?;
+        std::fs::rename(&tmp, &path)
+    };
+    write(POLICY_FILE, bytes)?;
+    write(
+        "policy.json",
+        format!("{{\"version\": {version}, \"bytes\": {}}}\n", bytes.len()).as_bytes(),
+    )
+}
+
+/// The version recorded next to a policy file by [`save_policy_file`]
+/// (0 when there is no readable record).
+pub fn saved_version(file: &std::path::Path) -> u64 {
+    std::fs::read_to_string(file.with_file_name("policy.json"))
+        .ok()
+        .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
+        .and_then(|v| v.get("version").and_then(serde_json::Value::as_u64))
+        .unwrap_or(0)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -186,5 +219,40 @@ mod tests {
         );
         let err = small.load_weights(b"not safetensors").expect_err("garbage");
         assert!(matches!(err, WeightsError::Format(_)), "{err}");
+    }
+
+    #[test]
+    fn a_saved_policy_file_reproduces_the_policy_with_its_version() {
+        let dir = std::env::temp_dir().join(format!("policy-file-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).expect("dir");
+        tch::manual_seed(3);
+        let trained = Policy::new(&spec(), &[32, 32], 3, Precision::Fp32, Device::Cpu);
+        save_policy_file(&dir, 41, &trained.weights().expect("serialise")).expect("save");
+        // Saving again replaces both files whole.
+        save_policy_file(&dir, 42, &trained.weights().expect("serialise")).expect("save");
+        let file = dir.join(POLICY_FILE);
+        assert_eq!(saved_version(&file), 42);
+        tch::manual_seed(4);
+        let fresh = Policy::new(&spec(), &[32, 32], 3, Precision::Fp32, Device::Cpu);
+        fresh
+            .load_weights(&std::fs::read(&file).expect("read"))
+            .expect("load");
+        let obs = ObsBatch::vectors_only(Tensor::randn([4, 6], (Kind::Float, Device::Cpu)));
+        assert_eq!(
+            (fresh.act(&obs, true) - trained.act(&obs, true))
+                .abs()
+                .max()
+                .double_value(&[]),
+            0.0
+        );
+        let leftovers: Vec<_> = std::fs::read_dir(&dir)
+            .expect("list")
+            .filter_map(|e| e.ok())
+            .filter(|e| e.file_name().to_string_lossy().ends_with(".tmp"))
+            .collect();
+        assert!(leftovers.is_empty(), "temporary files left: {leftovers:?}");
+        std::fs::remove_file(dir.join("policy.json")).expect("remove record");
+        assert_eq!(saved_version(&file), 0, "no record reads as version 0");
+        std::fs::remove_dir_all(&dir).ok();
     }
 }

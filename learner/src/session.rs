@@ -82,16 +82,20 @@ pub struct MetricsRow {
     pub rejected: u64,
     /// Transitions lost in transport.
     pub lost: u64,
+    /// Transitions held in the online buffer.
+    pub online_buffer: usize,
+    /// Transitions held in the prior-data buffer.
+    pub prior_buffer: usize,
 }
 
 impl MetricsRow {
     /// Header of `metrics.csv`.
-    pub const CSV_HEADER: &'static str = "elapsed_s,updates,transitions,episodes,mean_return,success_rate,critic_loss,actor_loss,temperature,updates_per_s,achieved_utd,mean_staleness,refused,rejected,lost";
+    pub const CSV_HEADER: &'static str = "elapsed_s,updates,transitions,episodes,mean_return,success_rate,critic_loss,actor_loss,temperature,updates_per_s,achieved_utd,mean_staleness,refused,rejected,lost,online_buffer,prior_buffer";
 
     /// The row as CSV.
     pub fn csv(&self) -> String {
         format!(
-            "{:.3},{},{},{},{:.4},{:.4},{:.5},{:.5},{:.5},{:.2},{:.3},{:.2},{},{},{}",
+            "{:.3},{},{},{},{:.4},{:.4},{:.5},{:.5},{:.5},{:.2},{:.3},{:.2},{},{},{},{},{}",
             self.elapsed_s,
             self.updates,
             self.transitions,
@@ -106,7 +110,9 @@ impl MetricsRow {
             self.mean_staleness,
             self.refused,
             self.rejected,
-            self.lost
+            self.lost,
+            self.online_buffer,
+            self.prior_buffer
         )
     }
 }
@@ -309,6 +315,8 @@ impl Session {
             refused: self.refused,
             rejected: 0,
             lost: 0,
+            online_buffer: self.online.len(),
+            prior_buffer: self.prior.len(),
         };
         self.last_row_at = now;
         self.updates_at_last_row = updates;

@@ -320,8 +320,13 @@ fn two_runs_on_one_host_stay_apart() {
 /// The sweep task file with the small learner of the fixture, so the
 /// learner keeps up on a loaded 2-core machine.
 fn sweep_with_small_learner(dir: &std::path::Path) -> std::path::PathBuf {
-    let real =
-        std::fs::read_to_string(repo_root().join("deploy/tasks/sweep.toml")).expect("sweep.toml");
+    with_small_learner("sweep", dir)
+}
+
+/// deploy/tasks/TASK.toml with the fixture's small learner.
+fn with_small_learner(task: &str, dir: &std::path::Path) -> std::path::PathBuf {
+    let real = std::fs::read_to_string(repo_root().join(format!("deploy/tasks/{task}.toml")))
+        .expect("task file");
     let small = std::fs::read_to_string(repo_root().join("tests/fixtures/sweep-small.toml"))
         .expect("fixture");
     let section = |text: &str| {
@@ -334,7 +339,7 @@ fn sweep_with_small_learner(dir: &std::path::Path) -> std::path::PathBuf {
     let (rs, re) = section(&real);
     let (ss, se) = section(&small);
     let text = format!("{}{}{}", &real[..rs], &small[ss..se], &real[re..]);
-    let path = dir.join("sweep-e2e.toml");
+    let path = dir.join(format!("{task}-e2e.toml"));
     std::fs::write(&path, text).expect("write task");
     path
 }
@@ -515,4 +520,109 @@ fn an_actor_against_a_stopped_reward_server_sends_no_transition() {
         summary["skipped"].as_u64().expect("skipped") >= 1,
         "{summary}"
     );
+}
+
+/// Runs `launch TASK ARGS...` to its end; (exit status, launch's output).
+fn launch_to_end(
+    dir: &std::path::Path,
+    task: &std::path::Path,
+    args: &[&str],
+) -> (std::process::ExitStatus, String) {
+    let launch = workspace_bin("launch");
+    std::fs::create_dir_all(dir).expect("dir");
+    let log_path = dir.join("launch.log");
+    let log = std::fs::File::create(&log_path).expect("log");
+    let mut child = Command::new(&launch)
+        .arg(task)
+        .arg("--run-dir")
+        .arg(dir)
+        .arg("--bin-dir")
+        .arg(launch.parent().expect("bin dir"))
+        .args(args)
+        .current_dir(repo_root())
+        .stdin(Stdio::null())
+        .stdout(log.try_clone().expect("log"))
+        .stderr(log)
+        .spawn()
+        .expect("start launch");
+    let status = wait_with_timeout(&mut child, Duration::from_secs(150)).expect("launch ends");
+    (
+        status,
+        std::fs::read_to_string(&log_path).unwrap_or_default(),
+    )
+}
+
+#[test]
+fn offline_rl_trains_on_prior_data_alone_and_its_saved_policy_is_evaluated() {
+    let dir = scratch_dir("e2e-offline");
+    let task = with_small_learner("chair-tablecorner", &dir);
+    // Training: the prior collects, every transition lands in the prior
+    // buffer, the run stops by itself at the sample budget.
+    let train = dir.join("train");
+    let (status, log) = launch_to_end(
+        &train,
+        &task,
+        &[
+            "--mode",
+            "offline-rl",
+            "--samples",
+            "80",
+            "--duration",
+            "120",
+        ],
+    );
+    assert!(status.success(), "training exited {status}:\n{log}");
+    assert!(log.contains("80 samples reached"), "{log}");
+    assert!(learner_total(&train, "transitions") >= 80.0);
+    assert_eq!(
+        learner_total(&train, "online_buffer"),
+        0.0,
+        "no online data"
+    );
+    assert!(learner_total(&train, "prior_buffer") >= 80.0);
+    assert!(
+        learner_total(&train, "updates") > 0.0,
+        "the learner trained offline"
+    );
+    let policy = train.join("policy.safetensors");
+    assert!(policy.is_file(), "no saved policy");
+    let version = json(&train.join("policy.json"))["version"]
+        .as_u64()
+        .expect("version");
+    assert_eq!(version as f64, learner_total(&train, "updates"));
+    // Evaluation of that policy: no learner, nothing sent, K attempts.
+    let eval = dir.join("eval");
+    let weights = policy.display().to_string();
+    let (status, log) = launch_to_end(
+        &eval,
+        &task,
+        &[
+            "--mode",
+            "offline-rl",
+            "--eval-episodes",
+            "2",
+            "--weights",
+            &weights,
+        ],
+    );
+    assert!(status.success(), "eval exited {status}:\n{log}");
+    assert!(!eval.join("learner.log").exists(), "eval starts no learner");
+    let summary = json(&eval.join("eval-spot-1.json"));
+    let attempts = ["episodes", "skipped", "truncated_no_reward"]
+        .iter()
+        .map(|k| summary[*k].as_u64().expect("count"))
+        .sum::<u64>();
+    assert_eq!(attempts, 2, "{summary}");
+    assert_eq!(summary["sent"].as_u64(), Some(0));
+    assert!(summary["eval_success_rate"].as_f64().is_some(), "{summary}");
+    let actor_log = std::fs::read_to_string(eval.join("actor-spot-1.log")).unwrap_or_default();
+    assert!(actor_log.contains("loaded from file"), "{actor_log}");
+    // A policy method without weights to evaluate is refused up front.
+    let (status, log) = launch_to_end(
+        &dir.join("refused"),
+        &task,
+        &["--mode", "ours", "--eval-episodes", "2"],
+    );
+    assert!(!status.success());
+    assert!(log.contains("--weights"), "{log}");
 }

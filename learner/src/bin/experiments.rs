@@ -1,0 +1,571 @@
+//! `experiments table2 [--tasks T,...] [--samples N] [--seeds S]
+//! [--eval-episodes K] [--max-minutes M] [--out DIR]`: the paper's Table 2
+//! and Figure 4 in the simulated playpen. For each task and seed it trains
+//! ours, only RL and offline RL for N samples (`launch --samples`), then
+//! evaluates every final policy, and the prior alone, for K deterministic
+//! episodes started near the opposite goal (`launch --eval-episodes`).
+//! Writes DIR/table2.md, DIR/table2.json and DIR/figure4-<task>.png (success
+//! rate against samples during training); each run's folder (logs, metrics,
+//! checkpoint, policy) stays under DIR/runs/.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::time::Instant;
+
+use anyhow::Context;
+use clap::Parser;
+use learner::plot::{Curve, draw_success_curves};
+
+const TASKS: [&str; 4] = [
+    "chair-tablecorner",
+    "chair-tablemiddle",
+    "dustpan-standup",
+    "sweep",
+];
+const MODES: [&str; 4] = ["ours", "only-rl", "only-prior", "offline-rl"];
+
+/// The paper's Table 2 (success %, same task and method order).
+const PAPER: [[u32; 4]; 4] = [
+    [100, 20, 22, 10],
+    [80, 50, 38, 20],
+    [60, 20, 18, 60],
+    [80, 0, 5, 10],
+];
+
+#[derive(Debug, Parser)]
+#[command(name = "experiments", version)]
+struct Args {
+    /// Which experiment (only `table2`).
+    experiment: String,
+    /// Tasks, comma separated (default: all four).
+    #[arg(long, value_delimiter = ',')]
+    tasks: Option<Vec<String>>,
+    /// Methods, comma separated (default: ours, only-rl, only-prior, offline-rl).
+    #[arg(long, value_delimiter = ',')]
+    modes: Option<Vec<String>>,
+    /// Training samples (transitions) per run.
+    #[arg(long, default_value_t = 3000)]
+    samples: u64,
+    /// Seeds per task and method (0, 1, ...).
+    #[arg(long, default_value_t = 1)]
+    seeds: u64,
+    /// Evaluation episodes per final policy.
+    #[arg(long, default_value_t = 10)]
+    eval_episodes: u64,
+    /// Wall-clock cap per training run, minutes (a run that hits it is
+    /// reported with the samples it had).
+    #[arg(long, default_value_t = 20.0)]
+    max_minutes: f64,
+    /// Where the table, the figures and the run folders go.
+    #[arg(long, default_value = "results")]
+    out: PathBuf,
+}
+
+/// One evaluated policy.
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
+struct Row {
+    task: String,
+    mode: String,
+    seed: u64,
+    /// The run's budget: samples asked for and evaluation episodes.
+    samples_budget: u64,
+    eval_budget: u64,
+    /// Transitions the learner received in training (0: not trained).
+    samples: u64,
+    /// Training wall time, seconds.
+    train_s: f64,
+    /// Evaluation attempts (every started episode, including those whose
+    /// grasp or detection failed: they count as failures).
+    eval_attempts: u64,
+    eval_successes: u64,
+    /// Percent of attempts that succeeded; None when the run failed.
+    success_pct: Option<f64>,
+    /// What went wrong, if anything.
+    error: Option<String>,
+}
+
+fn main() -> std::process::ExitCode {
+    match run(Args::parse()) {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("experiments: error: {e:#}");
+            std::process::ExitCode::from(2)
+        }
+    }
+}
+
+fn run(args: Args) -> anyhow::Result<()> {
+    if args.experiment != "table2" {
+        anyhow::bail!("experiment {:?}: the only one is table2", args.experiment);
+    }
+    let tasks = args
+        .tasks
+        .clone()
+        .unwrap_or_else(|| TASKS.iter().map(|t| (*t).to_owned()).collect());
+    for t in &tasks {
+        if !TASKS.contains(&t.as_str()) {
+            anyhow::bail!("--tasks {t:?}: expected some of {}", TASKS.join(", "));
+        }
+    }
+    let modes = args
+        .modes
+        .clone()
+        .unwrap_or_else(|| MODES.iter().map(|m| (*m).to_owned()).collect());
+    for m in &modes {
+        if !MODES.contains(&m.as_str()) {
+            anyhow::bail!("--modes {m:?}: expected some of {}", MODES.join(", "));
+        }
+    }
+    if args.samples == 0 || args.seeds == 0 || args.eval_episodes == 0 {
+        anyhow::bail!("--samples, --seeds and --eval-episodes must be positive");
+    }
+    if !(args.max_minutes > 0.0 && args.max_minutes.is_finite()) {
+        anyhow::bail!("--max-minutes {}: must be positive", args.max_minutes);
+    }
+    let launch = std::env::current_exe()?
+        .parent()
+        .context("locating launch next to experiments")?
+        .join("launch");
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("creating {}", args.out.display()))?;
+    let started = Instant::now();
+    // Rows of an earlier invocation with the same budget are kept (a rerun
+    // of some tasks or methods replaces just those), so the table can grow
+    // task by task.
+    let mut rows: Vec<Row> = std::fs::read_to_string(args.out.join("table2.json"))
+        .ok()
+        .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
+        .and_then(|v| serde_json::from_value(v.get("rows")?.clone()).ok())
+        .unwrap_or_default();
+    rows.retain(|r| r.samples_budget == args.samples && r.eval_budget == args.eval_episodes);
+    let all_tasks: Vec<String> = TASKS
+        .iter()
+        .map(|t| (*t).to_owned())
+        .filter(|t| tasks.contains(t) || rows.iter().any(|r| &r.task == t))
+        .collect();
+    let all_modes: Vec<String> = MODES
+        .iter()
+        .map(|m| (*m).to_owned())
+        .filter(|m| modes.contains(m) || rows.iter().any(|r| &r.mode == m))
+        .collect();
+    for task in &tasks {
+        for seed in 0..args.seeds {
+            for mode in &modes {
+                let row = one(&launch, &args, task, mode, seed)?;
+                eprintln!(
+                    "experiments: [{:>5.0} min] {task} {mode} seed {seed}: {} samples, {}",
+                    started.elapsed().as_secs_f64() / 60.0,
+                    row.samples,
+                    match (&row.success_pct, &row.error) {
+                        (Some(p), _) => format!(
+                            "eval {}/{} = {p:.0}%",
+                            row.eval_successes, row.eval_attempts
+                        ),
+                        (None, Some(e)) => format!("failed: {e}"),
+                        (None, None) => "no result".to_owned(),
+                    }
+                );
+                rows.retain(|r| !(r.task == row.task && r.mode == row.mode && r.seed == row.seed));
+                rows.push(row);
+                write_results(&args, &all_tasks, &all_modes, &rows)?;
+            }
+        }
+        draw_figure(&args, task, &all_modes)?;
+    }
+    eprintln!(
+        "experiments: done in {:.0} min; {} and its figures",
+        started.elapsed().as_secs_f64() / 60.0,
+        args.out.join("table2.md").display()
+    );
+    Ok(())
+}
+
+fn run_dir(args: &Args, task: &str, mode: &str, seed: u64) -> PathBuf {
+    args.out
+        .join("runs")
+        .join(task)
+        .join(format!("{mode}-seed{seed}"))
+}
+
+/// Trains (unless the method is the prior alone) and evaluates one method.
+fn one(launch: &Path, args: &Args, task: &str, mode: &str, seed: u64) -> anyhow::Result<Row> {
+    let dir = run_dir(args, task, mode, seed);
+    let train = dir.join("train");
+    let eval = dir.join("eval");
+    let mut row = Row {
+        task: task.to_owned(),
+        mode: mode.to_owned(),
+        seed,
+        samples_budget: args.samples,
+        eval_budget: args.eval_episodes,
+        samples: 0,
+        train_s: 0.0,
+        eval_attempts: 0,
+        eval_successes: 0,
+        success_pct: None,
+        error: None,
+    };
+    let mut weights = None;
+    if mode != "only-prior" {
+        // A fresh folder: the learner refuses to overwrite a checkpoint.
+        if train.exists() {
+            std::fs::remove_dir_all(&train)
+                .with_context(|| format!("clearing {}", train.display()))?;
+        }
+        let t0 = Instant::now();
+        let ok = launch_run(
+            launch,
+            task,
+            &train,
+            &[
+                "--mode".to_owned(),
+                mode.to_owned(),
+                "--samples".to_owned(),
+                args.samples.to_string(),
+                "--duration".to_owned(),
+                (args.max_minutes * 60.0).to_string(),
+                "--seed".to_owned(),
+                seed.to_string(),
+            ],
+        )?;
+        row.train_s = t0.elapsed().as_secs_f64();
+        row.samples = last_transitions(&train.join("metrics.csv"));
+        let policy = train.join(learner::policy::POLICY_FILE);
+        if !ok || !policy.is_file() {
+            row.error = Some(format!(
+                "training did not finish cleanly; see {}",
+                train.join("launch.log").display()
+            ));
+            return Ok(row);
+        }
+        weights = Some(policy);
+    }
+    if eval.exists() {
+        std::fs::remove_dir_all(&eval).with_context(|| format!("clearing {}", eval.display()))?;
+    }
+    let mut eval_args = vec![
+        "--mode".to_owned(),
+        mode.to_owned(),
+        "--eval-episodes".to_owned(),
+        args.eval_episodes.to_string(),
+        // Other starts than training's.
+        "--seed".to_owned(),
+        (1000 + seed).to_string(),
+        // A stuck evaluation still ends.
+        "--duration".to_owned(),
+        (args.max_minutes * 60.0).to_string(),
+    ];
+    if let Some(w) = &weights {
+        eval_args.extend(["--weights".to_owned(), w.display().to_string()]);
+    }
+    let ok = launch_run(launch, task, &eval, &eval_args)?;
+    match read_eval(&eval) {
+        Some((attempts, successes)) if ok && attempts > 0 => {
+            row.eval_attempts = attempts;
+            row.eval_successes = successes;
+            row.success_pct = Some(100.0 * successes as f64 / attempts as f64);
+        }
+        _ => {
+            row.error = Some(format!(
+                "evaluation did not finish cleanly; see {}",
+                eval.join("launch.log").display()
+            ));
+        }
+    }
+    Ok(row)
+}
+
+/// Runs `launch TASK --run-dir DIR ARGS...` with its output in
+/// DIR/launch.log; whether it exited 0.
+fn launch_run(launch: &Path, task: &str, dir: &Path, extra: &[String]) -> anyhow::Result<bool> {
+    std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    let log_path = dir.join("launch.log");
+    let log = std::fs::File::create(&log_path)
+        .with_context(|| format!("creating {}", log_path.display()))?;
+    let status = Command::new(launch)
+        .arg(task)
+        .arg("--run-dir")
+        .arg(dir)
+        .args(extra)
+        .stdin(Stdio::null())
+        .stdout(log.try_clone()?)
+        .stderr(log)
+        .status()
+        .with_context(|| format!("starting {}", launch.display()))?;
+    Ok(status.success())
+}
+
+/// The last `transitions` value of a metrics CSV (0 without one).
+fn last_transitions(csv: &Path) -> u64 {
+    let Ok(text) = std::fs::read_to_string(csv) else {
+        return 0;
+    };
+    let mut lines = text.lines();
+    let column = lines
+        .next()
+        .and_then(|h| h.split(',').position(|n| n == "transitions"));
+    match (column, lines.last()) {
+        (Some(c), Some(last)) => last
+            .split(',')
+            .nth(c)
+            .and_then(|v| v.parse().ok())
+            .unwrap_or(0),
+        _ => 0,
+    }
+}
+
+/// (attempts, successes) from the learning robot's eval-<robot>.json.
+fn read_eval(dir: &Path) -> Option<(u64, u64)> {
+    let entry = std::fs::read_dir(dir).ok()?.find_map(|e| {
+        let e = e.ok()?;
+        let name = e.file_name().to_string_lossy().into_owned();
+        (name.starts_with("eval-") && name.ends_with(".json")).then(|| e.path())
+    })?;
+    let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(entry).ok()?).ok()?;
+    let get = |k: &str| v.get(k).and_then(serde_json::Value::as_u64).unwrap_or(0);
+    let attempts = get("episodes") + get("skipped") + get("truncated_no_reward");
+    Some((attempts, get("successes")))
+}
+
+fn task_title(task: &str) -> &'static str {
+    match task {
+        "chair-tablecorner" => "Chair-tablecorner",
+        "chair-tablemiddle" => "Chair-tablemiddle",
+        "dustpan-standup" => "Dustpan Standup",
+        _ => "Sweeping",
+    }
+}
+
+fn mode_title(mode: &str) -> &'static str {
+    match mode {
+        "ours" => "Ours",
+        "only-rl" => "Only RL",
+        "only-prior" => "Only Prior",
+        _ => "Offline RL",
+    }
+}
+
+fn write_results(
+    args: &Args,
+    tasks: &[String],
+    modes: &[String],
+    rows: &[Row],
+) -> anyhow::Result<()> {
+    let json = serde_json::json!({
+        "experiment": "table2",
+        "samples_per_run": args.samples,
+        "seeds": args.seeds,
+        "eval_episodes": args.eval_episodes,
+        "max_minutes_per_run": args.max_minutes,
+        "rows": rows,
+    });
+    std::fs::write(
+        args.out.join("table2.json"),
+        serde_json::to_string_pretty(&json)?,
+    )?;
+    let mut md = String::new();
+    md.push_str("# Table 2 in the simulated playpen\n\n");
+    md.push_str(&format!(
+        "Written by `deploy/experiments table2 --samples {} --seeds {} --eval-episodes {} \
+         --max-minutes {}{}`. Success rate of the final policy over {} deterministic \
+         evaluation episodes per seed, objects started near the opposite goal (sweeping: \
+         the bag dropped at a random point of the reset region); every started episode \
+         counts, a failed grasp or a lost detection is a failure. Training used the \
+         `state` observation profile on this machine's CPU with at most {} samples per run \
+         (the Samples row gives what each run reached); Only Prior is evaluated without \
+         training. Cells: mean success over seeds (successes / attempts).\n\n",
+        args.samples,
+        args.seeds,
+        args.eval_episodes,
+        args.max_minutes,
+        if tasks.len() < TASKS.len() {
+            format!(" --tasks {}", tasks.join(","))
+        } else {
+            String::new()
+        },
+        args.eval_episodes,
+        args.samples,
+    ));
+    md.push_str("| |");
+    for m in modes {
+        md.push_str(&format!(" {} |", mode_title(m)));
+    }
+    md.push_str("\n|---|");
+    for _ in modes {
+        md.push_str("---:|");
+    }
+    md.push('\n');
+    for task in tasks {
+        md.push_str(&format!("| {} |", task_title(task)));
+        for mode in modes {
+            let mine: Vec<&Row> = rows
+                .iter()
+                .filter(|r| &r.task == task && &r.mode == mode)
+                .collect();
+            md.push_str(&format!(" {} |", cell(&mine)));
+        }
+        md.push('\n');
+    }
+    md.push_str("\nSamples reached in training (mean over seeds; - : not trained):\n\n| |");
+    for m in modes {
+        md.push_str(&format!(" {} |", mode_title(m)));
+    }
+    md.push_str("\n|---|");
+    for _ in modes {
+        md.push_str("---:|");
+    }
+    md.push('\n');
+    for task in tasks {
+        md.push_str(&format!("| {} |", task_title(task)));
+        for mode in modes {
+            let mine: Vec<&Row> = rows
+                .iter()
+                .filter(|r| &r.task == task && &r.mode == mode && r.samples > 0)
+                .collect();
+            if mine.is_empty() {
+                md.push_str(" - |");
+            } else {
+                let mean = mine.iter().map(|r| r.samples as f64).sum::<f64>() / mine.len() as f64;
+                let minutes =
+                    mine.iter().map(|r| r.train_s).sum::<f64>() / 60.0 / mine.len() as f64;
+                md.push_str(&format!(" {mean:.0} ({minutes:.1} min) |"));
+            }
+        }
+        md.push('\n');
+    }
+    md.push_str("\nThe paper's Table 2 (real robots, hours of practice):\n\n| | Ours | Only RL | Only Prior | Offline RL |\n|---|---:|---:|---:|---:|\n");
+    for (task, paper) in TASKS.iter().zip(PAPER) {
+        md.push_str(&format!(
+            "| {} | {}% | {}% | {}% | {}% |\n",
+            task_title(task),
+            paper[0],
+            paper[1],
+            paper[2],
+            paper[3]
+        ));
+    }
+    let failures: Vec<&Row> = rows.iter().filter(|r| r.error.is_some()).collect();
+    if !failures.is_empty() {
+        md.push_str("\nRuns that failed:\n\n");
+        for r in failures {
+            md.push_str(&format!(
+                "- {} {} seed {}: {}\n",
+                r.task,
+                r.mode,
+                r.seed,
+                r.error.as_deref().unwrap_or("")
+            ));
+        }
+    }
+    md.push_str("\nFigures: ");
+    md.push_str(
+        &tasks
+            .iter()
+            .map(|t| format!("[{t}](figure4-{t}.png)"))
+            .collect::<Vec<_>>()
+            .join(", "),
+    );
+    md.push('\n');
+    std::fs::write(args.out.join("table2.md"), md)?;
+    Ok(())
+}
+
+fn cell(rows: &[&Row]) -> String {
+    let done: Vec<&&Row> = rows.iter().filter(|r| r.success_pct.is_some()).collect();
+    if done.is_empty() {
+        return if rows.is_empty() { "-" } else { "failed" }.to_owned();
+    }
+    let mean = done.iter().filter_map(|r| r.success_pct).sum::<f64>() / done.len() as f64;
+    let successes: u64 = done.iter().map(|r| r.eval_successes).sum();
+    let attempts: u64 = done.iter().map(|r| r.eval_attempts).sum();
+    format!("{mean:.0}% ({successes}/{attempts})")
+}
+
+/// Figure 4 for one task: each trained method's training success rate
+/// against samples (seed 0), and the prior alone as a flat line at its
+/// evaluated success.
+fn draw_figure(args: &Args, task: &str, modes: &[String]) -> anyhow::Result<()> {
+    let mut curves = Vec::new();
+    let mut x_max: f64 = 1.0;
+    for mode in modes.iter().filter(|m| m.as_str() != "only-prior") {
+        let csv = run_dir(args, task, mode, 0).join("train/metrics.csv");
+        let curve = Curve::from_metrics(mode_title(mode), &csv);
+        x_max = curve.points.iter().map(|p| p.0).fold(x_max, f64::max);
+        curves.push(curve);
+    }
+    if modes.iter().any(|m| m == "only-prior")
+        && let Some((attempts, successes)) =
+            read_eval(&run_dir(args, task, "only-prior", 0).join("eval"))
+        && attempts > 0
+    {
+        let pct = 100.0 * successes as f64 / attempts as f64;
+        curves.push(Curve {
+            name: "Only Prior (eval)".to_owned(),
+            points: vec![(0.0, pct), (x_max, pct)],
+        });
+    }
+    let png = args.out.join(format!("figure4-{task}.png"));
+    draw_success_curves(
+        &png,
+        &format!("{}: success rate vs samples", task_title(task)),
+        &curves,
+    )?;
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn row(mode: &str, seed: u64, result: Option<(u64, u64)>) -> Row {
+        Row {
+            task: "sweep".to_owned(),
+            mode: mode.to_owned(),
+            seed,
+            samples_budget: 100,
+            eval_budget: 10,
+            samples: 100,
+            train_s: 60.0,
+            eval_attempts: result.map_or(0, |r| r.0),
+            eval_successes: result.map_or(0, |r| r.1),
+            success_pct: result.map(|(a, s)| 100.0 * s as f64 / a as f64),
+            error: result.is_none().then(|| "boom".to_owned()),
+        }
+    }
+
+    #[test]
+    fn a_cell_averages_seeds_and_says_when_runs_failed() {
+        let a = row("ours", 0, Some((10, 8)));
+        let b = row("ours", 1, Some((10, 6)));
+        assert_eq!(cell(&[&a, &b]), "70% (14/20)");
+        let failed = row("ours", 2, None);
+        assert_eq!(cell(&[&a, &failed]), "80% (8/10)");
+        assert_eq!(cell(&[&failed]), "failed");
+        assert_eq!(cell(&[]), "-");
+    }
+
+    #[test]
+    fn every_started_evaluation_episode_is_an_attempt() {
+        let dir = std::env::temp_dir().join(format!("table2-eval-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).expect("dir");
+        assert_eq!(read_eval(&dir), None);
+        std::fs::write(
+            dir.join("eval-spot-1.json"),
+            r#"{"episodes": 7, "successes": 3, "skipped": 2, "truncated_no_reward": 1}"#,
+        )
+        .expect("write");
+        assert_eq!(read_eval(&dir), Some((10, 3)));
+        std::fs::remove_dir_all(&dir).ok();
+    }
+
+    #[test]
+    fn the_samples_reached_come_from_the_last_metrics_row() {
+        let dir = std::env::temp_dir().join(format!("table2-csv-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).expect("dir");
+        let csv = dir.join("metrics.csv");
+        assert_eq!(last_transitions(&csv), 0);
+        std::fs::write(&csv, "elapsed_s,updates,transitions\n1,0,10\n2,5,250\n").expect("csv");
+        assert_eq!(last_transitions(&csv), 250);
+        std::fs::remove_dir_all(&dir).ok();
+    }
+}
