@@ -17,6 +17,7 @@
 
 use std::time::Duration;
 
+use learner::frames::{FrameGeometry, FrameStacker};
 use learner::nets::encoder::ObsBatch;
 use nalgebra::{Isometry2, Vector2};
 use parry2d::shape::Cuboid;
@@ -29,8 +30,8 @@ use robot_bridge::pb as bpb;
 use robot_bridge::world::{Command, Gripper, HandPose, Pose2};
 use serde::Serialize;
 use shm_schemas::{
-    Controller, CycleChannel, CycleKind, CycleMessage, TransitionFlags, TransitionHeader,
-    TransitionPublisher, TransitionSendError, Transport,
+    Controller, CycleChannel, CycleKind, CycleMessage, FrameSource, TransitionFlags,
+    TransitionHeader, TransitionPublisher, TransitionSendError, Transport,
 };
 use tonic::transport::Channel;
 
@@ -153,6 +154,32 @@ fn bridge_err(addr: &str, e: impl std::fmt::Display) -> LoopError {
         addr: addr.to_owned(),
         message: e.to_string(),
     }
+}
+
+/// Appends an image's RGB bytes, which must have the layout's size.
+fn push_rgb(
+    set: &mut Vec<u8>,
+    image: &bpb::RgbdImage,
+    source: &learner::frames::SourceSlice,
+    addr: &str,
+) -> Result<(), LoopError> {
+    let bytes = source.width * source.height * source.channels;
+    if image.rgb.len() != bytes {
+        return Err(bridge_err(
+            addr,
+            format!(
+                "{} image of {}x{} ({} bytes), the layout needs {}x{} RGB",
+                image.camera,
+                image.width,
+                image.height,
+                image.rgb.len(),
+                source.width,
+                source.height
+            ),
+        ));
+    }
+    set.extend_from_slice(&image.rgb);
+    Ok(())
 }
 
 /// Converts a bridge image into the reward server's frame.
@@ -373,6 +400,63 @@ impl Links {
             frames.extend(obs.images.into_iter().map(frame_of));
         }
         Ok(frames)
+    }
+
+    /// One frame set of the pixel profile: every per-step source of
+    /// `geometry`, rendered by the bridge at the layout's size, RGB, in
+    /// payload order.
+    pub fn frame_set(&mut self, geometry: &FrameGeometry) -> Result<Vec<u8>, LoopError> {
+        let addr = self.bridge_addr.clone();
+        let mut set = Vec::with_capacity(geometry.step_bytes);
+        let mut ego: Option<Vec<bpb::RgbdImage>> = None;
+        for s in &geometry.step {
+            let image = match s.source {
+                FrameSource::EgoFrontLeft | FrameSource::EgoFrontRight => {
+                    if ego.is_none() {
+                        let obs = self
+                            .rt
+                            .block_on(self.robot.observe_at(s.width as u32))
+                            .map_err(|e| bridge_err(&addr, e))?;
+                        ego = Some(obs.images);
+                    }
+                    let name = if s.source == FrameSource::EgoFrontLeft {
+                        "front_left"
+                    } else {
+                        "front_right"
+                    };
+                    ego.as_ref()
+                        .and_then(|imgs| imgs.iter().find(|i| i.camera.ends_with(name)))
+                        .cloned()
+                        .ok_or_else(|| bridge_err(&addr, format!("no {name} camera image")))?
+                }
+                _ => self
+                    .rt
+                    .block_on(self.pen.third_person(s.width as u32))
+                    .map_err(|e| bridge_err(&addr, e))?,
+            };
+            push_rgb(&mut set, &image, s, &addr)?;
+        }
+        Ok(set)
+    }
+
+    /// The goal frames of the pixel profile: `object` rendered at `pose`
+    /// by the third-person camera, per goal source of `geometry`.
+    pub fn goal_frames(
+        &mut self,
+        geometry: &FrameGeometry,
+        object: &str,
+        pose: Pose2,
+    ) -> Result<Vec<u8>, LoopError> {
+        let addr = self.bridge_addr.clone();
+        let mut set = Vec::with_capacity(geometry.goal_bytes);
+        for s in &geometry.goal {
+            let image = self
+                .rt
+                .block_on(self.pen.goal_image(object, pose, s.width as u32))
+                .map_err(|e| bridge_err(&addr, e))?;
+            push_rgb(&mut set, &image, s, &addr)?;
+        }
+        Ok(set)
     }
 
     /// Asks the reward server about the current frames: the fixed
@@ -785,6 +869,18 @@ pub struct LearnLoop<'a> {
     pub others: Vec<String>,
     /// The object's last estimated state.
     pub last_object: Option<rpb::ObjectState>,
+    /// The pixel profile's frames (None: the state profile).
+    pub pixels: Option<PixelObservation>,
+}
+
+/// The pixel profile on the acting side: which frames each transition
+/// carries and the policy's frame stacks.
+#[derive(Debug, Clone)]
+pub struct PixelObservation {
+    /// Sources and sizes, as the learner was configured.
+    pub layout: shm_schemas::FrameLayout,
+    /// Frames per per-step source in the policy's input.
+    pub frame_stack: usize,
 }
 
 /// How an episode ended.
@@ -1069,12 +1165,16 @@ impl LearnLoop<'_> {
         }
     }
 
-    fn send(&mut self, header: &TransitionHeader, summary: &mut Summary) -> Result<(), LoopError> {
+    fn send(
+        &mut self,
+        (header, payload): &(TransitionHeader, Vec<u8>),
+        summary: &mut Summary,
+    ) -> Result<(), LoopError> {
         let Some(publisher) = self.publisher.as_mut() else {
             return Ok(());
         };
         loop {
-            match publisher.send(header, &[&[]]) {
+            match publisher.send(header, &[payload.as_slice()]) {
                 Ok(_) => {
                     summary.sent += 1;
                     return Ok(());
@@ -1104,6 +1204,12 @@ impl LearnLoop<'_> {
             ));
         }
         let mut cycle = GoalCycle::new(goals.len(), self.cfg.episodes_per_goal);
+        // Weights loaded from a file do not change; say which they are.
+        if let Some(p) = &self.policy
+            && p.weights.is_none()
+        {
+            summary.weights_version = p.version.unwrap_or(0);
+        }
         let mut episode = 0u64;
         let mut successes = 0u64;
         let mut attempts = 0u64;
@@ -1292,12 +1398,18 @@ impl LearnLoop<'_> {
         Ok(())
     }
 
-    fn policy_action(&self, obs: &[f32], rng: &mut StdRng) -> (Vec<f32>, Option<u64>) {
+    fn policy_action(
+        &self,
+        obs: &[f32],
+        frames: Option<&FrameStacker>,
+        rng: &mut StdRng,
+    ) -> (Vec<f32>, Option<u64>) {
         match &self.policy {
             Some(p) if p.version.is_some() => {
-                let batch = ObsBatch::vectors_only(
-                    tch::Tensor::from_slice(obs).view([1, obs.len() as i64]),
-                );
+                let batch = ObsBatch {
+                    vectors: tch::Tensor::from_slice(obs).view([1, obs.len() as i64]),
+                    images: frames.map(FrameStacker::images).unwrap_or_default(),
+                };
                 let a = Vec::<f32>::try_from(p.policy.act(&batch, self.eval).view([-1]))
                     .unwrap_or_else(|_| vec![0.0; self.action_dim]);
                 (a, p.version)
@@ -1373,7 +1485,25 @@ impl LearnLoop<'_> {
             0,
             self.horizon,
         );
-        let mut pending: Option<TransitionHeader> = None;
+        // The pixel profile: the episode's first frame set and goal frames.
+        let mut stacker = None;
+        let mut first_frames = Vec::new();
+        let geometry = self.pixels.as_ref().map(|p| FrameGeometry::new(&p.layout));
+        if let (Some(px), Some(geometry)) = (&self.pixels, &geometry) {
+            let initial = self.links.frame_set(geometry)?;
+            let goal_frames = self.links.goal_frames(
+                geometry,
+                self.task.object(),
+                Pose2::new(goal.x, goal.y, goal.yaw),
+            )?;
+            let mut s = FrameStacker::new(&px.layout, px.frame_stack);
+            s.start(&initial, &goal_frames)
+                .map_err(|e| bridge_err(&self.links.bridge_addr, e))?;
+            first_frames = initial;
+            first_frames.extend_from_slice(&goal_frames);
+            stacker = Some(s);
+        }
+        let mut pending: Option<(TransitionHeader, Vec<u8>)> = None;
         let mut rewards = Vec::new();
         let mut success = false;
         for step in 0..self.horizon {
@@ -1395,7 +1525,7 @@ impl LearnLoop<'_> {
                 .to_vec(),
                 TaskKind::Dustpan => dustpan_prior.action(step, self.horizon, rng).to_vec(),
             };
-            let (policy_action, version) = self.policy_action(&obs_now, rng);
+            let (policy_action, version) = self.policy_action(&obs_now, stacker.as_ref(), rng);
             let (action, controller) = match mode {
                 None => (prior_action.clone(), Controller::Prior),
                 Some(m) => compose(m, step, &prior_action, &policy_action),
@@ -1469,6 +1599,24 @@ impl LearnLoop<'_> {
             if step == 0 {
                 flags = flags | TransitionFlags::FIRST;
             }
+            // The new observation's frames (after the first ones and the
+            // goal in an episode's first transition).
+            let mut payload = Vec::new();
+            if let (Some(s), Some(geometry)) = (stacker.as_mut(), &geometry) {
+                let next_frames = self.links.frame_set(geometry)?;
+                s.push(&next_frames)
+                    .map_err(|e| bridge_err(&self.links.bridge_addr, e))?;
+                if step == 0 {
+                    payload = std::mem::take(&mut first_frames);
+                    if !geometry.step.is_empty() {
+                        flags = flags | TransitionFlags::INITIAL_FRAMES;
+                    }
+                    if !geometry.goal.is_empty() {
+                        flags = flags | TransitionFlags::GOAL_FRAMES;
+                    }
+                }
+                payload.extend_from_slice(&next_frames);
+            }
             if prior_data {
                 flags = flags | TransitionFlags::PRIOR_DATA;
             }
@@ -1507,7 +1655,7 @@ impl LearnLoop<'_> {
             if let Some(p) = pending.take() {
                 self.send(&p, summary)?;
             }
-            pending = Some(header);
+            pending = Some((header, payload));
             obs_now = next;
             if end_now {
                 break;
@@ -1549,11 +1697,11 @@ impl LearnLoop<'_> {
     /// step goes out marked truncated; the failed step is not sent.
     fn truncate(
         &mut self,
-        pending: Option<TransitionHeader>,
+        pending: Option<(TransitionHeader, Vec<u8>)>,
         summary: &mut Summary,
     ) -> Result<End, LoopError> {
         if let Some(mut p) = pending {
-            p.flags = p.flags | TransitionFlags::TRUNCATED;
+            p.0.flags = p.0.flags | TransitionFlags::TRUNCATED;
             self.send(&p, summary)?;
         }
         if self.task != TaskKind::Sweep {

@@ -61,6 +61,9 @@ struct Args {
     /// synthetic data).
     #[arg(long)]
     seed: Option<u64>,
+    /// Observation profile, overriding [observation] profile: state or pixels.
+    #[arg(long)]
+    profile: Option<String>,
     /// Act with the policy weights in this file (the learner's
     /// `policy.safetensors`) instead of those the learner publishes.
     #[arg(long)]
@@ -139,7 +142,9 @@ fn parse(args: Args) -> anyhow::Result<Config> {
         anyhow::bail!("--episodes-per-cycle 0: must be positive");
     }
     let task = actor::robots::TaskInfo::load(&args.config)?;
-    let observation = ObservationConfig::load(&args.config)?;
+    let observation = ObservationConfig::load(&args.config)?
+        .with_profile(args.profile.as_deref())
+        .map_err(anyhow::Error::msg)?;
     // The reward section matters only to the robot loop (the dustpan's
     // standing height); synthetic runs need no reward server.
     let handle_threshold_m = if args.synthetic {
@@ -156,16 +161,12 @@ fn parse(args: Args) -> anyhow::Result<Config> {
                 task.name
             );
         }
-        if observation.vector_dim != actor::episode::STATE_DIM
-            || !observation.frame_layout().sources().is_empty()
-        {
+        if observation.vector_dim != actor::episode::STATE_DIM {
             anyhow::bail!(
-                "{}: the robot loop acts on the state profile with vector_dim = {}; [observation] \
-                 has profile {:?}, vector_dim {} (pixel observations are not wired to the robot \
-                 loop yet)",
+                "{}: the robot loop's vector observation has {} numbers (the pixel profile \
+                 adds images to the same vector); [observation] says vector_dim {}",
                 args.config.display(),
                 actor::episode::STATE_DIM,
-                observation.profile,
                 observation.vector_dim
             );
         }
@@ -313,7 +314,8 @@ fn acting_policy(
     let spec = learner::nets::encoder::EncoderSpec {
         vector_dim: config.observation.vector_dim as i64,
         vector_latent: lc.vector_latent,
-        images: vec![],
+        images: learner::frames::FrameGeometry::new(&config.observation.frame_layout())
+            .image_specs(config.observation.frame_stack),
         conv_channels: lc.conv_channels,
         image_latent: lc.image_latent,
     };
@@ -423,6 +425,13 @@ fn run_robot(config: Config) -> anyhow::Result<()> {
                 handle_threshold_m: config.handle_threshold_m,
                 others: config.others.clone(),
                 last_object: None,
+                pixels: {
+                    let layout = config.observation.frame_layout();
+                    (!layout.sources().is_empty()).then_some(actor::episode::PixelObservation {
+                        layout,
+                        frame_stack: config.observation.frame_stack,
+                    })
+                },
             };
             run.run(&mut summary)
         }

@@ -32,6 +32,10 @@ struct Args {
     /// Train on CUDA device N instead of the CPU.
     #[arg(long)]
     gpu: Option<usize>,
+    /// Observation profile: state (vectors; the default on the CPU) or
+    /// pixels (the paper's image set plus vectors; the default with --gpu).
+    #[arg(long)]
+    profile: Option<String>,
     /// Folder holding the learner and actor binaries (default: this binary's folder).
     #[arg(long)]
     bin_dir: Option<PathBuf>,
@@ -156,6 +160,17 @@ fn run(args: Args) -> anyhow::Result<bool> {
             .context("locating the binaries next to launch")?,
     };
 
+    let profile = args.profile.clone().unwrap_or_else(|| {
+        if args.gpu.is_some() {
+            "pixels"
+        } else {
+            "state"
+        }
+        .to_owned()
+    });
+    if !["state", "pixels"].contains(&profile.as_str()) {
+        anyhow::bail!("--profile {profile:?}: expected state or pixels");
+    }
     if !MODES.contains(&args.mode.as_str()) {
         anyhow::bail!(
             "--mode {:?}: expected one of {}",
@@ -188,7 +203,10 @@ fn run(args: Args) -> anyhow::Result<bool> {
             robots.entries().len()
         );
     }
-    eprintln!("launch: run {run_id}, folder {}", run_dir.display());
+    eprintln!(
+        "launch: run {run_id}, folder {}, {profile} observations",
+        run_dir.display()
+    );
 
     let mut procs = Vec::new();
     let config_arg = config.display().to_string();
@@ -240,6 +258,7 @@ fn run(args: Args) -> anyhow::Result<bool> {
         run_id.clone(),
     ];
     learner_args.extend(device_args);
+    learner_args.extend(["--profile".to_owned(), profile.clone()]);
     if let Some(seed) = args.seed {
         learner_args.extend(["--seed".to_owned(), seed.to_string()]);
     }
@@ -293,6 +312,7 @@ fn run(args: Args) -> anyhow::Result<bool> {
         if let Some(seed) = args.seed {
             actor_args.extend(["--seed".to_owned(), seed.to_string()]);
         }
+        actor_args.extend(["--profile".to_owned(), profile.clone()]);
         if let Some(k) = args.eval_episodes {
             actor_args.extend(["--eval".to_owned(), "--episodes".to_owned(), k.to_string()]);
             if let Some(w) = &args.weights {

@@ -10,6 +10,9 @@
 //! long as the transition does.
 
 use shm_schemas::{FrameLayout, FrameSource};
+use tch::Tensor;
+
+use crate::nets::encoder::ImageSpec;
 
 /// One ring of fixed-size uint8 records.
 #[derive(Debug, Clone)]
@@ -151,6 +154,136 @@ impl FrameGeometry {
     pub fn is_empty(&self) -> bool {
         self.step.is_empty() && self.goal.is_empty()
     }
+
+    /// The encoder inputs of this layout with `frame_stack` frames per
+    /// per-step source: per-step sources in payload order (channels x
+    /// stack), then goal sources (one frame each). Replay batches and
+    /// [`FrameStacker`] produce images in this order.
+    pub fn image_specs(&self, frame_stack: usize) -> Vec<ImageSpec> {
+        let stack = frame_stack as i64;
+        self.step
+            .iter()
+            .map(|s| ImageSpec {
+                channels: s.channels as i64 * stack,
+                size: s.height as i64,
+            })
+            .chain(self.goal.iter().map(|s| ImageSpec {
+                channels: s.channels as i64,
+                size: s.height as i64,
+            }))
+            .collect()
+    }
+}
+
+/// `[k, h, w, c]` uint8 HWC frames (oldest first) as one `[1, k*c, h, w]`
+/// tensor, the layout replay batches use.
+pub fn stacked_frames(bytes: &[u8], k: usize, source: &SourceSlice) -> Tensor {
+    let (h, w, c) = (
+        source.height as i64,
+        source.width as i64,
+        source.channels as i64,
+    );
+    let rows = (bytes.len() / (k * source.width * source.height * source.channels).max(1)) as i64;
+    Tensor::from_slice(bytes)
+        .view([rows, k as i64, h, w, c])
+        .permute([0, 1, 4, 2, 3])
+        .reshape([rows, k as i64 * c, h, w])
+}
+
+/// The acting side of frame stacks: the last `frame_stack` frame sets of
+/// the episode (the first repeated while fewer have been seen, as replay
+/// pads them) and the episode's goal frames, as the policy's image inputs.
+#[derive(Debug, Clone)]
+pub struct FrameStacker {
+    geometry: FrameGeometry,
+    frame_stack: usize,
+    recent: std::collections::VecDeque<Vec<u8>>,
+    goal: Vec<u8>,
+}
+
+/// A frame set of the wrong size.
+#[derive(Debug, thiserror::Error)]
+#[error("{what}: {got} bytes, the layout needs {expected}")]
+pub struct FrameSizeError {
+    /// Which frames.
+    pub what: &'static str,
+    /// Bytes given.
+    pub got: usize,
+    /// Bytes the layout needs.
+    pub expected: usize,
+}
+
+impl FrameStacker {
+    /// A stacker for `layout` with `frame_stack` frames per source.
+    pub fn new(layout: &FrameLayout, frame_stack: usize) -> Self {
+        Self {
+            geometry: FrameGeometry::new(layout),
+            frame_stack: frame_stack.max(1),
+            recent: std::collections::VecDeque::new(),
+            goal: Vec::new(),
+        }
+    }
+
+    /// Starts an episode with its first frame set and its goal frames.
+    pub fn start(&mut self, initial: &[u8], goal: &[u8]) -> Result<(), FrameSizeError> {
+        check("goal frames", goal.len(), self.geometry.goal_bytes)?;
+        self.recent.clear();
+        self.push(initial)?;
+        self.goal = goal.to_vec();
+        Ok(())
+    }
+
+    /// Adds the newest frame set.
+    pub fn push(&mut self, set: &[u8]) -> Result<(), FrameSizeError> {
+        check("frame set", set.len(), self.geometry.step_bytes)?;
+        self.recent.push_back(set.to_vec());
+        while self.recent.len() > self.frame_stack {
+            self.recent.pop_front();
+        }
+        Ok(())
+    }
+
+    /// The image inputs `[1, C, H, W]` (uint8) in [`FrameGeometry::image_specs`] order.
+    pub fn images(&self) -> Vec<Tensor> {
+        let k = self.frame_stack;
+        let missing = k.saturating_sub(self.recent.len());
+        let mut out = Vec::with_capacity(self.geometry.step.len() + self.geometry.goal.len());
+        for source in &self.geometry.step {
+            let bytes = source.width * source.height * source.channels;
+            let mut stack = Vec::with_capacity(k * bytes);
+            let first = self.recent.front();
+            for set in std::iter::repeat_n(first, missing).chain(self.recent.iter().map(Some)) {
+                match set {
+                    Some(set) => {
+                        stack.extend_from_slice(&set[source.offset..source.offset + bytes])
+                    }
+                    None => stack.resize(stack.len() + bytes, 0),
+                }
+            }
+            out.push(stacked_frames(&stack, k, source));
+        }
+        for source in &self.geometry.goal {
+            let bytes = source.width * source.height * source.channels;
+            let frame = self
+                .goal
+                .get(source.offset..source.offset + bytes)
+                .map_or_else(|| vec![0; bytes], <[u8]>::to_vec);
+            out.push(stacked_frames(&frame, 1, source));
+        }
+        out
+    }
+}
+
+fn check(what: &'static str, got: usize, expected: usize) -> Result<(), FrameSizeError> {
+    if got == expected {
+        Ok(())
+    } else {
+        Err(FrameSizeError {
+            what,
+            got,
+            expected,
+        })
+    }
 }
 
 #[cfg(test)]
@@ -168,5 +301,65 @@ mod tests {
         assert_eq!(ring.get(4), Some(&[4u8, 4][..]));
         assert_eq!(ring.get(5), None);
         assert_eq!(ring.capacity_bytes(), 6);
+    }
+
+    #[test]
+    fn the_acting_stack_pads_with_the_first_frame_and_keeps_the_newest() {
+        use shm_schemas::FrameSourceDesc;
+        let layout = FrameLayout::new(&[
+            FrameSourceDesc::new(FrameSource::EgoFrontLeft, 2, 2, 3),
+            FrameSourceDesc::new(FrameSource::ThirdPerson, 2, 2, 3),
+            FrameSourceDesc::new(FrameSource::ThirdPersonGoal, 2, 2, 3),
+        ])
+        .expect("layout");
+        let mut stacker = FrameStacker::new(&layout, 3);
+        // A frame set: 12 bytes of ego, then 12 of third person.
+        let set = |v: u8| {
+            let mut s = vec![v; 12];
+            s.extend(vec![v + 100; 12]);
+            s
+        };
+        stacker.start(&set(1), &[7; 12]).expect("start");
+        let images = stacker.images();
+        assert_eq!(images.len(), 3);
+        assert_eq!(images[0].size(), vec![1, 9, 2, 2]);
+        assert_eq!(images[2].size(), vec![1, 3, 2, 2]);
+        let values = |t: &Tensor| Vec::<u8>::try_from(t.flatten(0, -1)).expect("bytes");
+        assert!(
+            values(&images[0]).iter().all(|&b| b == 1),
+            "padded with the first frame"
+        );
+        assert!(values(&images[2]).iter().all(|&b| b == 7));
+        for v in 2..=4 {
+            stacker.push(&set(v)).expect("push");
+        }
+        // Oldest first: frames 2, 3, 4; channel block f*3..f*3+3 is frame f.
+        let third = values(&stacker.images()[1]);
+        for (f, expected) in [102u8, 103, 104].into_iter().enumerate() {
+            assert!(
+                third[f * 12..(f + 1) * 12].iter().all(|&b| b == expected),
+                "frame {f}: {:?}",
+                &third[f * 12..(f + 1) * 12]
+            );
+        }
+        assert_eq!(
+            FrameGeometry::new(&layout).image_specs(3),
+            vec![
+                ImageSpec {
+                    channels: 9,
+                    size: 2
+                },
+                ImageSpec {
+                    channels: 9,
+                    size: 2
+                },
+                ImageSpec {
+                    channels: 3,
+                    size: 2
+                }
+            ]
+        );
+        let err = stacker.push(&[0; 5]).expect_err("wrong size");
+        assert!(err.to_string().contains("5 bytes"), "{err}");
     }
 }

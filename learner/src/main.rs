@@ -35,6 +35,9 @@ struct Args {
     /// Seconds between metrics rows.
     #[arg(long, default_value_t = 1.0)]
     metrics_interval_s: f64,
+    /// Observation profile, overriding [observation] profile: state or pixels.
+    #[arg(long)]
+    profile: Option<String>,
     /// Override [learner] seed.
     #[arg(long)]
     seed: Option<u64>,
@@ -69,7 +72,9 @@ fn parse(args: Args) -> anyhow::Result<Config> {
         device,
         run_id: RunId::new(&args.run_id)?,
         transport: TransportConfig::load(&args.config)?,
-        observation: ObservationConfig::load(&args.config)?,
+        observation: ObservationConfig::load(&args.config)?
+            .with_profile(args.profile.as_deref())
+            .map_err(anyhow::Error::msg)?,
         learner: {
             let mut lc = learner::config::LearnerConfig::load(&args.config)?;
             if let Some(seed) = args.seed {
@@ -163,6 +168,24 @@ fn run(config: Config) -> anyhow::Result<()> {
         "replay: online and prior buffers"
     );
     tracing::info!(rlpd = ?lc.rlpd(), "RLPD configuration");
+    let images: Vec<String> = obs
+        .frame_layout()
+        .sources()
+        .iter()
+        .filter_map(|d| {
+            shm_schemas::FrameSource::try_from(d.source)
+                .ok()
+                .map(|s| (s, d))
+        })
+        .map(|(s, d)| format!("{} {}x{}", s.name(), d.width_px, d.height_px))
+        .collect();
+    tracing::info!(
+        profile = ?obs.profile,
+        vector_dim = obs.vector_dim,
+        frame_stack = obs.frame_stack,
+        images = %images.join(", "),
+        "observations"
+    );
 
     // The node also installs the SIGINT/SIGTERM handlers the loop checks.
     let transport = Transport::new(config.run_id.clone(), "learner", config.transport.clone())?;

@@ -143,19 +143,7 @@ impl Replay {
     /// The image sources of a sampled batch, in [`ObsBatch::images`] order:
     /// per-step sources stacked, then goal sources.
     pub fn image_specs(&self) -> Vec<ImageSpec> {
-        let stack = self.spec.frame_stack as i64;
-        self.geometry
-            .step
-            .iter()
-            .map(|s| ImageSpec {
-                channels: s.channels as i64 * stack,
-                size: s.height as i64,
-            })
-            .chain(self.geometry.goal.iter().map(|s| ImageSpec {
-                channels: s.channels as i64,
-                size: s.height as i64,
-            }))
-            .collect()
+        self.geometry.image_specs(self.spec.frame_stack)
     }
 
     /// Bytes the buffer holds per transition when full (vectors, frame ids
@@ -647,14 +635,9 @@ pub fn sample_symmetric<R: Rng>(
             .view([rows, cols as i64])
             .to_device(device)
     };
-    let k = spec.frame_stack as i64;
+    let k = spec.frame_stack;
     let stacked = |bytes: &[u8], s: &crate::frames::SourceSlice| {
-        let (h, w, c) = (s.height as i64, s.width as i64, s.channels as i64);
-        Tensor::from_slice(bytes)
-            .view([rows, k, h, w, c])
-            .permute([0, 1, 4, 2, 3])
-            .reshape([rows, k * c, h, w])
-            .to_device(device)
+        crate::frames::stacked_frames(bytes, k, s).to_device(device)
     };
     let single = |bytes: &[u8], s: &crate::frames::SourceSlice| {
         let (h, w, c) = (s.height as i64, s.width as i64, s.channels as i64);

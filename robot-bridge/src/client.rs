@@ -153,6 +153,17 @@ impl Robot {
         Ok(self.robots.get_observation(req).await?.into_inner())
     }
 
+    /// The observation with the front cameras rendered at `image_px`
+    /// (0: the configured size).
+    pub async fn observe_at(&mut self, image_px: u32) -> Result<pb::Observation, BridgeError> {
+        let req = pb::ObservationRequest {
+            robot: self.name.clone(),
+            with_images: true,
+            image_px,
+        };
+        Ok(self.robots.get_observation(req).await?.into_inner())
+    }
+
     /// One control step.
     pub async fn command(&mut self, c: &Command) -> Result<pb::CommandReply, BridgeError> {
         let gripper = match c.gripper {

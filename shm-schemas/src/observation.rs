@@ -20,6 +20,17 @@ pub enum ObservationProfile {
     Pixels,
 }
 
+impl ObservationProfile {
+    /// The profile called `name` (`state` or `pixels`), as configs spell it.
+    pub fn from_name(name: &str) -> Option<Self> {
+        match name {
+            "state" => Some(Self::State),
+            "pixels" => Some(Self::Pixels),
+            _ => None,
+        }
+    }
+}
+
 /// The `[observation]` section.
 #[derive(Debug, Clone, PartialEq, Eq, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -121,6 +132,16 @@ impl ObservationConfig {
             }
         }
         Ok(())
+    }
+
+    /// This section with `--profile NAME` applied, if one was given; an
+    /// unknown name is an error naming it.
+    pub fn with_profile(mut self, name: Option<&str>) -> Result<Self, String> {
+        if let Some(name) = name {
+            self.profile = ObservationProfile::from_name(name)
+                .ok_or_else(|| format!("--profile {name:?}: expected state or pixels"))?;
+        }
+        Ok(self)
     }
 
     /// The frames each transition carries in this profile.

@@ -626,3 +626,66 @@ fn offline_rl_trains_on_prior_data_alone_and_its_saved_policy_is_evaluated() {
     assert!(!status.success());
     assert!(log.contains("--weights"), "{log}");
 }
+
+#[test]
+fn the_pixel_profile_carries_the_image_set_from_the_playpen_to_the_learner_and_back() {
+    let dir = scratch_dir("e2e-pixels");
+    let task = with_small_learner("chair-tablecorner", &dir);
+    // Small images keep the conv encoders cheap on a CPU.
+    let text = std::fs::read_to_string(&task).expect("task");
+    let text = text
+        .replace("image_px = 64", "image_px = 32")
+        .replace("third_person_px = 64", "third_person_px = 32");
+    std::fs::write(&task, text).expect("task");
+    let train = dir.join("train");
+    let (status, log) = launch_to_end(
+        &train,
+        &task,
+        &[
+            "--profile",
+            "pixels",
+            "--samples",
+            "90",
+            "--duration",
+            "140",
+        ],
+    );
+    assert!(status.success(), "training exited {status}:\n{log}");
+    assert!(log.contains("pixels observations"), "{log}");
+    assert!(!log.contains("restarting"), "a process crashed:\n{log}");
+    // Every transition's frames were accepted: none refused by replay,
+    // rejected by the transport or lost.
+    assert!(learner_total(&train, "transitions") >= 90.0);
+    for column in ["refused", "rejected", "lost"] {
+        assert_eq!(learner_total(&train, column), 0.0, "{column}");
+    }
+    assert!(
+        learner_total(&train, "updates") > 0.0,
+        "the learner trained on images"
+    );
+    let learner_log = std::fs::read_to_string(train.join("learner.log")).unwrap_or_default();
+    assert!(learner_log.contains("ego_front_left"), "{learner_log}");
+    // The actor acted with published weights through its image encoders.
+    let sweeper = json(&train.join("actor-spot-1.json"));
+    assert!(
+        sweeper["weights_version"].as_u64().expect("version") > 0,
+        "{sweeper}"
+    );
+    let eval = dir.join("eval");
+    let weights = train.join("policy.safetensors").display().to_string();
+    let (status, log) = launch_to_end(
+        &eval,
+        &task,
+        &[
+            "--profile",
+            "pixels",
+            "--eval-episodes",
+            "1",
+            "--weights",
+            &weights,
+        ],
+    );
+    assert!(status.success(), "eval exited {status}:\n{log}");
+    let summary = json(&eval.join("eval-spot-1.json"));
+    assert!(summary["eval_success_rate"].as_f64().is_some(), "{summary}");
+}
