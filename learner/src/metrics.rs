@@ -56,3 +56,11 @@ impl MetricsCsv {
         self.out.flush().map_err(error)
     }
 }
+/// Column `column` of the last row of the metrics CSV at `path` (None
+/// without the file, the column or a row).
+pub fn last_value(path: &Path, column: &str) -> Option<f64> {
+    let text = std::fs::read_to_string(path).ok()?;
+    let mut lines = text.lines();
+    let index = lines.next()?.split(',').position(|n| n == column)?;
+    lines.last()?.split(',').nth(index)?.parse().ok()
+}

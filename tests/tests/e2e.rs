@@ -144,25 +144,36 @@ struct Run {
     dir: std::path::PathBuf,
 }
 
-fn launch(test: &str, extra: &[&str]) -> Run {
-    let dir = scratch_dir(test);
+/// Starts `launch TASK --run-dir DIR ARGS...` from the repository root with
+/// its output in DIR/launch.log.
+fn spawn_launch(task: &std::path::Path, dir: &std::path::Path, args: &[&str]) -> Child {
     let launch = workspace_bin("launch");
-    let bin_dir = launch.parent().expect("bin dir").to_owned();
+    std::fs::create_dir_all(dir).expect("dir");
     let log = std::fs::File::create(dir.join("launch.log")).expect("log");
-    let child = Command::new(&launch)
-        .arg("tests/fixtures/sweep-small.toml")
+    Command::new(&launch)
+        .arg(task)
         .arg("--run-dir")
-        .arg(&dir)
+        .arg(dir)
         .arg("--bin-dir")
-        .arg(&bin_dir)
-        .arg("--synthetic")
-        .args(extra)
+        .arg(launch.parent().expect("bin dir"))
+        .args(args)
         .current_dir(repo_root())
         .stdin(Stdio::null())
         .stdout(log.try_clone().expect("log"))
         .stderr(log)
         .spawn()
-        .expect("start launch");
+        .expect("start launch")
+}
+
+fn launch(test: &str, extra: &[&str]) -> Run {
+    let dir = scratch_dir(test);
+    let mut args = vec!["--synthetic"];
+    args.extend_from_slice(extra);
+    let child = spawn_launch(
+        std::path::Path::new("tests/fixtures/sweep-small.toml"),
+        &dir,
+        &args,
+    );
     Run { child, dir }
 }
 
@@ -348,20 +359,7 @@ fn with_small_learner(task: &str, dir: &std::path::Path) -> std::path::PathBuf {
 fn the_sweep_task_learns_end_to_end_in_the_playpen() {
     let dir = scratch_dir("e2e-playpen");
     let task = sweep_with_small_learner(&dir);
-    let launch = workspace_bin("launch");
-    let log = std::fs::File::create(dir.join("launch.log")).expect("log");
-    let mut child = Command::new(&launch)
-        .arg(&task)
-        .arg("--run-dir")
-        .arg(&dir)
-        .arg("--bin-dir")
-        .arg(launch.parent().expect("bin dir"))
-        .current_dir(repo_root())
-        .stdin(Stdio::null())
-        .stdout(log.try_clone().expect("log"))
-        .stderr(log)
-        .spawn()
-        .expect("start launch");
+    let mut child = spawn_launch(&task, &dir, &[]);
     // Run until the resetting robot has done a reset cycle (the sweeper
     // asks for one after each success and each goal cycle), then SIGINT.
     let deadline = Instant::now() + Duration::from_secs(150);
@@ -528,28 +526,55 @@ fn launch_to_end(
     task: &std::path::Path,
     args: &[&str],
 ) -> (std::process::ExitStatus, String) {
-    let launch = workspace_bin("launch");
-    std::fs::create_dir_all(dir).expect("dir");
     let log_path = dir.join("launch.log");
-    let log = std::fs::File::create(&log_path).expect("log");
-    let mut child = Command::new(&launch)
-        .arg(task)
-        .arg("--run-dir")
-        .arg(dir)
-        .arg("--bin-dir")
-        .arg(launch.parent().expect("bin dir"))
-        .args(args)
-        .current_dir(repo_root())
-        .stdin(Stdio::null())
-        .stdout(log.try_clone().expect("log"))
-        .stderr(log)
-        .spawn()
-        .expect("start launch");
+    let mut child = spawn_launch(task, dir, args);
     let status = wait_with_timeout(&mut child, Duration::from_secs(150)).expect("launch ends");
     (
         status,
         std::fs::read_to_string(&log_path).unwrap_or_default(),
     )
+}
+
+/// Trains with `launch TASK ARGS` into DIR/train, which must end by itself
+/// and cleanly; returns the run folder and launch's output.
+fn train_until_done(
+    dir: &std::path::Path,
+    task: &std::path::Path,
+    args: &[&str],
+) -> (std::path::PathBuf, String) {
+    let train = dir.join("train");
+    let (status, log) = launch_to_end(&train, task, args);
+    assert!(status.success(), "training exited {status}:\n{log}");
+    assert!(
+        train.join("policy.safetensors").is_file(),
+        "no saved policy"
+    );
+    (train, log)
+}
+
+/// Evaluates the policy TRAIN/policy.safetensors for `episodes` episodes
+/// in DIR/eval; returns the learning robot's eval summary.
+fn evaluate_saved_policy(
+    dir: &std::path::Path,
+    task: &std::path::Path,
+    train: &std::path::Path,
+    episodes: u32,
+    extra: &[&str],
+) -> serde_json::Value {
+    let eval = dir.join("eval");
+    let weights = train.join("policy.safetensors").display().to_string();
+    let episodes = episodes.to_string();
+    let mut args = vec!["--eval-episodes", &episodes, "--weights", &weights];
+    args.extend_from_slice(extra);
+    let (status, log) = launch_to_end(&eval, task, &args);
+    assert!(status.success(), "eval exited {status}:\n{log}");
+    assert!(!eval.join("learner.log").exists(), "eval starts no learner");
+    let actor_log = std::fs::read_to_string(eval.join("actor-spot-1.log")).unwrap_or_default();
+    assert!(actor_log.contains("loaded from file"), "{actor_log}");
+    let summary = json(&eval.join("eval-spot-1.json"));
+    assert_eq!(summary["sent"].as_u64(), Some(0), "eval sends nothing");
+    assert!(summary["eval_success_rate"].as_f64().is_some(), "{summary}");
+    summary
 }
 
 #[test]
@@ -558,9 +583,8 @@ fn offline_rl_trains_on_prior_data_alone_and_its_saved_policy_is_evaluated() {
     let task = with_small_learner("chair-tablecorner", &dir);
     // Training: the prior collects, every transition lands in the prior
     // buffer, the run stops by itself at the sample budget.
-    let train = dir.join("train");
-    let (status, log) = launch_to_end(
-        &train,
+    let (train, log) = train_until_done(
+        &dir,
         &task,
         &[
             "--mode",
@@ -571,7 +595,6 @@ fn offline_rl_trains_on_prior_data_alone_and_its_saved_policy_is_evaluated() {
             "120",
         ],
     );
-    assert!(status.success(), "training exited {status}:\n{log}");
     assert!(log.contains("80 samples reached"), "{log}");
     assert!(learner_total(&train, "transitions") >= 80.0);
     assert_eq!(
@@ -584,39 +607,22 @@ fn offline_rl_trains_on_prior_data_alone_and_its_saved_policy_is_evaluated() {
         learner_total(&train, "updates") > 0.0,
         "the learner trained offline"
     );
-    let policy = train.join("policy.safetensors");
-    assert!(policy.is_file(), "no saved policy");
     let version = json(&train.join("policy.json"))["version"]
         .as_u64()
         .expect("version");
     assert_eq!(version as f64, learner_total(&train, "updates"));
     // Evaluation of that policy: no learner, nothing sent, K attempts.
-    let eval = dir.join("eval");
-    let weights = policy.display().to_string();
-    let (status, log) = launch_to_end(
-        &eval,
-        &task,
-        &[
-            "--mode",
-            "offline-rl",
-            "--eval-episodes",
-            "2",
-            "--weights",
-            &weights,
-        ],
-    );
-    assert!(status.success(), "eval exited {status}:\n{log}");
-    assert!(!eval.join("learner.log").exists(), "eval starts no learner");
-    let summary = json(&eval.join("eval-spot-1.json"));
+    let summary = evaluate_saved_policy(&dir, &task, &train, 2, &["--mode", "offline-rl"]);
     let attempts = ["episodes", "skipped", "truncated_no_reward"]
         .iter()
         .map(|k| summary[*k].as_u64().expect("count"))
         .sum::<u64>();
     assert_eq!(attempts, 2, "{summary}");
-    assert_eq!(summary["sent"].as_u64(), Some(0));
-    assert!(summary["eval_success_rate"].as_f64().is_some(), "{summary}");
-    let actor_log = std::fs::read_to_string(eval.join("actor-spot-1.log")).unwrap_or_default();
-    assert!(actor_log.contains("loaded from file"), "{actor_log}");
+    assert_eq!(
+        summary["weights_version"].as_u64(),
+        Some(version),
+        "{summary}"
+    );
     // A policy method without weights to evaluate is refused up front.
     let (status, log) = launch_to_end(
         &dir.join("refused"),
@@ -637,9 +643,8 @@ fn the_pixel_profile_carries_the_image_set_from_the_playpen_to_the_learner_and_b
         .replace("image_px = 64", "image_px = 32")
         .replace("third_person_px = 64", "third_person_px = 32");
     std::fs::write(&task, text).expect("task");
-    let train = dir.join("train");
-    let (status, log) = launch_to_end(
-        &train,
+    let (train, log) = train_until_done(
+        &dir,
         &task,
         &[
             "--profile",
@@ -650,7 +655,6 @@ fn the_pixel_profile_carries_the_image_set_from_the_playpen_to_the_learner_and_b
             "140",
         ],
     );
-    assert!(status.success(), "training exited {status}:\n{log}");
     assert!(log.contains("pixels observations"), "{log}");
     assert!(!log.contains("restarting"), "a process crashed:\n{log}");
     // Every transition's frames were accepted: none refused by replay,
@@ -664,28 +668,15 @@ fn the_pixel_profile_carries_the_image_set_from_the_playpen_to_the_learner_and_b
         "the learner trained on images"
     );
     let learner_log = std::fs::read_to_string(train.join("learner.log")).unwrap_or_default();
-    assert!(learner_log.contains("ego_front_left"), "{learner_log}");
-    // The actor acted with published weights through its image encoders.
-    let sweeper = json(&train.join("actor-spot-1.json"));
     assert!(
-        sweeper["weights_version"].as_u64().expect("version") > 0,
-        "{sweeper}"
+        learner_log.contains("ego_front_left 32x32"),
+        "{learner_log}"
     );
-    let eval = dir.join("eval");
-    let weights = train.join("policy.safetensors").display().to_string();
-    let (status, log) = launch_to_end(
-        &eval,
-        &task,
-        &[
-            "--profile",
-            "pixels",
-            "--eval-episodes",
-            "1",
-            "--weights",
-            &weights,
-        ],
+    // The actor acted with published weights through its image encoders.
+    let actor = json(&train.join("actor-spot-1.json"));
+    assert!(
+        actor["weights_version"].as_u64().expect("version") > 0,
+        "{actor}"
     );
-    assert!(status.success(), "eval exited {status}:\n{log}");
-    let summary = json(&eval.join("eval-spot-1.json"));
-    assert!(summary["eval_success_rate"].as_f64().is_some(), "{summary}");
+    evaluate_saved_policy(&dir, &task, &train, 1, &["--profile", "pixels"]);
 }

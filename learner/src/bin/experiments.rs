@@ -297,21 +297,7 @@ fn launch_run(launch: &Path, task: &str, dir: &Path, extra: &[String]) -> anyhow
 
 /// The last `transitions` value of a metrics CSV (0 without one).
 fn last_transitions(csv: &Path) -> u64 {
-    let Ok(text) = std::fs::read_to_string(csv) else {
-        return 0;
-    };
-    let mut lines = text.lines();
-    let column = lines
-        .next()
-        .and_then(|h| h.split(',').position(|n| n == "transitions"));
-    match (column, lines.last()) {
-        (Some(c), Some(last)) => last
-            .split(',')
-            .nth(c)
-            .and_then(|v| v.parse().ok())
-            .unwrap_or(0),
-        _ => 0,
-    }
+    learner::metrics::last_value(csv, "transitions").map_or(0, |v| v as u64)
 }
 
 /// (attempts, successes) from the learning robot's eval-<robot>.json.
@@ -386,53 +372,44 @@ fn write_results(
         args.eval_episodes,
         args.samples,
     ));
-    md.push_str("| |");
-    for m in modes {
-        md.push_str(&format!(" {} |", mode_title(m)));
-    }
-    md.push_str("\n|---|");
-    for _ in modes {
-        md.push_str("---:|");
-    }
-    md.push('\n');
-    for task in tasks {
-        md.push_str(&format!("| {} |", task_title(task)));
-        for mode in modes {
-            let mine: Vec<&Row> = rows
-                .iter()
-                .filter(|r| &r.task == task && &r.mode == mode)
-                .collect();
-            md.push_str(&format!(" {} |", cell(&mine)));
+    let per_task = |md: &mut String, cell_of: &dyn Fn(&str, &str) -> String| {
+        md.push_str("| |");
+        for m in modes {
+            md.push_str(&format!(" {} |", mode_title(m)));
+        }
+        md.push_str("\n|---|");
+        for _ in modes {
+            md.push_str("---:|");
         }
         md.push('\n');
-    }
-    md.push_str("\nSamples reached in training (mean over seeds; - : not trained):\n\n| |");
-    for m in modes {
-        md.push_str(&format!(" {} |", mode_title(m)));
-    }
-    md.push_str("\n|---|");
-    for _ in modes {
-        md.push_str("---:|");
-    }
-    md.push('\n');
-    for task in tasks {
-        md.push_str(&format!("| {} |", task_title(task)));
-        for mode in modes {
-            let mine: Vec<&Row> = rows
-                .iter()
-                .filter(|r| &r.task == task && &r.mode == mode && r.samples > 0)
-                .collect();
-            if mine.is_empty() {
-                md.push_str(" - |");
-            } else {
-                let mean = mine.iter().map(|r| r.samples as f64).sum::<f64>() / mine.len() as f64;
-                let minutes =
-                    mine.iter().map(|r| r.train_s).sum::<f64>() / 60.0 / mine.len() as f64;
-                md.push_str(&format!(" {mean:.0} ({minutes:.1} min) |"));
+        for task in tasks {
+            md.push_str(&format!("| {} |", task_title(task)));
+            for mode in modes {
+                md.push_str(&format!(" {} |", cell_of(task, mode)));
             }
+            md.push('\n');
         }
-        md.push('\n');
-    }
+    };
+    let rows_of = |task: &str, mode: &str| -> Vec<&Row> {
+        rows.iter()
+            .filter(|r| r.task == task && r.mode == mode)
+            .collect()
+    };
+    per_task(&mut md, &|task, mode| cell(&rows_of(task, mode)));
+    md.push_str("\nSamples reached in training (mean over seeds; - : not trained):\n\n");
+    per_task(&mut md, &|task, mode| {
+        let trained: Vec<&Row> = rows_of(task, mode)
+            .into_iter()
+            .filter(|r| r.samples > 0)
+            .collect();
+        if trained.is_empty() {
+            return "-".to_owned();
+        }
+        let n = trained.len() as f64;
+        let mean = trained.iter().map(|r| r.samples as f64).sum::<f64>() / n;
+        let minutes = trained.iter().map(|r| r.train_s).sum::<f64>() / 60.0 / n;
+        format!("{mean:.0} ({minutes:.1} min)")
+    });
     md.push_str("\nThe paper's Table 2 (real robots, hours of practice):\n\n| | Ours | Only RL | Only Prior | Offline RL |\n|---|---:|---:|---:|---:|\n");
     for (task, paper) in TASKS.iter().zip(PAPER) {
         md.push_str(&format!(
