@@ -708,7 +708,7 @@ pub fn command_of(
         // Dustpan: (z, yaw, gripper) of the hand; base still.
         TaskKind::Dustpan => Command {
             hand: HandPose {
-                z: (hand.z + 0.5 * a(0)).clamp(0.0, 1.4),
+                z: (hand.z + DUSTPAN_LIFT_M * a(0)).clamp(0.0, 1.4),
                 yaw: (hand.yaw + 0.4 * a(1)).clamp(-std::f64::consts::PI, std::f64::consts::PI),
                 ..hand
             },
@@ -724,6 +724,18 @@ pub fn command_of(
 
 /// Where a zero hand action puts the hand, metres ahead of the body centre.
 pub const HAND_NEUTRAL_X: f64 = 0.95;
+
+/// Hand height change per unit of the dustpan's z action, metres. The
+/// paper's Algorithm 2 moves the hand by z = +-0.2 (+ noise) a step and its
+/// episodes stood the dustpan 18% of the time; in the playpen's model the
+/// handle must be lifted about 1 m (75 degrees of tilt) before the release,
+/// which +-0.2 steps at 0.5 m per unit can never reach in 8 steps (0 of 200
+/// episodes in `tests/dustpan_prior.rs`). At 1.5 m per unit a prior step
+/// moves the hand 0.15 to 0.45 m (a full action is capped by the bridge's
+/// hand speed, 0.75 m a step) and the prior stands the dustpan in 13 of 200
+/// episodes (larger scales do no better: the last step down then drops the
+/// handle too far).
+pub const DUSTPAN_LIFT_M: f64 = 1.5;
 
 /// A dustpan action's gripper value above this opens the hand (and ends
 /// the episode).
