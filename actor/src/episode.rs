@@ -1284,7 +1284,8 @@ impl LearnLoop<'_> {
             }
         }
         if self.eval {
-            let rate = successes as f64 / summary.episodes.max(1) as f64;
+            // Over every started episode: a failed grasp is a failure.
+            let rate = successes as f64 / attempts.max(1) as f64;
             summary.eval_success_rate = Some(rate);
         }
         if let Some(p) = &self.publisher {
@@ -1620,9 +1621,9 @@ impl LearnLoop<'_> {
                     .map_err(|e| bridge_err(&self.links.bridge_addr, e))?;
                 if step == 0 {
                     payload = std::mem::take(&mut first_frames);
-                    if !geometry.step.is_empty() {
-                        flags = flags | TransitionFlags::INITIAL_FRAMES;
-                    }
+                    // Replay starts an episode's frames on this flag, even
+                    // when the layout has goal sources only.
+                    flags = flags | TransitionFlags::INITIAL_FRAMES;
                     if !geometry.goal.is_empty() {
                         flags = flags | TransitionFlags::GOAL_FRAMES;
                     }

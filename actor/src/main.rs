@@ -333,7 +333,7 @@ fn acting_policy(
         policy
             .load_weights(&bytes)
             .with_context(|| format!("weights {}", file.display()))?;
-        let version = learner::policy::saved_version(file);
+        let version = learner::policy::saved_version(&bytes).unwrap_or(0);
         tracing::info!(
             file = %file.display(),
             version,
@@ -459,8 +459,10 @@ fn run_robot(config: Config) -> anyhow::Result<()> {
     write_summary(&config, &summary)?;
     if let Some(rate) = summary.eval_success_rate {
         println!(
-            "eval: {} episodes, success rate {:.1}%",
+            "eval: {} episodes done, {} skipped, {} without reward; success rate {:.1}% of all",
             summary.episodes,
+            summary.skipped,
+            summary.truncated_no_reward,
             100.0 * rate
         );
     }

@@ -190,6 +190,9 @@ fn run(args: Args) -> anyhow::Result<bool> {
     {
         anyhow::bail!("--weights {}: no such file", w.display());
     }
+    if args.weights.is_some() && args.mode == "only-prior" {
+        anyhow::bail!("--weights with --mode only-prior: the prior alone acts, without a policy");
+    }
     if eval && args.mode != "only-prior" && args.weights.is_none() {
         anyhow::bail!(
             "--mode {} evaluates a policy: say which with --weights FILE (a run's policy.safetensors)",

@@ -288,8 +288,8 @@ fn save(session: &mut Session, path: &std::path::Path) -> anyhow::Result<()> {
     session.save_checkpoint(path)?;
     // The policy on its own, for evaluation and deployment (`actor --weights`).
     if let Some(dir) = path.parent() {
-        let bytes = session.agent().policy().weights()?;
-        learner::policy::save_policy_file(dir, session.agent().updates(), &bytes)?;
+        let agent = session.agent();
+        agent.policy().save_file(dir, agent.updates())?;
     }
     tracing::info!(
         updates = session.agent().updates(),

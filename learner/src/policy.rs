@@ -139,34 +139,44 @@ impl Policy {
 /// The file name the learner writes the newest policy to, in its run folder.
 pub const POLICY_FILE: &str = "policy.safetensors";
 
-/// Writes `bytes` (a policy's safetensors) to `dir/policy.safetensors` and
-/// its version to `dir/policy.json`, each through a temporary file, fsync
-/// and rename, so a reader sees the old pair or the new one, never half a file.
-pub fn save_policy_file(dir: &std::path::Path, version: u64, bytes: &[u8]) -> std::io::Result<()> {
-    use std::io::Write;
-    let write = |name: &str, data: &[u8]| -> std::io::Result<()> {
-        let path = dir.join(name);
-        let tmp = dir.join(format!("{name}.tmp"));
-        let mut file = std::fs::File::create(&tmp)?;
-        file.write_all(data)?;
-        file.sync_all()?;
-        std::fs::rename(&tmp, &path)
-    };
-    write(POLICY_FILE, bytes)?;
-    write(
-        "policy.json",
-        format!("{{\"version\": {version}, \"bytes\": {}}}\n", bytes.len()).as_bytes(),
-    )
+/// The tensor in a saved policy file that holds its version.
+const VERSION_TENSOR: &str = "policy_version";
+
+impl Policy {
+    /// Writes this policy and its `version` (the learner's update count) to
+    /// `dir/policy.safetensors` in one file (the version as one more tensor,
+    /// which loading ignores) through a temporary file, fsync and rename, so
+    /// a reader sees the old file or the new one, never a mixture. A
+    /// `policy.json` beside it repeats the version for people.
+    pub fn save_file(&self, dir: &std::path::Path, version: u64) -> std::io::Result<()> {
+        use std::io::Write;
+        let mut named: Vec<(String, Tensor)> = self.vs.variables().into_iter().collect();
+        named.push((
+            VERSION_TENSOR.to_owned(),
+            Tensor::from_slice(&[version as i64]),
+        ));
+        let bytes = crate::tensors::encode(&named).map_err(std::io::Error::other)?;
+        let write = |name: &str, data: &[u8]| -> std::io::Result<()> {
+            let tmp = dir.join(format!("{name}.tmp"));
+            let mut file = std::fs::File::create(&tmp)?;
+            file.write_all(data)?;
+            file.sync_all()?;
+            std::fs::rename(&tmp, dir.join(name))
+        };
+        write(POLICY_FILE, &bytes)?;
+        write(
+            "policy.json",
+            format!("{{\"version\": {version}, \"bytes\": {}}}\n", bytes.len()).as_bytes(),
+        )
+    }
 }
 
-/// The version recorded next to a policy file by [`save_policy_file`]
-/// (0 when there is no readable record).
-pub fn saved_version(file: &std::path::Path) -> u64 {
-    std::fs::read_to_string(file.with_file_name("policy.json"))
-        .ok()
-        .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
-        .and_then(|v| v.get("version").and_then(serde_json::Value::as_u64))
-        .unwrap_or(0)
+/// The version stored in a policy file written by [`Policy::save_file`]
+/// (None for weights without one, e.g. published bytes).
+pub fn saved_version(bytes: &[u8]) -> Option<u64> {
+    let tensors = crate::tensors::decode(bytes).ok()?;
+    let v = tensors.get(VERSION_TENSOR)?.int64_value(&[0]);
+    u64::try_from(v).ok()
 }
 
 #[cfg(test)]
@@ -227,16 +237,15 @@ mod tests {
         std::fs::create_dir_all(&dir).expect("dir");
         tch::manual_seed(3);
         let trained = Policy::new(&spec(), &[32, 32], 3, Precision::Fp32, Device::Cpu);
-        save_policy_file(&dir, 41, &trained.weights().expect("serialise")).expect("save");
-        // Saving again replaces both files whole.
-        save_policy_file(&dir, 42, &trained.weights().expect("serialise")).expect("save");
-        let file = dir.join(POLICY_FILE);
-        assert_eq!(saved_version(&file), 42);
+        trained.save_file(&dir, 41).expect("save");
+        // Saving again replaces the file whole.
+        trained.save_file(&dir, 42).expect("save");
+        let bytes = std::fs::read(dir.join(POLICY_FILE)).expect("read");
+        assert_eq!(saved_version(&bytes), Some(42));
+        assert_eq!(saved_version(&trained.weights().expect("bytes")), None);
         tch::manual_seed(4);
         let fresh = Policy::new(&spec(), &[32, 32], 3, Precision::Fp32, Device::Cpu);
-        fresh
-            .load_weights(&std::fs::read(&file).expect("read"))
-            .expect("load");
+        fresh.load_weights(&bytes).expect("load");
         let obs = ObsBatch::vectors_only(Tensor::randn([4, 6], (Kind::Float, Device::Cpu)));
         assert_eq!(
             (fresh.act(&obs, true) - trained.act(&obs, true))
@@ -251,8 +260,6 @@ mod tests {
             .filter(|e| e.file_name().to_string_lossy().ends_with(".tmp"))
             .collect();
         assert!(leftovers.is_empty(), "temporary files left: {leftovers:?}");
-        std::fs::remove_file(dir.join("policy.json")).expect("remove record");
-        assert_eq!(saved_version(&file), 0, "no record reads as version 0");
         std::fs::remove_dir_all(&dir).ok();
     }
 }

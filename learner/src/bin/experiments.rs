@@ -5,7 +5,8 @@
 //! evaluates every final policy, and the prior alone, for K deterministic
 //! episodes started near the opposite goal (`launch --eval-episodes`).
 //! Writes DIR/table2.md, DIR/table2.json and DIR/figure4-<task>.png (success
-//! rate against samples during training); each run's folder (logs, metrics,
+//! rate against samples during training; for offline RL that is the
+//! prior collecting its data); each run's folder (logs, metrics,
 //! checkpoint, policy) stays under DIR/runs/.
 
 use std::path::{Path, PathBuf};
@@ -260,6 +261,13 @@ fn one(launch: &Path, args: &Args, task: &str, mode: &str, seed: u64) -> anyhow:
     }
     let ok = launch_run(launch, task, &eval, &eval_args)?;
     match read_eval(&eval) {
+        Some((attempts, _)) if ok && attempts != args.eval_episodes => {
+            row.error = Some(format!(
+                "evaluation stopped after {attempts} of {} episodes (the --max-minutes cap?); see {}",
+                args.eval_episodes,
+                eval.join("launch.log").display()
+            ));
+        }
         Some((attempts, successes)) if ok && attempts > 0 => {
             row.eval_attempts = attempts;
             row.eval_successes = successes;
@@ -466,7 +474,14 @@ fn draw_figure(args: &Args, task: &str, modes: &[String]) -> anyhow::Result<()> 
     let mut x_max: f64 = 1.0;
     for mode in modes.iter().filter(|m| m.as_str() != "only-prior") {
         let csv = run_dir(args, task, mode, 0).join("train/metrics.csv");
-        let curve = Curve::from_metrics(mode_title(mode), &csv);
+        // Offline RL's training episodes are the prior's (it collects the
+        // data); its policy is only seen in the evaluation.
+        let name = if mode == "offline-rl" {
+            "Offline RL data (prior acting)"
+        } else {
+            mode_title(mode)
+        };
+        let curve = Curve::from_metrics(name, &csv);
         x_max = curve.points.iter().map(|p| p.0).fold(x_max, f64::max);
         curves.push(curve);
     }
