@@ -618,6 +618,36 @@ pub fn free_pose_facing(
         .find(|p| inside_pen(map, *p) && map.is_free(&iso(*p)))
 }
 
+/// The pen's railings and the table top (`[actor] table`) with the robot's
+/// footprint and the safety margin: the map the chair prior, navigation
+/// and the safety layer share.
+pub fn collision_map(cfg: &ActorConfig) -> CollisionMap {
+    let map = CollisionMap::pen(
+        Vector2::new(6.0, 5.0),
+        Vector2::new(0.55, 0.25),
+        cfg.safety_margin_m as f32,
+    );
+    match cfg.table {
+        Some([x, y, hx, hy]) => map.with_obstacle(Obstacle {
+            obstacle_in_world: Isometry2::translation(x as f32, y as f32),
+            shape: Cuboid::new(Vector2::new(hx as f32, hy as f32)),
+        }),
+        None => map,
+    }
+}
+
+/// Where the robot stands to grasp a chair at `chair` by its backrest: a
+/// free pose within 30 degrees of straight behind it, or None when the
+/// table or a railing is in the way (the chair itself is an obstacle).
+pub fn chair_grasp_pose(map: &CollisionMap, chair: Pose2) -> Option<Pose2> {
+    let back = chair.apply(-0.22, 0.0);
+    let map = map.clone().with_obstacle(Obstacle {
+        obstacle_in_world: Isometry2::translation(chair.x as f32, chair.y as f32),
+        shape: Cuboid::new(Vector2::new(0.3, 0.3)),
+    });
+    free_pose_facing(&map, (back[0], back[1]), chair.yaw, HAND_NEUTRAL_X, 30.0)
+}
+
 /// Whether the footprint at `pose` lies inside the pen with the map's
 /// margin (the map's railings only bound it from outside).
 pub fn inside_pen(map: &CollisionMap, pose: Pose2) -> bool {
@@ -905,18 +935,7 @@ enum End {
 
 impl LearnLoop<'_> {
     fn prior_map(&self) -> CollisionMap {
-        let map = CollisionMap::pen(
-            Vector2::new(6.0, 5.0),
-            Vector2::new(0.55, 0.25),
-            self.cfg.safety_margin_m as f32,
-        );
-        match self.cfg.table {
-            Some([x, y, hx, hy]) => map.with_obstacle(Obstacle {
-                obstacle_in_world: Isometry2::translation(x as f32, y as f32),
-                shape: Cuboid::new(Vector2::new(hx as f32, hy as f32)),
-            }),
-            None => map,
-        }
+        collision_map(&self.cfg)
     }
 
     fn with_object(map: CollisionMap, at: (f64, f64), half: f32) -> CollisionMap {
