@@ -1234,6 +1234,15 @@ impl LearnLoop<'_> {
                 "the task has no [task] goals",
             ));
         }
+        for (i, g) in goals.iter().enumerate() {
+            tracing::info!(
+                goal = i,
+                x = g.x,
+                y = g.y,
+                yaw = g.yaw,
+                "goal state (from the goal image)"
+            );
+        }
         let mut cycle = GoalCycle::new(goals.len(), self.cfg.episodes_per_goal);
         // Weights loaded from a file do not change; say which they are.
         if let Some(p) = &self.policy
@@ -1314,10 +1323,14 @@ impl LearnLoop<'_> {
         Ok(())
     }
 
-    /// Eval: the chair near the goal opposite the current one; the bag at a
-    /// random point of the reset region (where the resetting robot drops
-    /// it in training). The dustpan starts where it lies (the episode lays
-    /// a standing one down first).
+    /// Eval: every episode starts from the scene's initial state (the
+    /// robot at its start, nothing held; a fresh seed each episode), with
+    /// the chair moved near the goal opposite the current one, or the bag
+    /// dropped at a random point of the reset region (where the resetting
+    /// robot drops it in training); the dustpan lies where the scene puts it.
+    /// Starting the robot where the previous episode left it made every
+    /// chair evaluation after the first depend on how well the chair is
+    /// seen past the robot standing next to it, not on the policy.
     fn eval_start(
         &mut self,
         _goals: &[rpb::ObjectState],
@@ -1325,6 +1338,16 @@ impl LearnLoop<'_> {
         rng: &mut StdRng,
     ) -> Result<(), LoopError> {
         let jitter = |rng: &mut StdRng, r: f64| rng.random_range(-r..=r);
+        let addr = self.links.bridge_addr.clone();
+        let reset = bpb::ResetRequest {
+            scene: String::new(),
+            seed: rng.random(),
+        };
+        let pen = &mut self.links.pen;
+        self.links
+            .rt
+            .block_on(pen.world().reset(reset))
+            .map_err(|e| bridge_err(&addr, e))?;
         let (object, pose) = match self.task {
             TaskKind::Chair if self.goal_poses.len() >= 2 => {
                 let other = self.goal_poses[(current + 1) % self.goal_poses.len()];
@@ -1346,10 +1369,6 @@ impl LearnLoop<'_> {
             }
             _ => return Ok(()),
         };
-        let addr = self.links.bridge_addr.clone();
-        if object == "chair" {
-            let _ = self.links.release();
-        }
         let req = bpb::ObjectPose {
             object: object.into(),
             pose: Some(bpb::Pose2 {
@@ -1609,6 +1628,15 @@ impl LearnLoop<'_> {
                 );
                 return self.truncate(pending, summary);
             };
+            tracing::debug!(
+                step,
+                x = state.x,
+                y = state.y,
+                yaw = state.yaw,
+                reward,
+                success = seen.success,
+                "step scored"
+            );
             object = state;
             self.last_object = Some(state);
             rewards.push(reward);

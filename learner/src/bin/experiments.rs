@@ -60,6 +60,10 @@ struct Args {
     /// Where the table, the figures and the run folders go.
     #[arg(long, default_value = "results")]
     out: PathBuf,
+    /// Evaluate the policies an earlier invocation trained (its run folders
+    /// under OUT/runs) again, without training.
+    #[arg(long)]
+    eval_only: bool,
 }
 
 /// One evaluated policy.
@@ -152,7 +156,11 @@ fn run(args: Args) -> anyhow::Result<()> {
     for task in &tasks {
         for seed in 0..args.seeds {
             for mode in &modes {
-                let row = one(&launch, &args, task, mode, seed)?;
+                let earlier = rows
+                    .iter()
+                    .find(|r| &r.task == task && &r.mode == mode && r.seed == seed)
+                    .cloned();
+                let row = one(&launch, &args, task, mode, seed, earlier)?;
                 eprintln!(
                     "experiments: [{:>5.0} min] {task} {mode} seed {seed}: {} samples, {}",
                     started.elapsed().as_secs_f64() / 60.0,
@@ -188,8 +196,16 @@ fn run_dir(args: &Args, task: &str, mode: &str, seed: u64) -> PathBuf {
         .join(format!("{mode}-seed{seed}"))
 }
 
-/// Trains (unless the method is the prior alone) and evaluates one method.
-fn one(launch: &Path, args: &Args, task: &str, mode: &str, seed: u64) -> anyhow::Result<Row> {
+/// Trains (unless the method is the prior alone, or `--eval-only` reuses
+/// the `earlier` run) and evaluates one method.
+fn one(
+    launch: &Path,
+    args: &Args,
+    task: &str,
+    mode: &str,
+    seed: u64,
+    earlier: Option<Row>,
+) -> anyhow::Result<Row> {
     let dir = run_dir(args, task, mode, seed);
     let train = dir.join("train");
     let eval = dir.join("eval");
@@ -207,7 +223,19 @@ fn one(launch: &Path, args: &Args, task: &str, mode: &str, seed: u64) -> anyhow:
         error: None,
     };
     let mut weights = None;
-    if mode != "only-prior" {
+    if mode != "only-prior" && args.eval_only {
+        let policy = train.join(learner::policy::POLICY_FILE);
+        if !policy.is_file() {
+            anyhow::bail!(
+                "--eval-only: {} has no trained policy {}",
+                train.display(),
+                policy.display()
+            );
+        }
+        row.samples = last_transitions(&train.join("metrics.csv"));
+        row.train_s = earlier.map_or(0.0, |r| r.train_s);
+        weights = Some(policy);
+    } else if mode != "only-prior" {
         // A fresh folder: the learner refuses to overwrite a checkpoint.
         if train.exists() {
             std::fs::remove_dir_all(&train)
@@ -362,8 +390,9 @@ fn write_results(
     md.push_str(&format!(
         "Written by `deploy/experiments table2 --samples {} --seeds {} --eval-episodes {} \
          --max-minutes {}{}`. Success rate of the final policy over {} deterministic \
-         evaluation episodes per seed, objects started near the opposite goal (sweeping: \
-         the bag dropped at a random point of the reset region); every started episode \
+         evaluation episodes per seed, each from the scene's initial state with the object \
+         moved near the opposite goal (sweeping: the bag dropped at a random point of the \
+         reset region; the dustpan lying where the scene puts it); every started episode \
          counts, a failed grasp or a lost detection is a failure. Training used the \
          `state` observation profile on this machine's CPU with at most {} samples per run \
          (the Samples row gives what each run reached); Only Prior is evaluated without \
