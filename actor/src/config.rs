@@ -108,6 +108,10 @@ pub struct ActorConfig {
     /// First back-off between reward-server attempts, milliseconds
     /// (doubled after each).
     pub reward_backoff_ms: u64,
+    /// Episodes in a row without a grasp after which the playpen puts the
+    /// object back (an intervention, counted); 0 never. Not for sweeping,
+    /// whose resetting robot moves the bag.
+    pub stuck_after: u32,
     /// Sweeping: the prior keeps the broom within this of the bag, metres.
     pub sweep_radius_m: f64,
     /// Sweeping: where the resetting robot drops the bag, `[x0, y0, x1, y1]`.
@@ -134,6 +138,7 @@ impl Default for ActorConfig {
             grasp_attempts: 3,
             reward_attempts: 5,
             reward_backoff_ms: 200,
+            stuck_after: 3,
             sweep_radius_m: 0.5,
             reset_region: [1.0, 1.0, 2.5, 4.0],
             reset_home: [4.6, 0.8, std::f64::consts::PI],

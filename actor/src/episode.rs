@@ -872,6 +872,10 @@ pub struct Summary {
     pub weights_refused: u64,
     /// Eval: success rate of the episodes.
     pub eval_success_rate: Option<f64>,
+    /// Times the object could not be grasped in `[actor] stuck_after`
+    /// episodes in a row and the playpen put it back (on real robots: a
+    /// person).
+    pub interventions: u64,
 }
 
 /// Everything the learning robot's loop needs.
@@ -1253,7 +1257,16 @@ impl LearnLoop<'_> {
         let mut episode = 0u64;
         let mut successes = 0u64;
         let mut attempts = 0u64;
+        let mut skipped_in_a_row = 0u32;
         while self.episodes.is_none_or(|n| attempts < n) {
+            if !self.eval
+                && self.task != TaskKind::Sweep
+                && self.cfg.stuck_after > 0
+                && skipped_in_a_row >= self.cfg.stuck_after
+            {
+                skipped_in_a_row = 0;
+                self.intervene(&mut rng, summary);
+            }
             if !self.transport.wait(Duration::ZERO) {
                 break;
             }
@@ -1274,6 +1287,9 @@ impl LearnLoop<'_> {
                 Err(e) => return Err(e),
             };
             attempts += 1;
+            if end != End::Skipped {
+                skipped_in_a_row = 0;
+            }
             match end {
                 End::Done { success } => {
                     episode += 1;
@@ -1289,6 +1305,7 @@ impl LearnLoop<'_> {
                 End::NoReward => summary.truncated_no_reward += 1,
                 End::Skipped => {
                     summary.skipped += 1;
+                    skipped_in_a_row += 1;
                     // Give the world (and whoever looks at the log) a moment.
                     if !self.transport.wait(Duration::from_secs(1)) {
                         break;
@@ -1321,6 +1338,38 @@ impl LearnLoop<'_> {
             summary.dropped = stats.dropped;
         }
         Ok(())
+    }
+
+    /// The object has not been grasped in `stuck_after` episodes (it lies
+    /// where no grasp reaches it): the playpen puts the scene back, as a
+    /// person would for a real robot; counted in the summary. Without a
+    /// world service (real robots) it is logged and practice goes on.
+    fn intervene(&mut self, rng: &mut StdRng, summary: &mut Summary) {
+        let reset = bpb::ResetRequest {
+            scene: String::new(),
+            seed: rng.random(),
+        };
+        let pen = &mut self.links.pen;
+        match self.links.rt.block_on(pen.world().reset(reset)) {
+            Ok(_) => {
+                summary.interventions += 1;
+                tracing::warn!(
+                    after = self.cfg.stuck_after,
+                    interventions = summary.interventions,
+                    "the {} could not be grasped in {} episodes in a row: the playpen puts it back \
+                     (counted as an intervention)",
+                    self.task.object(),
+                    self.cfg.stuck_after
+                );
+            }
+            Err(e) => tracing::warn!(
+                "the {} could not be grasped in {} episodes in a row and the bridge at {} cannot \
+                 put it back ({e}); it needs a person",
+                self.task.object(),
+                self.cfg.stuck_after,
+                self.links.bridge_addr
+            ),
+        }
     }
 
     /// Eval: every episode starts from the scene's initial state (the
