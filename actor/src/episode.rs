@@ -402,6 +402,37 @@ impl Links {
         Ok(frames)
     }
 
+    /// Puts the whole playpen back to its initial state with `seed`
+    /// (`WorldService.Reset`; simulation only).
+    pub fn reset_scene(&mut self, seed: u64) -> Result<(), LoopError> {
+        let addr = self.bridge_addr.clone();
+        let reset = bpb::ResetRequest {
+            scene: String::new(),
+            seed,
+        };
+        self.rt
+            .block_on(self.pen.world().reset(reset))
+            .map(|_| ())
+            .map_err(|e| bridge_err(&addr, e))
+    }
+
+    /// Moves `object` to `pose` (`WorldService.SetObjectPose`; simulation only).
+    pub fn place(&mut self, object: &str, pose: Pose2) -> Result<(), LoopError> {
+        let addr = self.bridge_addr.clone();
+        let req = bpb::ObjectPose {
+            object: object.into(),
+            pose: Some(bpb::Pose2 {
+                x: pose.x,
+                y: pose.y,
+                yaw: pose.yaw,
+            }),
+        };
+        self.rt
+            .block_on(self.pen.world().set_object_pose(req))
+            .map(|_| ())
+            .map_err(|e| bridge_err(&addr, e))
+    }
+
     /// One frame set of the pixel profile: every per-step source of
     /// `geometry`, rendered by the bridge at the layout's size, RGB, in
     /// payload order.
@@ -1279,7 +1310,7 @@ impl LearnLoop<'_> {
             }
             let goal = goals[cycle.current()];
             if self.eval {
-                self.eval_start(&goals, cycle.current(), &mut rng)?;
+                self.eval_start(cycle.current(), &mut rng)?;
             }
             let end = match self.episode(episode, &goal, &mut rng, summary) {
                 Ok(end) => end,
@@ -1345,13 +1376,8 @@ impl LearnLoop<'_> {
     /// person would for a real robot; counted in the summary. Without a
     /// world service (real robots) it is logged and practice goes on.
     fn intervene(&mut self, rng: &mut StdRng, summary: &mut Summary) {
-        let reset = bpb::ResetRequest {
-            scene: String::new(),
-            seed: rng.random(),
-        };
-        let pen = &mut self.links.pen;
-        match self.links.rt.block_on(pen.world().reset(reset)) {
-            Ok(_) => {
+        match self.links.reset_scene(rng.random()) {
+            Ok(()) => {
                 summary.interventions += 1;
                 tracing::warn!(
                     after = self.cfg.stuck_after,
@@ -1363,11 +1389,10 @@ impl LearnLoop<'_> {
                 );
             }
             Err(e) => tracing::warn!(
-                "the {} could not be grasped in {} episodes in a row and the bridge at {} cannot \
-                 put it back ({e}); it needs a person",
+                "the {} could not be grasped in {} episodes in a row and the playpen cannot put \
+                 it back ({e}); it needs a person",
                 self.task.object(),
-                self.cfg.stuck_after,
-                self.links.bridge_addr
+                self.cfg.stuck_after
             ),
         }
     }
@@ -1380,23 +1405,9 @@ impl LearnLoop<'_> {
     /// Starting the robot where the previous episode left it made every
     /// chair evaluation after the first depend on how well the chair is
     /// seen past the robot standing next to it, not on the policy.
-    fn eval_start(
-        &mut self,
-        _goals: &[rpb::ObjectState],
-        current: usize,
-        rng: &mut StdRng,
-    ) -> Result<(), LoopError> {
+    fn eval_start(&mut self, current: usize, rng: &mut StdRng) -> Result<(), LoopError> {
         let jitter = |rng: &mut StdRng, r: f64| rng.random_range(-r..=r);
-        let addr = self.links.bridge_addr.clone();
-        let reset = bpb::ResetRequest {
-            scene: String::new(),
-            seed: rng.random(),
-        };
-        let pen = &mut self.links.pen;
-        self.links
-            .rt
-            .block_on(pen.world().reset(reset))
-            .map_err(|e| bridge_err(&addr, e))?;
+        self.links.reset_scene(rng.random())?;
         let (object, pose) = match self.task {
             TaskKind::Chair if self.goal_poses.len() >= 2 => {
                 let other = self.goal_poses[(current + 1) % self.goal_poses.len()];
@@ -1418,20 +1429,7 @@ impl LearnLoop<'_> {
             }
             _ => return Ok(()),
         };
-        let req = bpb::ObjectPose {
-            object: object.into(),
-            pose: Some(bpb::Pose2 {
-                x: pose.x,
-                y: pose.y,
-                yaw: pose.yaw,
-            }),
-        };
-        let pen = &mut self.links.pen;
-        self.links
-            .rt
-            .block_on(pen.world().set_object_pose(req))
-            .map_err(|e| bridge_err(&addr, e))?;
-        Ok(())
+        self.links.place(object, pose)
     }
 
     fn request_reset(&mut self, summary: &mut Summary) -> Result<(), LoopError> {

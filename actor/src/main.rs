@@ -284,7 +284,7 @@ fn run(config: Config) -> anyhow::Result<()> {
     }
     let path = config.run_dir.join(format!("actor-{}.json", config.robot));
     let json = serde_json::to_string_pretty(&summary)?;
-    write_atomically(&path, json.as_bytes())
+    learner::atomic::write(&path, json.as_bytes())
         .with_context(|| format!("writing {}", path.display()))?;
     tracing::info!(
         episodes = summary.episodes,
@@ -294,15 +294,6 @@ fn run(config: Config) -> anyhow::Result<()> {
         "actor stopped cleanly"
     );
     Ok(())
-}
-
-fn write_atomically(path: &std::path::Path, bytes: &[u8]) -> std::io::Result<()> {
-    use std::io::Write;
-    let tmp = path.with_extension("json.tmp");
-    let mut file = std::fs::File::create(&tmp)?;
-    file.write_all(bytes)?;
-    file.sync_all()?;
-    std::fs::rename(&tmp, path)
 }
 
 /// The learner's actor network on this CPU, receiving weights.
@@ -480,5 +471,6 @@ fn write_summary(config: &Config, summary: &actor::episode::Summary) -> anyhow::
     let name = if config.eval { "eval" } else { "actor" };
     let path = config.run_dir.join(format!("{name}-{}.json", config.robot));
     let json = serde_json::to_string_pretty(summary)?;
-    write_atomically(&path, json.as_bytes()).with_context(|| format!("writing {}", path.display()))
+    learner::atomic::write(&path, json.as_bytes())
+        .with_context(|| format!("writing {}", path.display()))
 }

@@ -6,7 +6,6 @@
 //! JSON, tensors as safetensors, replay bytes), then the CRC-32 of all the
 //! bytes before it.
 
-use std::io::Write;
 use std::path::{Path, PathBuf};
 
 const MAGIC: &[u8; 8] = b"APCKPT02";
@@ -69,19 +68,7 @@ pub fn write(path: &Path, blocks: &Blocks) -> Result<(), CheckpointError> {
     let crc = crc32fast::hash(&bytes);
     bytes.extend_from_slice(&crc.to_le_bytes());
 
-    let tmp = path.with_extension("tmp");
-    {
-        let mut file = std::fs::File::create(&tmp).map_err(io)?;
-        file.write_all(&bytes).map_err(io)?;
-        file.sync_all().map_err(io)?;
-    }
-    std::fs::rename(&tmp, path).map_err(io)?;
-    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-        std::fs::File::open(dir)
-            .and_then(|d| d.sync_all())
-            .map_err(io)?;
-    }
-    Ok(())
+    crate::atomic::write(path, &bytes).map_err(io)
 }
 
 /// Reads and verifies a checkpoint.
@@ -152,7 +139,7 @@ mod tests {
         write(&path, &blocks()).expect("write");
         assert_eq!(read(&path).expect("read"), blocks());
         assert!(
-            !path.with_extension("tmp").exists(),
+            !crate::atomic::temp_path(&path).exists(),
             "temporary file renamed away"
         );
 

@@ -13,6 +13,7 @@
 //!
 //! Start reading at [`session::Session`].
 
+pub mod atomic;
 pub mod checkpoint;
 pub mod config;
 pub mod device;

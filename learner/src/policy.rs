@@ -145,27 +145,19 @@ const VERSION_TENSOR: &str = "policy_version";
 impl Policy {
     /// Writes this policy and its `version` (the learner's update count) to
     /// `dir/policy.safetensors` in one file (the version as one more tensor,
-    /// which loading ignores) through a temporary file, fsync and rename, so
-    /// a reader sees the old file or the new one, never a mixture. A
+    /// which loading ignores) with [`crate::atomic::write`], so a reader sees
+    /// the old file or the new one, never a mixture. A
     /// `policy.json` beside it repeats the version for people.
     pub fn save_file(&self, dir: &std::path::Path, version: u64) -> std::io::Result<()> {
-        use std::io::Write;
         let mut named: Vec<(String, Tensor)> = self.vs.variables().into_iter().collect();
         named.push((
             VERSION_TENSOR.to_owned(),
             Tensor::from_slice(&[version as i64]),
         ));
         let bytes = crate::tensors::encode(&named).map_err(std::io::Error::other)?;
-        let write = |name: &str, data: &[u8]| -> std::io::Result<()> {
-            let tmp = dir.join(format!("{name}.tmp"));
-            let mut file = std::fs::File::create(&tmp)?;
-            file.write_all(data)?;
-            file.sync_all()?;
-            std::fs::rename(&tmp, dir.join(name))
-        };
-        write(POLICY_FILE, &bytes)?;
-        write(
-            "policy.json",
+        crate::atomic::write(&dir.join(POLICY_FILE), &bytes)?;
+        crate::atomic::write(
+            &dir.join("policy.json"),
             format!("{{\"version\": {version}, \"bytes\": {}}}\n", bytes.len()).as_bytes(),
         )
     }

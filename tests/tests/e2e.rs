@@ -144,25 +144,41 @@ struct Run {
     dir: std::path::PathBuf,
 }
 
-/// Starts `launch TASK --run-dir DIR ARGS...` from the repository root with
-/// its output in DIR/launch.log.
-fn spawn_launch(task: &std::path::Path, dir: &std::path::Path, args: &[&str]) -> Child {
-    let launch = workspace_bin("launch");
-    std::fs::create_dir_all(dir).expect("dir");
-    let log = std::fs::File::create(dir.join("launch.log")).expect("log");
-    Command::new(&launch)
-        .arg(task)
-        .arg("--run-dir")
-        .arg(dir)
-        .arg("--bin-dir")
-        .arg(launch.parent().expect("bin dir"))
+/// Starts workspace binary `bin` with `args` from the repository root, its
+/// output in `log`.
+fn spawn_logged<S: AsRef<std::ffi::OsStr>>(
+    bin: &str,
+    args: impl IntoIterator<Item = S>,
+    log: &std::path::Path,
+) -> Child {
+    let log = std::fs::File::create(log).expect("log");
+    Command::new(workspace_bin(bin))
         .args(args)
         .current_dir(repo_root())
         .stdin(Stdio::null())
         .stdout(log.try_clone().expect("log"))
         .stderr(log)
         .spawn()
-        .expect("start launch")
+        .expect("spawn")
+}
+
+/// Starts `launch TASK --run-dir DIR ARGS...` with its output in
+/// DIR/launch.log.
+fn spawn_launch(task: &std::path::Path, dir: &std::path::Path, args: &[&str]) -> Child {
+    std::fs::create_dir_all(dir).expect("dir");
+    let bin_dir = workspace_bin("launch")
+        .parent()
+        .expect("bin dir")
+        .to_owned();
+    let mut all: Vec<std::ffi::OsString> = vec![
+        task.into(),
+        "--run-dir".into(),
+        dir.into(),
+        "--bin-dir".into(),
+        bin_dir.into(),
+    ];
+    all.extend(args.iter().map(Into::into));
+    spawn_logged("launch", all, &dir.join("launch.log"))
 }
 
 fn launch(test: &str, extra: &[&str]) -> Run {
@@ -439,17 +455,7 @@ fn an_actor_against_a_stopped_reward_server_sends_no_transition() {
     let dir = scratch_dir("e2e-no-reward");
     let task = sweep_with_small_learner(&dir);
     let run_id = format!("no-reward-{}", std::process::id());
-    let spawn = |bin: &str, args: &[&str], log: &str| {
-        let log = std::fs::File::create(dir.join(log)).expect("log");
-        Command::new(workspace_bin(bin))
-            .args(args)
-            .current_dir(repo_root())
-            .stdin(Stdio::null())
-            .stdout(log.try_clone().expect("log"))
-            .stderr(log)
-            .spawn()
-            .expect("spawn")
-    };
+    let spawn = |bin: &str, args: &[&str], log: &str| spawn_logged(bin, args, &dir.join(log));
     let task_arg = task.to_str().expect("utf-8 path");
     let dir_arg = dir.to_str().expect("utf-8 path");
     let mut bridge = Command::new(workspace_bin("robot-bridge"))
