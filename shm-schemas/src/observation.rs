@@ -183,6 +183,20 @@ mod tests {
     }
 
     #[test]
+    fn a_profile_override_is_applied_or_refused_by_name() {
+        let c = parse("[observation]\nprofile = \"state\"\nvector_dim = 20\n").expect("valid");
+        let pixels = c.clone().with_profile(Some("pixels")).expect("pixels");
+        assert_eq!(pixels.profile, ObservationProfile::Pixels);
+        assert_eq!(pixels.frame_layout().sources().len(), 4);
+        assert_eq!(c.clone().with_profile(None).expect("none"), c);
+        let err = c.with_profile(Some("rgbd")).expect_err("unknown");
+        assert!(
+            err.contains("\"rgbd\"") && err.contains("state or pixels"),
+            "{err}"
+        );
+    }
+
+    #[test]
     fn state_profile_has_no_frames() {
         let c = parse("[observation]\nprofile = \"state\"\nvector_dim = 20\n").expect("valid");
         assert_eq!(c.frame_layout().sources().len(), 0);

@@ -637,6 +637,30 @@ fn offline_rl_trains_on_prior_data_alone_and_its_saved_policy_is_evaluated() {
     );
     assert!(!status.success());
     assert!(log.contains("--weights"), "{log}");
+    // A missing weights file and an unknown profile are named before
+    // anything starts.
+    let (status, log) = launch_to_end(
+        &dir.join("refused-file"),
+        &task,
+        &[
+            "--eval-episodes",
+            "2",
+            "--weights",
+            "/nonexistent/policy.safetensors",
+        ],
+    );
+    assert!(!status.success());
+    assert!(
+        log.contains("/nonexistent/policy.safetensors: no such file"),
+        "{log}"
+    );
+    let (status, log) = launch_to_end(&dir.join("refused-profile"), &task, &["--profile", "rgbd"]);
+    assert!(!status.success());
+    assert!(log.contains("--profile \"rgbd\""), "{log}");
+    assert!(
+        !dir.join("refused-profile/learner.log").exists(),
+        "nothing started"
+    );
 }
 
 #[test]
