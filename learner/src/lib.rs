@@ -7,6 +7,7 @@
 //! - [`config`]: the `[learner]` section of a task file.
 //! - [`session`]: a run: ingest, enforced update-to-data ratio, metrics.
 //! - [`device`]: `--gpu N` / `--cpu`.
+//! - [`fused`]: fused CPU kernels (layer norm + affine + ReLU, Adam, Polyak).
 //! - [`replay`] with [`frames`]: replay storing each frame once.
 //! - [`checkpoint`] with [`tensors`]: atomic, checksummed checkpoints.
 //! - [`metrics`]: the `metrics.csv` writer; [`plot`]: `learning_curve.png`.
@@ -18,6 +19,7 @@ pub mod checkpoint;
 pub mod config;
 pub mod device;
 pub mod frames;
+pub mod fused;
 pub mod metrics;
 pub mod nets;
 pub mod optim;

@@ -3,6 +3,8 @@
 
 use tch::{Tensor, nn};
 
+use crate::fused::{self, AdamHyper, FusedOpError};
+
 /// Adam (PyTorch's semantics, no weight decay).
 #[derive(Debug)]
 pub struct Adam {
@@ -46,38 +48,38 @@ impl Adam {
     /// Backpropagates `loss` to the parameters that require gradients and
     /// steps each one that received a gradient (frozen ones are left alone).
     /// The gradients are returned by the autograd engine rather than
-    /// accumulated into `.grad`, which saves zeroing and adding into a
-    /// buffer per parameter and step.
-    pub fn backward_step(&mut self, loss: &Tensor) {
+    /// accumulated into `.grad` (no zeroing and adding into a buffer per
+    /// parameter and step), and the step is libtorch's fused multi-tensor
+    /// Adam: each parameter, gradient and moment is read once.
+    pub fn backward_step(&mut self, loss: &Tensor) -> Result<(), FusedOpError> {
         let live: Vec<usize> = (0..self.params.len())
             .filter(|&i| self.params[i].requires_grad())
             .collect();
         let inputs: Vec<&Tensor> = live.iter().map(|&i| &self.params[i]).collect();
         let grads = Tensor::run_backward(&[loss], &inputs, false, false);
+        let stepped: Vec<(usize, &Tensor)> = live
+            .iter()
+            .zip(&grads)
+            .filter(|(_, g)| g.defined())
+            .map(|(&i, g)| (i, g))
+            .collect();
         self.step += 1;
-        let t = self.step as i32;
-        let bias1 = 1.0 - self.beta1.powi(t);
-        let bias2_sqrt = (1.0 - self.beta2.powi(t)).sqrt();
-        // p <- p - lr/bias1 * m / (sqrt(v)/sqrt(bias2) + eps), written as
-        // p + m / d with d = -(sqrt(v)/sqrt(bias2) + eps) * bias1/lr: seven
-        // kernels per parameter instead of nine.
-        let scale = bias1 / self.lr;
-        let (d_mul, d_add) = (-scale / bias2_sqrt, -self.eps * scale);
-        tch::no_grad(|| {
-            for (&i, g) in live.iter().zip(&grads) {
-                if !g.defined() {
-                    continue;
-                }
-                let (p, m, v) = (&mut self.params[i], &mut self.m[i], &mut self.v[i]);
-                // m <- b1 m + (1 - b1) g and v <- b2 v + (1 - b2) g^2, in place.
-                let _ = m.lerp_(g, 1.0 - self.beta1);
-                let _ = v.lerp_(&g.square(), 1.0 - self.beta2);
-                let mut denom = v.sqrt();
-                let _ = denom.g_mul_scalar_(d_mul);
-                let _ = denom.g_add_scalar_(d_add);
-                let _ = p.addcdiv_(m, &denom);
-            }
-        });
+        fused::adam_step(
+            &stepped
+                .iter()
+                .map(|&(i, _)| &self.params[i])
+                .collect::<Vec<_>>(),
+            &stepped.iter().map(|&(_, g)| g).collect::<Vec<_>>(),
+            &stepped.iter().map(|&(i, _)| &self.m[i]).collect::<Vec<_>>(),
+            &stepped.iter().map(|&(i, _)| &self.v[i]).collect::<Vec<_>>(),
+            self.step,
+            AdamHyper {
+                lr: self.lr,
+                beta1: self.beta1,
+                beta2: self.beta2,
+                eps: self.eps,
+            },
+        )
     }
 
     /// The moment estimates and step counter as named tensors, under `prefix`.
@@ -132,9 +134,11 @@ mod tests {
         let w = vs.root().var("w", &[1], nn::Init::Const(1.0));
         let mut opt = Adam::new(&vs, 0.1);
         // loss = 3 w  => g = 3 every step; Adam's first step moves by exactly lr.
-        opt.backward_step(&(&w * 3.0).sum(Kind::Float));
+        opt.backward_step(&(&w * 3.0).sum(Kind::Float))
+            .expect("step");
         assert!((w.double_value(&[0]) - 0.9).abs() < 1e-6);
-        opt.backward_step(&(&w * 3.0).sum(Kind::Float));
+        opt.backward_step(&(&w * 3.0).sum(Kind::Float))
+            .expect("step");
         // With a constant gradient the bias-corrected step stays lr.
         assert!(
             (w.double_value(&[0]) - 0.8).abs() < 1e-5,

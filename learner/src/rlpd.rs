@@ -11,6 +11,7 @@ use rand::rngs::StdRng;
 use rand::seq::index::sample as sample_indices;
 use tch::{Device, Kind, Tensor, nn};
 
+use crate::fused::{self, FusedOpError};
 use crate::nets::Precision;
 use crate::nets::encoder::{EncoderSpec, ObsBatch, ObsEncoder, random_shift};
 use crate::nets::ensemble::{CriticEnsemble, Critics, LoopedCritics};
@@ -153,6 +154,14 @@ pub enum RlpdUpdateError {
         value: f64,
         /// Update counter.
         update: u64,
+    },
+    /// An optimizer or Polyak step was refused by libtorch.
+    #[error("update {update}: {source}")]
+    Step {
+        /// Update counter.
+        update: u64,
+        /// What libtorch said.
+        source: FusedOpError,
     },
 }
 
@@ -472,13 +481,12 @@ impl Rlpd {
                 update: self.updates,
             });
         }
-        self.critic_opt.backward_step(&loss);
-        let tau = self.config.tau;
-        tch::no_grad(|| {
-            for (target, source) in &mut self.polyak_pairs {
-                let _ = target.lerp_(source, tau);
-            }
-        });
+        let update = self.updates;
+        let step_failed = |source| RlpdUpdateError::Step { update, source };
+        self.critic_opt.backward_step(&loss).map_err(step_failed)?;
+        let (targets, sources): (Vec<&Tensor>, Vec<&Tensor>) =
+            self.polyak_pairs.iter().map(|(t, s)| (t, s)).unzip();
+        fused::lerp_all(&targets, &sources, self.config.tau).map_err(step_failed)?;
         Ok(value)
     }
 
@@ -504,14 +512,19 @@ impl Rlpd {
                 update: self.updates,
             });
         }
-        self.actor_opt.backward_step(&actor_loss);
+        let stepped = self.actor_opt.backward_step(&actor_loss);
         self.critic_vs.unfreeze();
+        let update = self.updates;
+        let step_failed = |source| RlpdUpdateError::Step { update, source };
+        stepped.map_err(step_failed)?;
 
         let log_probs = log_probs.detach();
         let entropy = -log_probs.mean(Kind::Float).double_value(&[]);
         let temp_loss =
             (self.log_alpha.exp() * (-&log_probs - self.config.target_entropy)).mean(Kind::Float);
-        self.temp_opt.backward_step(&temp_loss);
+        self.temp_opt
+            .backward_step(&temp_loss)
+            .map_err(step_failed)?;
         Ok(UpdateInfo {
             critic_loss: 0.0,
             actor_loss: actor_value,

@@ -5,6 +5,7 @@
 use tch::{Tensor, nn};
 
 use super::Precision;
+use crate::fused;
 
 /// E dense layers at once: weights `[E, in, out]`, biases `[E, 1, out]`.
 #[derive(Debug)]
@@ -47,7 +48,6 @@ pub struct EnsembleLayerNorm {
     pub gamma: Tensor,
     /// `[E, 1, features]`.
     pub beta: Tensor,
-    features: i64,
 }
 
 impl EnsembleLayerNorm {
@@ -56,21 +56,23 @@ impl EnsembleLayerNorm {
         Self {
             gamma: path.ones("gamma", &[members, 1, features]),
             beta: path.zeros("beta", &[members, 1, features]),
-            features,
         }
     }
 
-    /// `x: [E', B, features]`.
-    pub fn forward(&self, x: &Tensor, index: Option<&Tensor>) -> Tensor {
-        let normed = x.layer_norm([self.features], None::<Tensor>, None::<Tensor>, 1e-5, false);
-        // One fused kernel for the per-member affine.
-        match index {
-            None => self.beta.addcmul(&normed, &self.gamma),
-            Some(i) => self
-                .beta
-                .index_select(0, i)
-                .addcmul(&normed, &self.gamma.index_select(0, i)),
-        }
+    /// `relu(norm(x) * gamma + beta)` for `x: [E', B, features]`, in one
+    /// fused pass forward and one backward ([`crate::fused`]).
+    pub fn forward_relu(&self, x: &Tensor, index: Option<&Tensor>) -> Tensor {
+        let fused = match index {
+            None => fused::layer_norm_affine_relu(x, &self.gamma, &self.beta, 1e-5),
+            Some(i) => fused::layer_norm_affine_relu(
+                x,
+                &self.gamma.index_select(0, i),
+                &self.beta.index_select(0, i),
+                1e-5,
+            ),
+        };
+        // The shapes are this ensemble's own: a refusal is a bug, as for tch's ops.
+        fused.unwrap_or_else(|e| panic!("critic layer norm of {:?}: {e}", x.size()))
     }
 }
 
@@ -114,10 +116,7 @@ impl CriticEnsemble {
         let size = x.size();
         let mut h = x.unsqueeze(0).expand([e, size[0], size[1]], false);
         for (dense, norm) in &self.layers {
-            // In place: the affine's backward needs its inputs, not its output.
-            h = norm
-                .forward(&dense.forward(&h, index, precision), index)
-                .relu_();
+            h = norm.forward_relu(&dense.forward(&h, index, precision), index);
         }
         self.head.forward(&h, index, precision).squeeze_dim(-1)
     }
@@ -171,7 +170,7 @@ impl LoopedCritics {
                 let (layers, head) = &self.members[m];
                 let mut h = x.shallow_clone();
                 for (dense, norm) in layers {
-                    h = norm.forward(&dense.forward(&h, precision)).relu();
+                    h = norm.forward_relu(&dense.forward(&h, precision));
                 }
                 head.forward(&h, precision).squeeze_dim(-1)
             })

@@ -104,4 +104,11 @@ impl LayerNorm {
             false,
         )
     }
+
+    /// `relu(forward(x))` in one fused pass ([`crate::fused`]).
+    pub fn forward_relu(&self, x: &Tensor) -> Tensor {
+        crate::fused::layer_norm_affine_relu(x, &self.gamma, &self.beta, 1e-5)
+            // The shapes are this layer's own: a refusal is a bug, as for tch's ops.
+            .unwrap_or_else(|e| panic!("layer norm of {:?}: {e}", x.size()))
+    }
 }
