@@ -3,7 +3,9 @@
 // per-member affine and ReLU as separate kernels, each a pass over a
 // [members, batch, features] activation that does not fit in the L2 cache;
 // on a two-core CPU those passes cost as much as the matrix products. Here
-// one pass computes all three forward and one pass their backward. Adam and
+// one pass computes all three forward and one pass their backward. DrQ's
+// random shift is a row copy per image plane (libtorch's grid sampler, the
+// general way to do it, took 100 ms for a batch of 256 64x64 stacks). Adam and
 // the Polyak average go through libtorch's fused / multi-tensor ops, so the
 // optimizer reads and writes each parameter once per step.
 //
@@ -26,8 +28,16 @@ namespace {
 using torch::autograd::AutogradContext;
 using torch::autograd::variable_list;
 
+// The row kernels are compiled for AVX-512 and AVX2 as well as the base
+// ISA on x86-64; the loader picks the best one this CPU runs.
+#if defined(__x86_64__)
+#define ROW_KERNEL __attribute__((target_clones("arch=x86-64-v4", "arch=x86-64-v3", "default")))
+#else
+#define ROW_KERNEL
+#endif
+
 // One row: its mean and 1/std, then relu(gamma * (x - mean) / std + beta).
-__attribute__((target_clones("arch=x86-64-v4", "arch=x86-64-v3", "default")))
+ROW_KERNEL
 void forward_row(const float* x, const float* gamma, const float* beta, float* y,
                  int64_t h, float eps, float* mean_out, float* rstd_out) {
   float sum = 0.f;
@@ -83,7 +93,7 @@ inline __attribute__((always_inline)) void backward_row_body(
 }
 
 // The backward of a row whose gamma and beta need gradients.
-__attribute__((target_clones("arch=x86-64-v4", "arch=x86-64-v3", "default")))
+ROW_KERNEL
 void backward_row_params(const float* gy, const float* x, const float* gamma,
                          const float* beta, float mean, float rstd, int64_t h, float* dx,
                          float* dgamma, float* dbeta) {
@@ -91,7 +101,7 @@ void backward_row_params(const float* gy, const float* x, const float* gamma,
 }
 
 // The backward of a row whose gamma and beta are frozen (the actor step).
-__attribute__((target_clones("arch=x86-64-v4", "arch=x86-64-v3", "default")))
+ROW_KERNEL
 void backward_row_input(const float* gy, const float* x, const float* gamma,
                         const float* beta, float mean, float rstd, int64_t h, float* dx) {
   backward_row_body<false>(gy, x, gamma, beta, mean, rstd, h, dx, nullptr, nullptr);
@@ -218,6 +228,28 @@ at::Tensor reference(const at::Tensor& x, const at::Tensor& gamma, const at::Ten
   return at::addcmul(beta, normed, gamma).relu_();
 }
 
+// One [H, W] plane shifted by (dx, dy) whole pixels with the edge pixels
+// repeated (replicate padding): out[y][x] = in[clamp(y + dy)][clamp(x + dx)].
+// Works on raw bytes, so any dtype of `element` bytes.
+void shift_plane(const uint8_t* in, uint8_t* out, int64_t h, int64_t w, int64_t element,
+                 int64_t dx, int64_t dy) {
+  const int64_t row = w * element;
+  // Destination columns [lo, hi) come straight from source columns [lo + dx, hi + dx).
+  const int64_t lo = std::clamp<int64_t>(-dx, 0, w);
+  const int64_t hi = std::clamp<int64_t>(w - dx, lo, w);
+  for (int64_t y = 0; y < h; ++y) {
+    const uint8_t* src = in + std::clamp<int64_t>(y + dy, 0, h - 1) * row;
+    uint8_t* dst = out + y * row;
+    for (int64_t x = 0; x < lo; ++x) std::memcpy(dst + x * element, src, element);
+    if (hi > lo) {
+      std::memcpy(dst + lo * element, src + (lo + dx) * element, (hi - lo) * element);
+    }
+    for (int64_t x = hi; x < w; ++x) {
+      std::memcpy(dst + x * element, src + (w - 1) * element, element);
+    }
+  }
+}
+
 void report(const char* what, char* err, size_t err_len) {
   if (err == nullptr || err_len == 0) return;
   std::strncpy(err, what, err_len - 1);
@@ -294,6 +326,40 @@ int ap_lerp_all(const at::Tensor* const* targets, const at::Tensor* const* sourc
     if (n == 0) return;
     at::NoGradGuard no_grad;
     at::_foreach_lerp_(list(targets, n), list(sources, n), weight);
+  });
+}
+
+// DrQ's random shift with given shifts: images [B, C, H, W] (any dtype),
+// shifts [B, 2] int64 of (dx, dy) per sample; *out is a new tensor.
+int ap_shift_images(const at::Tensor* images, const at::Tensor* shifts, at::Tensor** out,
+                    char* err, size_t err_len) {
+  return guarded(err, err_len, [&] {
+    TORCH_CHECK(images->dim() == 4, "shift_images: images must be [B, C, H, W], got ",
+                images->sizes());
+    TORCH_CHECK(images->device().is_cpu(), "shift_images: images on ", images->device(),
+                ", the kernel runs on the CPU");
+    const int64_t b = images->size(0);
+    TORCH_CHECK(shifts->dim() == 2 && shifts->size(0) == b && shifts->size(1) == 2,
+                "shift_images: shifts must be [", b, ", 2], got ", shifts->sizes());
+    const at::Tensor in = images->contiguous();
+    const at::Tensor by = shifts->to(at::kLong).contiguous();
+    at::Tensor shifted = at::empty_like(in);
+    const int64_t c = in.size(1);
+    const int64_t h = in.size(2);
+    const int64_t w = in.size(3);
+    const int64_t element = in.element_size();
+    const int64_t plane = h * w * element;
+    const auto* src = static_cast<const uint8_t*>(in.const_data_ptr());
+    auto* dst = static_cast<uint8_t*>(shifted.data_ptr());
+    const int64_t* d = by.const_data_ptr<int64_t>();
+    at::parallel_for(0, b * c, 1, [&](int64_t begin, int64_t end) {
+      for (int64_t p = begin; p < end; ++p) {
+        const int64_t sample = p / c;
+        shift_plane(src + p * plane, dst + p * plane, h, w, element, d[2 * sample],
+                    d[2 * sample + 1]);
+      }
+    });
+    *out = new at::Tensor(std::move(shifted));
   });
 }
 

@@ -9,6 +9,7 @@
 //! - [`adam_step`]: Adam over a list of parameters with libtorch's fused
 //!   multi-tensor kernel (each parameter, gradient and moment read once).
 //! - [`lerp_all`]: the target critic's Polyak average as one multi-tensor op.
+//! - [`shift_images`]: DrQ's random shift (replicate padding) as row copies.
 
 use std::ffi::{CStr, c_char, c_int};
 
@@ -36,6 +37,13 @@ unsafe extern "C" {
         beta1: f64,
         beta2: f64,
         eps: f64,
+        err: *mut c_char,
+        err_len: usize,
+    ) -> c_int;
+    fn ap_shift_images(
+        images: *const C_tensor,
+        shifts: *const C_tensor,
+        out: *mut *mut C_tensor,
         err: *mut c_char,
         err_len: usize,
     ) -> c_int;
@@ -103,6 +111,21 @@ pub fn layer_norm_affine_relu(
                 len,
             )
         }
+    })?;
+    // SAFETY: `out` is a fresh heap tensor handed over by the C++ side.
+    Ok(unsafe { Tensor::from_ptr(out) })
+}
+
+/// `images: [B, C, H, W]` (CPU, any dtype) moved by whole pixels, sample
+/// `i` by `shifts[i] = (dx, dy)` (`[B, 2]` integers), the edge pixels
+/// repeated: `out[i, c, y, x] = images[i, c, clamp(y + dy), clamp(x + dx)]`.
+/// Not differentiable (it moves observations, not activations).
+pub fn shift_images(images: &Tensor, shifts: &Tensor) -> Result<Tensor, FusedOpError> {
+    let mut out: *mut C_tensor = std::ptr::null_mut();
+    call("shift_images", |err, len| {
+        // SAFETY: both tensors outlive the call; on success `out` receives a
+        // tensor allocated by the C++ side, which the returned Tensor owns.
+        unsafe { ap_shift_images(images.as_ptr(), shifts.as_ptr(), &mut out, err, len) }
     })?;
     // SAFETY: `out` is a fresh heap tensor handed over by the C++ side.
     Ok(unsafe { Tensor::from_ptr(out) })
@@ -338,6 +361,29 @@ mod tests {
         let err = adam_step(&[&params[0]], &[], &[], &[], 1, hyper).expect_err("no gradient");
         assert!(
             err.to_string().contains("1 parameters but 0 gradients"),
+            "{err}"
+        );
+    }
+
+    #[test]
+    fn shift_images_moves_each_sample_and_repeats_the_edges() {
+        // 2 samples of one 3x4 plane: 0..12 row by row.
+        let images = Tensor::arange(24, (Kind::Uint8, Device::Cpu)).view([2, 1, 3, 4]);
+        // Sample 0: one right (dx = 1) and one up (dy = -1); sample 1: two left.
+        let shifts = Tensor::from_slice(&[1i64, -1, -2, 0]).view([2, 2]);
+        let out = shift_images(&images, &shifts).expect("shift");
+        assert_eq!(out.kind(), Kind::Uint8);
+        let got = Vec::<u8>::try_from(out.view([-1])).expect("vec");
+        #[rustfmt::skip]
+        let want = vec![
+            1, 2, 3, 3,    1, 2, 3, 3,    5, 6, 7, 7,
+            12, 12, 12, 13, 16, 16, 16, 17, 20, 20, 20, 21,
+        ];
+        assert_eq!(got, want);
+        let err = shift_images(&images, &Tensor::zeros([3, 2], (Kind::Int64, Device::Cpu)))
+            .expect_err("3 shifts for 2 samples");
+        assert!(
+            err.to_string().contains("[2, 2]") && err.to_string().contains("[3, 2]"),
             "{err}"
         );
     }

@@ -25,9 +25,12 @@ struct Args {
     /// libtorch intra-op threads (default: every core).
     #[arg(long)]
     threads: Option<i32>,
-    /// Timed updates per pixel configuration.
-    #[arg(long, default_value_t = 6)]
+    /// Timed updates per pixel configuration and round.
+    #[arg(long, default_value_t = 3)]
     pixel_updates: usize,
+    /// Rounds per pixel configuration (the median is reported).
+    #[arg(long, default_value_t = 3)]
+    pixel_rounds: usize,
 }
 
 #[derive(Debug, Clone, serde::Serialize)]
@@ -101,6 +104,44 @@ fn spread(mut xs: Vec<f64>) -> (f64, f64, f64) {
     (xs[xs.len() / 2], xs[0], xs[xs.len() - 1])
 }
 
+/// Configurations timed in turns, round after round, so a slow spell of
+/// this shared machine hits them alike; each reports its median round (and
+/// the slowest and fastest).
+fn in_turns(
+    runs: Vec<(&'static str, &'static str, &'static str, Timed)>,
+    rounds: usize,
+    updates: usize,
+) -> anyhow::Result<Vec<Row>> {
+    anyhow::ensure!(
+        rounds > 0 && updates > 0,
+        "need at least one round of one update, got {rounds} rounds of {updates}"
+    );
+    let mut runs: Vec<_> = runs.into_iter().map(|r| (r, Vec::new())).collect();
+    for _ in 0..rounds {
+        for ((_, _, _, timed), samples) in &mut runs {
+            samples.push(timed.round(updates)?);
+        }
+    }
+    Ok(runs
+        .into_iter()
+        .map(|((name, critics, precision, _), samples)| {
+            let (ups, slowest, fastest) = spread(samples);
+            eprintln!(
+                "{name} {critics} {precision}: {ups:.1} updates/s (rounds {slowest:.1}..{fastest:.1})"
+            );
+            Row {
+                name,
+                critics,
+                precision,
+                updates_per_s: ups,
+                slowest,
+                fastest,
+                ms_per_update: 1e3 / ups,
+            }
+        })
+        .collect())
+}
+
 fn main() -> anyhow::Result<()> {
     let args = Args::parse();
     // As the learner binary does.
@@ -123,9 +164,6 @@ fn main() -> anyhow::Result<()> {
         min_q: 2,
         ..RlpdConfig::default()
     };
-    // The state configurations take turns, round after round, so a slow
-    // spell of this shared machine hits them alike; each reports the median
-    // round (and the slowest and fastest).
     let mut state_runs = Vec::new();
     for (critics, batched) in [("batched", true), ("loop of 10", false)] {
         for (precision_name, precision) in [("fp32", Precision::Fp32), ("bf16", Precision::Bf16)] {
@@ -135,30 +173,10 @@ fn main() -> anyhow::Result<()> {
                 ..base.clone()
             };
             let timed = Timed::new(&state, config, None)?;
-            state_runs.push((critics, precision_name, timed, Vec::new()));
+            state_runs.push(("state", critics, precision_name, timed));
         }
     }
-    for _ in 0..args.rounds {
-        for (_, _, timed, samples) in &mut state_runs {
-            samples.push(timed.round(args.state_updates)?);
-        }
-    }
-    let mut rows = Vec::new();
-    for (critics, precision_name, _, samples) in state_runs {
-        let (ups, slowest, fastest) = spread(samples);
-        eprintln!(
-            "state {critics} {precision_name}: {ups:.1} updates/s (rounds {slowest:.1}..{fastest:.1})"
-        );
-        rows.push(Row {
-            name: "state",
-            critics,
-            precision: precision_name,
-            updates_per_s: ups,
-            slowest,
-            fastest,
-            ms_per_update: 1e3 / ups,
-        });
-    }
+    let mut rows = in_turns(state_runs, args.rounds, args.state_updates)?;
     let image = ImageSpec {
         channels: 9,
         size: 64,
@@ -167,31 +185,24 @@ fn main() -> anyhow::Result<()> {
         images: vec![image],
         ..state.clone()
     };
+    let mut pixel_runs = Vec::new();
     for (precision_name, precision) in [("fp32", Precision::Fp32), ("bf16", Precision::Bf16)] {
         let config = RlpdConfig {
             precision,
             ..base.clone()
         };
-        let ups = Timed::new(&pixels, config, Some(image))?.round(args.pixel_updates)?;
-        eprintln!("pixel64 batched {precision_name}: {ups:.1} updates/s");
-        rows.push(Row {
-            name: "pixel64",
-            critics: "batched",
-            precision: precision_name,
-            updates_per_s: ups,
-            slowest: ups,
-            fastest: ups,
-            ms_per_update: 1e3 / ups,
-        });
+        let timed = Timed::new(&pixels, config, Some(image))?;
+        pixel_runs.push(("pixel64", "batched", precision_name, timed));
     }
+    rows.extend(in_turns(pixel_runs, args.pixel_rounds, args.pixel_updates)?);
 
     println!();
     println!(
         "obs 30-D (+ one 64x64 RGB source x 3 frames for pixel64), action 5-D, batch 256, 10 critics, #MinQ 2, UTD 4; one update = 4 critic steps + actor + temperature"
     );
     println!(
-        "state rows: median of {} rounds of {} updates (slowest..fastest round); pixel64: one round of {}",
-        args.rounds, args.state_updates, args.pixel_updates
+        "median of rounds (slowest..fastest round): state {} rounds of {} updates, pixel64 {} rounds of {}",
+        args.rounds, args.state_updates, args.pixel_rounds, args.pixel_updates
     );
     println!("| config | critics | precision | updates/s | rounds | ms/update |");
     println!("|---|---|---|---:|---:|---:|");

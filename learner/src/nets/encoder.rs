@@ -2,9 +2,10 @@
 //! stride 2, 32 channels, then linear to 50, LayerNorm, tanh) and a 1-layer
 //! dense encoding of the vector observation; latents are concatenated.
 
-use tch::{Kind, Tensor, nn};
+use tch::{Device, Kind, Tensor, nn};
 
 use super::{Dense, LayerNorm, Precision};
+use crate::fused;
 
 /// One image source as the encoder sees it: channels (colour x stacked
 /// frames) and a square size.
@@ -104,29 +105,43 @@ impl ConvEncoder {
 
     /// `[B, C, H, W]` (uint8 or float in 0..=255) -> `[B, latent]`.
     pub fn forward(&self, images: &Tensor, precision: Precision) -> Tensor {
-        let mut h = images.to_kind(Kind::Float) / 255.0 - 0.5;
-        for (w, b) in &self.convs {
-            h = match precision {
-                Precision::Fp32 => h.conv2d(w, Some(b), [2, 2], [0, 0], [1, 1], 1),
-                Precision::Bf16 => h
-                    .to_kind(Kind::BFloat16)
-                    .conv2d(
-                        &w.to_kind(Kind::BFloat16),
-                        Some(&b.to_kind(Kind::BFloat16)),
-                        [2, 2],
-                        [0, 0],
-                        [1, 1],
-                        1,
-                    )
-                    .to_kind(Kind::Float),
+        let scaled = images.to_kind(Kind::Float) / 255.0 - 0.5;
+        let h = match precision {
+            Precision::Fp32 => self.convs.iter().fold(scaled, |h, (w, b)| {
+                h.conv2d(w, Some(b), [2, 2], [0, 0], [1, 1], 1).relu_()
+            }),
+            // bf16 through the whole conv stack, in channels-last layout
+            // (what oneDNN's AMX kernels take): the pixel64 benchmark's
+            // update went from 620 to 433 ms against converting back to
+            // fp32 after each layer in the default layout.
+            Precision::Bf16 => {
+                let h = channels_last(&scaled.to_kind(Kind::BFloat16));
+                self.convs
+                    .iter()
+                    .fold(h, |h, (w, b)| {
+                        h.conv2d(
+                            &w.to_kind(Kind::BFloat16),
+                            Some(&b.to_kind(Kind::BFloat16)),
+                            [2, 2],
+                            [0, 0],
+                            [1, 1],
+                            1,
+                        )
+                        .relu_()
+                    })
+                    .to_kind(Kind::Float)
             }
-            .relu();
-        }
+        };
         let flat = h.flatten(1, -1);
         self.norm
             .forward(&self.project.forward(&flat, precision))
             .tanh()
     }
+}
+
+/// `[B, C, H, W]` with channels-last strides (the same logical tensor).
+fn channels_last(x: &Tensor) -> Tensor {
+    x.permute([0, 2, 3, 1]).contiguous().permute([0, 3, 1, 2])
 }
 
 /// Vector encoding plus one conv encoder per image source.
@@ -185,6 +200,26 @@ impl ObsEncoder {
 /// random offset per sample, i.e. an integer translation of up to `pad`
 /// pixels with edge pixels repeated.
 pub fn random_shift(images: &Tensor, pad: i64) -> Tensor {
+    let b = images.size()[0];
+    let shifts = Tensor::randint_low(-pad, pad + 1, [b, 2], (Kind::Int64, images.device()));
+    shift_by(images, &shifts)
+}
+
+/// `images` moved by `shifts` (`[B, 2]`, `(dx, dy)` per sample), edges
+/// repeated: row copies on the CPU ([`fused::shift_images`]), libtorch's
+/// nearest grid sampler elsewhere.
+pub fn shift_by(images: &Tensor, shifts: &Tensor) -> Tensor {
+    let shifted = if images.device() == Device::Cpu {
+        fused::shift_images(images, shifts)
+    } else {
+        Ok(grid_shift(images, shifts))
+    };
+    // The shapes are the batch's own: a refusal is a bug, as for tch's ops.
+    shifted.unwrap_or_else(|e| panic!("random shift of {:?}: {e}", images.size()))
+}
+
+/// [`shift_by`] with the grid sampler (any device).
+fn grid_shift(images: &Tensor, shifts: &Tensor) -> Tensor {
     let size = images.size();
     let (b, h, w) = (size[0], size[2], size[3]);
     let device = images.device();
@@ -194,7 +229,7 @@ pub fn random_shift(images: &Tensor, pad: i64) -> Tensor {
     let xs = (Tensor::arange(w, (Kind::Float, device)) * 2.0 + 1.0) / w as f64 - 1.0;
     let grid_y = ys.view([1, h, 1, 1]).expand([b, h, w, 1], false);
     let grid_x = xs.view([1, 1, w, 1]).expand([b, h, w, 1], false);
-    let shift = Tensor::randint_low(-pad, pad + 1, [b, 1, 1, 2], (Kind::Float, device));
+    let shift = shifts.to_kind(Kind::Float).view([b, 1, 1, 2]);
     let scale = Tensor::from_slice(&[2.0 / w as f32, 2.0 / h as f32])
         .to_device(device)
         .view([1, 1, 1, 2]);
@@ -207,7 +242,6 @@ pub fn random_shift(images: &Tensor, pad: i64) -> Tensor {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use tch::Device;
 
     #[test]
     fn random_shift_keeps_shape_and_moves_at_most_pad() {
@@ -231,6 +265,59 @@ mod tests {
             assert!(row.max().double_value(&[]) <= 31.0);
         }
         assert!(seen_nonzero, "16 samples should not all stay put");
+    }
+
+    #[test]
+    fn the_bf16_conv_encoder_stays_close_to_fp32() {
+        tch::manual_seed(7);
+        let vs = nn::VarStore::new(Device::Cpu);
+        let spec = ImageSpec {
+            channels: 9,
+            size: 64,
+        };
+        let encoder = ConvEncoder::new(&vs.root(), spec, 32, 50);
+        let images = Tensor::randint(256, [8, 9, 64, 64], (Kind::Uint8, Device::Cpu));
+        let a = encoder.forward(&images, Precision::Fp32);
+        let b = encoder.forward(&images, Precision::Bf16);
+        assert_eq!(b.kind(), Kind::Float);
+        assert_eq!(a.size(), b.size());
+        // tanh outputs in [-1, 1]; bf16 keeps about 3 significant digits.
+        let diff = (&a - &b).abs().max().double_value(&[]);
+        assert!(diff < 0.05, "bf16 drifted by {diff}");
+        // The bf16 path trains: gradients reach every conv weight.
+        let grads = Tensor::run_backward(
+            &[b.square().sum(Kind::Float)],
+            &encoder.convs.iter().map(|(w, _)| w).collect::<Vec<_>>(),
+            false,
+            false,
+        );
+        assert!(
+            grads
+                .iter()
+                .all(|g| g.defined() && g.abs().sum(Kind::Float).double_value(&[]) > 0.0)
+        );
+    }
+
+    #[test]
+    fn the_cpu_shift_equals_the_grid_sampler() {
+        tch::manual_seed(6);
+        for kind in [Kind::Uint8, Kind::Float] {
+            let images =
+                Tensor::randint(256, [16, 9, 20, 24], (Kind::Uint8, Device::Cpu)).to_kind(kind);
+            // Every shift within the pad, the extremes included.
+            let shifts = Tensor::randint_low(-4, 5, [16, 2], (Kind::Int64, Device::Cpu));
+            let shifts = Tensor::cat(
+                &[
+                    Tensor::from_slice(&[4i64, 4, -4, -4, 0, 0, 4, -4]).view([4, 2]),
+                    shifts.narrow(0, 0, 12),
+                ],
+                0,
+            );
+            let fast = shift_by(&images, &shifts);
+            let grid = grid_shift(&images, &shifts);
+            assert_eq!(fast.kind(), kind);
+            assert!(fast.equal(&grid), "{kind:?}: the two shifts differ");
+        }
     }
 
     #[test]
