@@ -13,10 +13,19 @@ fn main() {
         panic!("torch-sys did not report libtorch's directory (DEP_TCH_LIBTORCH_LIB)");
     };
     println!("cargo:rustc-link-arg=-Wl,-rpath,{lib}");
-    let include = Path::new(&lib)
-        .parent()
-        .map(|root| root.join("include"))
-        .unwrap_or_else(|| PathBuf::from("include"));
+    // As torch-sys finds the headers: `LIBTORCH_INCLUDE/include` when set
+    // (a libtorch whose headers live apart from its libraries), else the
+    // `include` folder beside `lib`.
+    println!("cargo:rerun-if-env-changed=LIBTORCH_INCLUDE");
+    let include = match std::env::var_os("LIBTORCH_INCLUDE") {
+        Some(root) if std::env::var_os("LIBTORCH_USE_PYTORCH").is_none() => {
+            PathBuf::from(root).join("include")
+        }
+        _ => Path::new(&lib)
+            .parent()
+            .map(|root| root.join("include"))
+            .unwrap_or_else(|| PathBuf::from("include")),
+    };
     cc::Build::new()
         .cpp(true)
         .pic(true)
@@ -25,7 +34,10 @@ fn main() {
         .include(include.join("torch/csrc/api/include"))
         .flag("-std=c++17")
         .flag("-O3")
+        // ATen's parallel_for is inline OpenMP: the kernels run on the
+        // libgomp pool that torch-sys links (the wheel's, via the rpath).
         .flag("-fopenmp")
+        .flag("-DGLOG_USE_GLOG_EXPORT")
         .flag(format!("-D_GLIBCXX_USE_CXX11_ABI={}", cxx11_abi()))
         .file("csrc/fused.cpp")
         .compile("learner_fused");

@@ -5,9 +5,9 @@
 // on a two-core CPU those passes cost as much as the matrix products. Here
 // one pass computes all three forward and one pass their backward. DrQ's
 // random shift is a row copy per image plane (libtorch's grid sampler, the
-// general way to do it, took 100 ms for a batch of 256 64x64 stacks). Adam and
-// the Polyak average go through libtorch's fused / multi-tensor ops, so the
-// optimizer reads and writes each parameter once per step.
+// general way to do it, took 100 ms for a batch of 256 64x64 stacks). Adam
+// goes through libtorch's fused kernel (one pass over each parameter, its
+// gradient and moments) and the Polyak average through one foreach call.
 //
 // Every entry point catches C++ exceptions and reports them through an
 // error buffer: nothing unwinds into Rust.
@@ -54,14 +54,15 @@ void forward_row(const float* x, const float* gamma, const float* beta, float* y
 #pragma omp simd
   for (int64_t i = 0; i < h; ++i) {
     const float pre = gamma[i] * ((x[i] - mean) * rstd) + beta[i];
-    y[i] = pre > 0.f ? pre : 0.f;
+    // NaN stays NaN (as torch's relu), so the loss check still sees it.
+    y[i] = pre < 0.f ? 0.f : pre;
   }
   *mean_out = mean;
   *rstd_out = rstd;
 }
 
 // One row of the backward. The ReLU's mask is recomputed from x with the
-// forward's arithmetic, so it is exactly the mask the forward applied.
+// forward's expression, so it is the mask the forward applied.
 // With `params`, the row's contributions to dgamma and dbeta are added.
 template <bool params>
 inline __attribute__((always_inline)) void backward_row_body(
@@ -121,6 +122,7 @@ Layout layout_of(const at::Tensor& x, const at::Tensor& gamma, const at::Tensor&
   TORCH_CHECK(x.dim() >= 1, "fused layer norm: x must have a feature dimension");
   const int64_t h = x.size(-1);
   TORCH_CHECK(h > 0, "fused layer norm: zero features");
+  TORCH_CHECK(gamma.numel() > 0, "fused layer norm: empty gamma ", gamma.sizes());
   TORCH_CHECK(gamma.sizes() == beta.sizes(), "fused layer norm: gamma ", gamma.sizes(),
               " and beta ", beta.sizes(), " differ");
   TORCH_CHECK(gamma.size(-1) == h, "fused layer norm: gamma ", gamma.sizes(),
@@ -288,7 +290,8 @@ int ap_layer_norm_affine_relu(const at::Tensor* x, const at::Tensor* gamma,
                               const at::Tensor* beta, double eps, at::Tensor** out,
                               char* err, size_t err_len) {
   return guarded(err, err_len, [&] {
-    const bool fused = x->device().is_cpu() && x->scalar_type() == at::kFloat &&
+    const bool fused = x->device().is_cpu() && gamma->device().is_cpu() &&
+                       beta->device().is_cpu() && x->scalar_type() == at::kFloat &&
                        gamma->scalar_type() == at::kFloat &&
                        beta->scalar_type() == at::kFloat;
     at::Tensor y = fused ? LayerNormAffineRelu::apply(*x, *gamma, *beta, eps)

@@ -7,8 +7,8 @@
 //!   autograd function, so gradients reach the input, gamma and beta. On
 //!   CUDA or for non-fp32 inputs it composes libtorch's ops instead.
 //! - [`adam_step`]: Adam over a list of parameters with libtorch's fused
-//!   multi-tensor kernel (each parameter, gradient and moment read once).
-//! - [`lerp_all`]: the target critic's Polyak average as one multi-tensor op.
+//!   kernel (per tensor one pass over parameter, gradient and moments).
+//! - [`lerp_all`]: the target critic's Polyak average as one foreach call.
 //! - [`shift_images`]: DrQ's random shift (replicate padding) as row copies.
 
 use std::ffi::{CStr, c_char, c_int};
@@ -292,6 +292,26 @@ mod tests {
             false,
         );
         assert!(grads.iter().all(|g| g.defined() && g.size().len() == 3));
+    }
+
+    #[test]
+    fn a_nan_activation_stays_nan_so_the_loss_check_sees_it() {
+        let opts = (Kind::Float, Device::Cpu);
+        let x = Tensor::randn([2, 4, 8], opts);
+        let _ = x.get(1).get(2).get(3).fill_(f64::NAN);
+        let y = layer_norm_affine_relu(
+            &x,
+            &Tensor::ones([2, 1, 8], opts),
+            &Tensor::zeros([2, 1, 8], opts),
+            1e-5,
+        )
+        .expect("fused");
+        assert!(y.get(1).get(2).isnan().all().int64_value(&[]) == 1, "{y}");
+        assert_eq!(
+            y.isnan().sum(Kind::Int64).int64_value(&[]),
+            8,
+            "one row only"
+        );
     }
 
     #[test]

@@ -302,17 +302,13 @@ mod tests {
     fn the_cpu_shift_equals_the_grid_sampler() {
         tch::manual_seed(6);
         for kind in [Kind::Uint8, Kind::Float] {
+            // One sample per shift within the pad: all 81 of them.
             let images =
-                Tensor::randint(256, [16, 9, 20, 24], (Kind::Uint8, Device::Cpu)).to_kind(kind);
-            // Every shift within the pad, the extremes included.
-            let shifts = Tensor::randint_low(-4, 5, [16, 2], (Kind::Int64, Device::Cpu));
-            let shifts = Tensor::cat(
-                &[
-                    Tensor::from_slice(&[4i64, 4, -4, -4, 0, 0, 4, -4]).view([4, 2]),
-                    shifts.narrow(0, 0, 12),
-                ],
-                0,
-            );
+                Tensor::randint(256, [81, 9, 20, 24], (Kind::Uint8, Device::Cpu)).to_kind(kind);
+            let pairs: Vec<i64> = (-4..=4)
+                .flat_map(|dx| (-4..=4).flat_map(move |dy| [dx, dy]))
+                .collect();
+            let shifts = Tensor::from_slice(&pairs).view([81, 2]);
             let fast = shift_by(&images, &shifts);
             let grid = grid_shift(&images, &shifts);
             assert_eq!(fast.kind(), kind);
