@@ -108,9 +108,10 @@ pub struct ActorConfig {
     /// First back-off between reward-server attempts, milliseconds
     /// (doubled after each).
     pub reward_backoff_ms: u64,
-    /// Episodes in a row without a grasp after which the playpen puts the
-    /// object back (an intervention, counted); 0 never. Not for sweeping,
-    /// whose resetting robot moves the bag.
+    /// Episodes in a row skipped (the object not found or not grasped;
+    /// when sweeping, the resetting robot's tries to bring the bag back
+    /// included) after which the playpen puts the scene back (an
+    /// intervention, counted); 0 never.
     pub stuck_after: u32,
     /// Sweeping: the prior keeps the broom within this of the bag, metres.
     pub sweep_radius_m: f64,
@@ -174,6 +175,14 @@ impl ActorConfig {
             policy,
             prior_data: separate_prior || offline_data,
         }
+    }
+
+    /// Whether practice needs the scene put back after `skipped_in_a_row`
+    /// skipped episodes: in training only (an evaluation reports what it
+    /// meets), after `stuck_after` of them, for every task (a sweep whose
+    /// bag neither robot can see would otherwise stall the run for good).
+    pub fn needs_intervention(&self, eval: bool, skipped_in_a_row: u32) -> bool {
+        !eval && self.stuck_after > 0 && skipped_in_a_row >= self.stuck_after
     }
 
     /// Reads and checks `[actor]` of a task file.
@@ -240,6 +249,24 @@ impl ActorConfig {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn the_scene_is_put_back_after_stuck_after_skips_in_training_only() {
+        let cfg = ActorConfig::default();
+        assert_eq!(cfg.stuck_after, 3);
+        assert!(!cfg.needs_intervention(false, 2));
+        assert!(cfg.needs_intervention(false, 3));
+        assert!(cfg.needs_intervention(false, 7));
+        assert!(
+            !cfg.needs_intervention(true, 7),
+            "an evaluation reports what it meets"
+        );
+        let never = ActorConfig {
+            stuck_after: 0,
+            ..ActorConfig::default()
+        };
+        assert!(!never.needs_intervention(false, 100));
+    }
 
     fn with(mode: RunMode, combine: Combine) -> ActorConfig {
         ActorConfig {

@@ -903,9 +903,9 @@ pub struct Summary {
     pub weights_refused: u64,
     /// Eval: success rate of the episodes.
     pub eval_success_rate: Option<f64>,
-    /// Times the object could not be grasped in `[actor] stuck_after`
-    /// episodes in a row and the playpen put it back (on real robots: a
-    /// person).
+    /// Times the object could not be found or grasped in `[actor]
+    /// stuck_after` episodes in a row and the playpen put the scene back
+    /// (on real robots: a person).
     pub interventions: u64,
 }
 
@@ -1290,11 +1290,7 @@ impl LearnLoop<'_> {
         let mut attempts = 0u64;
         let mut skipped_in_a_row = 0u32;
         while self.episodes.is_none_or(|n| attempts < n) {
-            if !self.eval
-                && self.task != TaskKind::Sweep
-                && self.cfg.stuck_after > 0
-                && skipped_in_a_row >= self.cfg.stuck_after
-            {
+            if self.cfg.needs_intervention(self.eval, skipped_in_a_row) {
                 skipped_in_a_row = 0;
                 self.intervene(&mut rng, summary);
             }
@@ -1371,10 +1367,11 @@ impl LearnLoop<'_> {
         Ok(())
     }
 
-    /// The object has not been grasped in `stuck_after` episodes (it lies
-    /// where no grasp reaches it): the playpen puts the scene back, as a
-    /// person would for a real robot; counted in the summary. Without a
-    /// world service (real robots) it is logged and practice goes on.
+    /// The object has not been found or grasped in `stuck_after` episodes
+    /// (it lies where no grasp reaches it, or where no camera sees it): the
+    /// playpen puts the scene back, as a person would for a real robot;
+    /// counted in the summary. Without a world service (real robots) it is
+    /// logged and practice goes on.
     fn intervene(&mut self, rng: &mut StdRng, summary: &mut Summary) {
         match self.links.reset_scene(rng.random()) {
             Ok(()) => {
@@ -1382,15 +1379,15 @@ impl LearnLoop<'_> {
                 tracing::warn!(
                     after = self.cfg.stuck_after,
                     interventions = summary.interventions,
-                    "the {} could not be grasped in {} episodes in a row: the playpen puts it back \
-                     (counted as an intervention)",
+                    "the {} could not be found or grasped in {} episodes in a row: the playpen \
+                     puts the scene back (counted as an intervention)",
                     self.task.object(),
                     self.cfg.stuck_after
                 );
             }
             Err(e) => tracing::warn!(
-                "the {} could not be grasped in {} episodes in a row and the playpen cannot put \
-                 it back ({e}); it needs a person",
+                "the {} could not be found or grasped in {} episodes in a row and the playpen \
+                 cannot put the scene back ({e}); it needs a person",
                 self.task.object(),
                 self.cfg.stuck_after
             ),
