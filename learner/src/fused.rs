@@ -82,6 +82,25 @@ fn call(op: &'static str, f: impl FnOnce(*mut c_char, usize) -> c_int) -> Result
     Err(FusedOpError { op, message })
 }
 
+/// [`call`] for an entry point that hands back a new tensor through its
+/// `out` argument; the returned Tensor owns it.
+fn returning(
+    op: &'static str,
+    f: impl FnOnce(*mut *mut C_tensor, *mut c_char, usize) -> c_int,
+) -> Result<Tensor, FusedOpError> {
+    let mut out: *mut C_tensor = std::ptr::null_mut();
+    call(op, |err, len| f(&mut out, err, len))?;
+    if out.is_null() {
+        return Err(FusedOpError {
+            op,
+            message: "returned no tensor".to_owned(),
+        });
+    }
+    // SAFETY: on success the C++ side stored a tensor it allocated with
+    // `new`, which nothing else owns; tch frees it when the Tensor drops.
+    Ok(unsafe { Tensor::from_ptr(out) })
+}
+
 fn pointers(tensors: &[&Tensor]) -> Vec<*const C_tensor> {
     tensors.iter().map(|t| t.as_ptr()).collect()
 }
@@ -96,24 +115,20 @@ pub fn layer_norm_affine_relu(
     beta: &Tensor,
     eps: f64,
 ) -> Result<Tensor, FusedOpError> {
-    let mut out: *mut C_tensor = std::ptr::null_mut();
-    call("layer_norm_affine_relu", |err, len| {
-        // SAFETY: the three tensors outlive the call; on success `out` receives
-        // a tensor allocated by the C++ side, which the returned Tensor owns.
+    returning("layer_norm_affine_relu", |out, err, len| {
+        // SAFETY: the three tensors outlive the call.
         unsafe {
             ap_layer_norm_affine_relu(
                 x.as_ptr(),
                 gamma.as_ptr(),
                 beta.as_ptr(),
                 eps,
-                &mut out,
+                out,
                 err,
                 len,
             )
         }
-    })?;
-    // SAFETY: `out` is a fresh heap tensor handed over by the C++ side.
-    Ok(unsafe { Tensor::from_ptr(out) })
+    })
 }
 
 /// `images: [B, C, H, W]` (CPU, any dtype) moved by whole pixels, sample
@@ -121,14 +136,10 @@ pub fn layer_norm_affine_relu(
 /// repeated: `out[i, c, y, x] = images[i, c, clamp(y + dy), clamp(x + dx)]`.
 /// Not differentiable (it moves observations, not activations).
 pub fn shift_images(images: &Tensor, shifts: &Tensor) -> Result<Tensor, FusedOpError> {
-    let mut out: *mut C_tensor = std::ptr::null_mut();
-    call("shift_images", |err, len| {
-        // SAFETY: both tensors outlive the call; on success `out` receives a
-        // tensor allocated by the C++ side, which the returned Tensor owns.
-        unsafe { ap_shift_images(images.as_ptr(), shifts.as_ptr(), &mut out, err, len) }
-    })?;
-    // SAFETY: `out` is a fresh heap tensor handed over by the C++ side.
-    Ok(unsafe { Tensor::from_ptr(out) })
+    returning("shift_images", |out, err, len| {
+        // SAFETY: both tensors outlive the call.
+        unsafe { ap_shift_images(images.as_ptr(), shifts.as_ptr(), out, err, len) }
+    })
 }
 
 /// Adam's hyperparameters (PyTorch's semantics, no weight decay).

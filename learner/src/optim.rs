@@ -49,8 +49,8 @@ impl Adam {
     /// steps each one that received a gradient (frozen ones are left alone).
     /// The gradients are returned by the autograd engine rather than
     /// accumulated into `.grad` (no zeroing and adding into a buffer per
-    /// parameter and step), and the step is libtorch's fused multi-tensor
-    /// Adam: each parameter, gradient and moment is read once.
+    /// parameter and step), and the step is libtorch's fused Adam: per
+    /// parameter one pass over it, its gradient and both moments.
     pub fn backward_step(&mut self, loss: &Tensor) -> Result<(), FusedOpError> {
         let live: Vec<usize> = (0..self.params.len())
             .filter(|&i| self.params[i].requires_grad())

@@ -199,7 +199,10 @@ pub struct Rlpd {
     target_vs: nn::VarStore,
     target_encoder: ObsEncoder,
     target_critic: Critics,
-    polyak_pairs: Vec<(Tensor, Tensor)>,
+    /// The target critic's variables and, in the same order, the critic's
+    /// they follow (Polyak averaging).
+    polyak_targets: Vec<Tensor>,
+    polyak_sources: Vec<Tensor>,
     policy: Policy,
     temp_vs: nn::VarStore,
     log_alpha: Tensor,
@@ -249,12 +252,11 @@ impl Rlpd {
         target_vs.copy(&critic_vs)?;
         target_vs.freeze();
         let source = critic_vs.variables();
-        let mut polyak_pairs: Vec<(Tensor, Tensor)> = target_vs
+        let (polyak_targets, polyak_sources): (Vec<Tensor>, Vec<Tensor>) = target_vs
             .variables()
             .into_iter()
             .filter_map(|(name, t)| source.get(&name).map(|s| (t, s.shallow_clone())))
-            .collect();
-        polyak_pairs.sort_by_key(|(t, _)| t.numel());
+            .unzip();
 
         let policy = Policy::new(spec, &config.hidden, action_dim, config.precision, device);
 
@@ -276,7 +278,8 @@ impl Rlpd {
             target_vs,
             target_encoder,
             target_critic,
-            polyak_pairs,
+            polyak_targets,
+            polyak_sources,
             policy,
             temp_vs,
             log_alpha,
@@ -484,9 +487,12 @@ impl Rlpd {
         let update = self.updates;
         let step_failed = |source| RlpdUpdateError::Step { update, source };
         self.critic_opt.backward_step(&loss).map_err(step_failed)?;
-        let (targets, sources): (Vec<&Tensor>, Vec<&Tensor>) =
-            self.polyak_pairs.iter().map(|(t, s)| (t, s)).unzip();
-        fused::lerp_all(&targets, &sources, self.config.tau).map_err(step_failed)?;
+        fused::lerp_all(
+            &self.polyak_targets.iter().collect::<Vec<_>>(),
+            &self.polyak_sources.iter().collect::<Vec<_>>(),
+            self.config.tau,
+        )
+        .map_err(step_failed)?;
         Ok(value)
     }
 
