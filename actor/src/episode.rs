@@ -21,19 +21,17 @@ use learner::frames::{FrameGeometry, FrameStacker};
 use learner::nets::encoder::ObsBatch;
 use nalgebra::{Isometry2, Vector2};
 use parry2d::shape::Cuboid;
+use protocol::pb::reward as rpb;
+use protocol::pb::robot as bpb;
+use protocol::robot::{Playpen, Robot};
+use protocol::{Command, Gripper, HandPose, Pose2};
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
-use reward_server::pb as rpb;
-use reward_server::pb::reward_service_client::RewardServiceClient;
-use robot_bridge::client::{Playpen, Robot};
-use robot_bridge::pb as bpb;
-use robot_bridge::world::{Command, Gripper, HandPose, Pose2};
 use serde::Serialize;
 use shm_schemas::{
     Controller, CycleChannel, CycleKind, CycleMessage, FrameSource, TransitionFlags,
     TransitionHeader, TransitionPublisher, TransitionSendError, Transport,
 };
-use tonic::transport::Channel;
 
 use crate::chair_prior::{BaseLimits, ChairPrior};
 use crate::config::{ActorConfig, EpisodeControl};
@@ -136,7 +134,7 @@ pub struct Links {
     /// This actor's robot.
     pub robot: Robot,
     pen: Playpen,
-    reward: RewardServiceClient<Channel>,
+    reward: protocol::reward::RewardClient,
     /// The bridge's address.
     pub bridge_addr: String,
     /// The reward server's address.
@@ -182,32 +180,6 @@ fn push_rgb(
     Ok(())
 }
 
-/// Converts a bridge image into the reward server's frame.
-pub fn frame_of(img: bpb::RgbdImage) -> rpb::Frame {
-    rpb::Frame {
-        camera: img.camera,
-        width: img.width,
-        height: img.height,
-        rgb: img.rgb,
-        depth_m: img.depth_m,
-        intrinsics: img.intrinsics.map(|k| rpb::Intrinsics {
-            fx: k.fx,
-            fy: k.fy,
-            cx: k.cx,
-            cy: k.cy,
-        }),
-        extrinsics: img.extrinsics.map(|e| rpb::Pose3 {
-            x: e.x,
-            y: e.y,
-            z: e.z,
-            qw: e.qw,
-            qx: e.qx,
-            qy: e.qy,
-            qz: e.qz,
-        }),
-    }
-}
-
 impl Links {
     /// Connects to the bridge and the reward server, retrying every second
     /// (saying so) until both answer or a signal arrives.
@@ -227,31 +199,23 @@ impl Links {
             // The reward server is reached lazily: an outage is handled
             // per call (pause, retry, truncate), never by guessing.
             let _runtime = rt.enter();
-            let reward = tonic::transport::Endpoint::from_shared(format!("http://{}", cfg.reward))
-                .map(|e| {
-                    e.connect_timeout(Duration::from_secs(2))
-                        .tcp_nodelay(true)
-                        .initial_stream_window_size(Some(4 << 20))
-                        .initial_connection_window_size(Some(8 << 20))
-                        .connect_lazy()
-                })
-                .map_err(|e| format!("reward = {:?}: {e}", cfg.reward));
+            let reward = protocol::channel::endpoint(&cfg.reward, "http")
+                .map(|e| e.connect_timeout(Duration::from_secs(2)).connect_lazy())
+                .map_err(|e| format!("reward = {:?}: {}", cfg.reward, e.source));
             match (robot, pen, reward) {
                 (Ok(robot), Ok(pen), Ok(channel)) => {
                     return Ok(Self {
                         rt,
                         robot,
                         pen,
-                        reward: RewardServiceClient::new(channel)
-                            .max_decoding_message_size(32 << 20)
-                            .max_encoding_message_size(32 << 20),
+                        reward: protocol::reward::client(channel),
                         bridge_addr: cfg.bridge.clone(),
                         reward_addr: cfg.reward.clone(),
                         attempts: cfg.reward_attempts,
                         backoff: Duration::from_millis(cfg.reward_backoff_ms),
                     });
                 }
-                (Err(robot_bridge::client::BridgeError::Status(s)), _, _)
+                (Err(protocol::robot::BridgeError::Status(s)), _, _)
                     if s.code() == tonic::Code::NotFound =>
                 {
                     return Err(bridge_err(&cfg.bridge, s.message()));
@@ -333,10 +297,10 @@ impl Links {
         settings: &RrtSettings,
         rng: &mut StdRng,
     ) -> Result<bool, LoopError> {
-        let start = iso(body_of(&self.observe()?));
-        let waypoints: Vec<Pose2> = match rrt_star(map, start, iso(goal), settings, rng) {
-            Some(path) => path.iter().skip(1).map(pose_of).collect(),
-            None if map.is_free(&iso(goal)) && !map.is_free(&start) => vec![goal],
+        let start = Pose2::iso(body_of(&self.observe()?));
+        let waypoints: Vec<Pose2> = match rrt_star(map, start, Pose2::iso(goal), settings, rng) {
+            Some(path) => path.iter().skip(1).map(Pose2::from_iso).collect(),
+            None if map.is_free(&Pose2::iso(goal)) && !map.is_free(&start) => vec![goal],
             None => return Ok(false),
         };
         if waypoints.is_empty() {
@@ -353,8 +317,8 @@ impl Links {
     /// Walks through `waypoints`; returns the navigation's end state. A
     /// route the bridge refuses (into the railings) counts as blocked.
     pub fn navigate(&mut self, waypoints: &[Pose2], timeout_s: f64) -> Result<i32, LoopError> {
-        let refused = |r: Result<bpb::NavigateReply, robot_bridge::client::BridgeError>| match r {
-            Err(robot_bridge::client::BridgeError::Status(s))
+        let refused = |r: Result<bpb::NavigateReply, protocol::robot::BridgeError>| match r {
+            Err(protocol::robot::BridgeError::Status(s))
                 if s.code() == tonic::Code::InvalidArgument =>
             {
                 tracing::warn!("the bridge refused the route: {}", s.message());
@@ -385,19 +349,19 @@ impl Links {
     }
 
     /// The third-person frame, and with `ego` the robot's front cameras.
-    fn frames(&mut self, ego: bool) -> Result<Vec<rpb::Frame>, LoopError> {
+    fn frames(&mut self, ego: bool) -> Result<Vec<rpb::RgbdImage>, LoopError> {
         let addr = self.bridge_addr.clone();
         let third = self
             .rt
             .block_on(self.pen.third_person(0))
             .map_err(|e| bridge_err(&addr, e))?;
-        let mut frames = vec![frame_of(third)];
+        let mut frames = vec![third];
         if ego {
             let obs = self
                 .rt
                 .block_on(self.robot.observe(true))
                 .map_err(|e| bridge_err(&addr, e))?;
-            frames.extend(obs.images.into_iter().map(frame_of));
+            frames.extend(obs.images);
         }
         Ok(frames)
     }
@@ -582,7 +546,7 @@ impl Links {
             .rt
             .block_on(self.reward.goal_from_image(rpb::GoalRequest {
                 task: task.reward_name().to_owned(),
-                frames: vec![frame_of(image)],
+                frames: vec![image],
             }))
             .map_err(|s| LoopError::RewardRefused {
                 addr: self.reward_addr.clone(),
@@ -615,18 +579,6 @@ pub fn hand_of(obs: &bpb::Observation) -> HandPose {
     }
 }
 
-fn iso(p: Pose2) -> Isometry2<f32> {
-    Isometry2::new(Vector2::new(p.x as f32, p.y as f32), p.yaw as f32)
-}
-
-fn pose_of(i: &Isometry2<f32>) -> Pose2 {
-    Pose2::new(
-        i.translation.x as f64,
-        i.translation.y as f64,
-        i.rotation.angle() as f64,
-    )
-}
-
 /// A free pose `dist` from `centre` facing it, as close to facing
 /// `preferred_yaw` as the map allows: the approach direction is turned in
 /// 15 degree steps up to `max_turn_deg` either way.
@@ -646,7 +598,7 @@ pub fn free_pose_facing(
             [dist, dist + 0.15, dist + 0.3]
                 .map(|d| Pose2::new(centre.0 - d * yaw.cos(), centre.1 - d * yaw.sin(), yaw))
         })
-        .find(|p| inside_pen(map, *p) && map.is_free(&iso(*p)))
+        .find(|p| inside_pen(map, *p) && map.is_free(&Pose2::iso(*p)))
 }
 
 /// The pen's railings and the table top (`[actor] table`) with the robot's
@@ -1112,7 +1064,7 @@ impl LearnLoop<'_> {
             let mut map = Self::with_object(self.prior_map(), (object.x, object.y), 0.3);
             for other in self.other_robots()? {
                 map = map.with_obstacle(Obstacle {
-                    obstacle_in_world: iso(other),
+                    obstacle_in_world: Pose2::iso(other),
                     shape: Cuboid::new(Vector2::new(0.7, 0.4)),
                 });
             }
@@ -1550,12 +1502,12 @@ impl LearnLoop<'_> {
             let g = Pose2::new(goal.x, goal.y, goal.yaw);
             let target = g.apply(-(HAND_NEUTRAL_X + 0.22), 0.0);
             let map = self.prior_map();
-            let start = iso(body_of(&obs0));
+            let start = Pose2::iso(body_of(&obs0));
             let settings = RrtSettings::default();
             let path = rrt_star(
                 &map,
                 start,
-                iso(Pose2::new(target[0], target[1], goal.yaw)),
+                Pose2::iso(Pose2::new(target[0], target[1], goal.yaw)),
                 &settings,
                 rng,
             )
@@ -1608,7 +1560,7 @@ impl LearnLoop<'_> {
             let prior_action: Vec<f32> = match self.task {
                 TaskKind::Chair => chair_prior
                     .as_mut()
-                    .map(|p| p.action(&iso(body)).to_vec())
+                    .map(|p| p.action(&Pose2::iso(body)).to_vec())
                     .unwrap_or(vec![0.0; 5]),
                 TaskKind::Sweep => sweep_prior(
                     body,
@@ -1627,7 +1579,7 @@ impl LearnLoop<'_> {
             };
             let mut command = command_of(self.task, &action, hand, grip_z, self.scale);
             let checked = safety.check(
-                &iso(body),
+                &Pose2::iso(body),
                 BaseCommand {
                     delta_m: Vector2::new(command.base_dx_m as f32, command.base_dy_m as f32),
                     delta_yaw_rad: command.base_dyaw_rad as f32,
@@ -1845,7 +1797,7 @@ impl ResetLoop<'_> {
         for name in self.others.clone() {
             let pose = self.links.other_pose(&name)?;
             map = map.with_obstacle(Obstacle {
-                obstacle_in_world: iso(pose),
+                obstacle_in_world: Pose2::iso(pose),
                 shape: Cuboid::new(Vector2::new(0.65, 0.35)),
             });
         }

@@ -88,7 +88,7 @@ struct Config {
     task: actor::robots::TaskInfo,
     others: Vec<String>,
     handle_threshold_m: f64,
-    bridge_cfg: Option<robot_bridge::config::BridgeConfig>,
+    bridge_cfg: taskfile::bridge::BridgeConfig,
     weights_file: Option<PathBuf>,
 }
 
@@ -150,9 +150,11 @@ fn parse(args: Args) -> anyhow::Result<Config> {
     let handle_threshold_m = if args.synthetic {
         0.0
     } else {
-        reward_server::config::RewardConfig::load(&args.config)?.handle_height_threshold_m
+        taskfile::reward::RewardConfig::load(&args.config)?.handle_height_threshold_m
     };
-    let bridge_cfg = robot_bridge::config::BridgeConfig::load(&args.config).ok();
+    // A bad [bridge] section is an error here too: the action scale comes
+    // from its limits.
+    let bridge_cfg = taskfile::bridge::BridgeConfig::load(&args.config)?;
     if !args.synthetic {
         if actor::episode::TaskKind::from_task_name(&task.name).is_none() {
             anyhow::bail!(
@@ -368,7 +370,7 @@ fn run_robot(config: Config) -> anyhow::Result<()> {
         reward = %config.actor.reward,
         "connected"
     );
-    let bridge = config.bridge_cfg.clone().unwrap_or_default();
+    let bridge = &config.bridge_cfg;
     let scale = ActionScale {
         step_m: bridge.max_speed_mps * bridge.control_dt_s,
         turn_rad: bridge.max_yaw_rate_rps * bridge.control_dt_s,

@@ -9,7 +9,7 @@ use std::path::Path;
 use actor::config::ActorConfig;
 use actor::episode::{chair_grasp_pose, collision_map};
 use actor::robots::TaskInfo;
-use robot_bridge::world::Pose2;
+use protocol::Pose2;
 
 #[test]
 fn the_robot_can_hold_the_chair_at_every_goal() {

@@ -329,7 +329,7 @@ impl Segmenter for TorchScriptBackend {
 #[derive(Debug, Clone)]
 pub struct RemoteBackend {
     addr: String,
-    client: crate::pb::reward_service_client::RewardServiceClient<tonic::transport::Channel>,
+    client: protocol::reward::RewardClient,
     timeout: Duration,
     token: Option<String>,
 }
@@ -344,17 +344,13 @@ impl RemoteBackend {
         ca_pem: Option<Vec<u8>>,
     ) -> Result<Self, BackendError> {
         let scheme = if ca_pem.is_some() { "https" } else { "http" };
-        let uri = if addr.contains("://") {
-            addr.to_owned()
-        } else {
-            format!("{scheme}://{addr}")
-        };
         let fail = |reason: String| BackendError::Unavailable {
             backend: format!("remote backend at {addr}"),
             reason,
         };
-        let mut endpoint = tonic::transport::Endpoint::from_shared(uri)
-            .map_err(|e| fail(format!("not an address: {e}")))?;
+        let mut endpoint = protocol::channel::endpoint(addr, scheme)
+            .map_err(|e| fail(format!("not an address: {}", e.source)))?
+            .connect_timeout(timeout);
         if let Some(ca) = ca_pem {
             let tls = tonic::transport::ClientTlsConfig::new()
                 .ca_certificate(tonic::transport::Certificate::from_pem(ca));
@@ -362,17 +358,10 @@ impl RemoteBackend {
                 .tls_config(tls)
                 .map_err(|e| fail(format!("unusable TLS settings: {e}")))?;
         }
-        let channel = endpoint
-            .connect_timeout(timeout)
-            .tcp_nodelay(true)
-            .initial_stream_window_size(Some(4 << 20))
-            .initial_connection_window_size(Some(8 << 20))
-            .connect_lazy();
+        let channel = endpoint.connect_lazy();
         Ok(Self {
             addr: addr.to_owned(),
-            client: crate::pb::reward_service_client::RewardServiceClient::new(channel)
-                .max_decoding_message_size(crate::service::MAX_MESSAGE_BYTES)
-                .max_encoding_message_size(crate::service::MAX_MESSAGE_BYTES),
+            client: protocol::reward::client(channel),
             timeout,
             token,
         })
@@ -395,15 +384,12 @@ impl Segmenter for RemoteBackend {
             backend: self.name(),
             reason,
         };
-        let mut request = tonic::Request::new(crate::pb::SegmentRequest {
-            frame: Some(crate::pb::Frame {
-                camera: String::new(),
+        let mut request = tonic::Request::new(protocol::pb::reward::SegmentRequest {
+            frame: Some(protocol::pb::reward::RgbdImage {
                 width: image.width as u32,
                 height: image.height as u32,
                 rgb: image.rgb.to_vec(),
-                depth_m: Vec::new(),
-                intrinsics: None,
-                extrinsics: None,
+                ..Default::default()
             }),
             prompt: prompt.to_owned(),
         });

@@ -3,6 +3,10 @@
 //! regions become detections with a box, a score and a mask. It sees only
 //! pixels, never the simulator's ground truth.
 
+use std::collections::BTreeMap;
+
+use taskfile::reward::{ColourEntry, RewardConfig};
+
 /// A colour in HSV: hue in degrees (a range that may wrap past 360), and
 /// minimum saturation and value in 0..=1.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -27,6 +31,38 @@ impl ColourModel {
             h >= self.hue_from_deg || h <= self.hue_to_deg
         };
         in_hue && s >= self.min_saturation && v >= self.min_value
+    }
+}
+
+impl From<&ColourEntry> for ColourModel {
+    fn from(c: &ColourEntry) -> Self {
+        Self {
+            hue_from_deg: c.hue_from_deg,
+            hue_to_deg: c.hue_to_deg,
+            min_saturation: c.min_saturation,
+            min_value: c.min_value,
+        }
+    }
+}
+
+/// The colour models a `[reward]` section configures.
+pub trait ColourModels {
+    /// Every configured colour model, by prompt.
+    fn colour_models(&self) -> BTreeMap<String, ColourModel>;
+    /// The colour model of the prompt, if configured.
+    fn colour_model(&self) -> Option<ColourModel>;
+}
+
+impl ColourModels for RewardConfig {
+    fn colour_models(&self) -> BTreeMap<String, ColourModel> {
+        self.colours
+            .iter()
+            .map(|(prompt, c)| (prompt.clone(), ColourModel::from(c)))
+            .collect()
+    }
+
+    fn colour_model(&self) -> Option<ColourModel> {
+        self.colours.get(&self.prompt).map(ColourModel::from)
     }
 }
 

@@ -3,6 +3,7 @@
 //! outside the pen or inside an exclusion zone (each refusal reported with
 //! its reason), and keep the best remaining one.
 
+use crate::colour::ColourModels;
 use nalgebra::Isometry3;
 
 use crate::colour::{Detection, SegmentError, segment};
@@ -176,7 +177,7 @@ pub fn estimate_with(
             .validate()
             .map_err(|source| EstimateError::Geometry {
                 camera: camera.clone(),
-                source,
+                source: source.into(),
             })?;
         for region in regions {
             let reject = |reason, position_m| Rejected {

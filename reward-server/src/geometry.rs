@@ -4,30 +4,14 @@
 
 use nalgebra::{Isometry3, Matrix2, Point2, Point3, SymmetricEigen};
 
-/// Pinhole intrinsics in pixels.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Intrinsics {
-    /// Focal length along x.
-    pub fx: f64,
-    /// Focal length along y.
-    pub fy: f64,
-    /// Principal point x.
-    pub cx: f64,
-    /// Principal point y.
-    pub cy: f64,
-}
+pub use protocol::camera::Intrinsics;
 
 /// Why intrinsics or images cannot be used.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum GeometryError {
     /// An intrinsic is NaN, infinite, or a focal length is not positive.
-    #[error("intrinsics.{field} = {value} is not usable")]
-    Intrinsics {
-        /// Which field.
-        field: &'static str,
-        /// Its value.
-        value: f64,
-    },
+    #[error(transparent)]
+    Intrinsics(#[from] protocol::camera::IntrinsicsError),
     /// Depth and mask sizes differ.
     #[error("depth has {depth} pixels but the mask has {mask}")]
     SizeMismatch {
@@ -36,39 +20,6 @@ pub enum GeometryError {
         /// Mask pixels.
         mask: usize,
     },
-}
-
-impl Intrinsics {
-    /// Checks every field.
-    pub fn validate(&self) -> Result<(), GeometryError> {
-        for (field, value) in [
-            ("fx", self.fx),
-            ("fy", self.fy),
-            ("cx", self.cx),
-            ("cy", self.cy),
-        ] {
-            let positive = !matches!(field, "fx" | "fy") || value > 0.0;
-            if !value.is_finite() || !positive {
-                return Err(GeometryError::Intrinsics { field, value });
-            }
-        }
-        Ok(())
-    }
-
-    /// The camera-frame point (x right, y down, z forward) seen at pixel
-    /// centre `(u, v)` with depth `z_m` along the optical axis.
-    pub fn back_project(&self, u: f64, v: f64, z_m: f64) -> Point3<f64> {
-        Point3::new(
-            (u - self.cx) * z_m / self.fx,
-            (v - self.cy) * z_m / self.fy,
-            z_m,
-        )
-    }
-
-    /// The pixel a camera-frame point projects to.
-    pub fn project(&self, p: &Point3<f64>) -> (f64, f64) {
-        (self.fx * p.x / p.z + self.cx, self.fy * p.y / p.z + self.cy)
-    }
 }
 
 /// The playpen-frame points of the masked pixels with a valid depth.

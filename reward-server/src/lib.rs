@@ -14,18 +14,17 @@
 //! - [`backend`]: the colour, TorchScript and remote backends behind one
 //!   trait, each under a deadline;
 //! - [`service`]: the gRPC `RewardService` (Evaluate, Segment,
-//!   GoalFromImage) and the bearer-token check.
+//!   GoalFromImage) and the bearer-token check; the protocol itself and
+//!   its client live in the `protocol` crate.
 
 pub mod backend;
 pub mod colour;
-pub mod config;
+/// The `[reward]` section; its home is the `taskfile` crate, which the
+/// actor reads without linking libtorch.
+pub mod config {
+    pub use taskfile::reward::*;
+}
 pub mod estimate;
 pub mod geometry;
 pub mod rewards;
 pub mod service;
-
-/// The generated protocol (`proto/reward.proto`).
-#[allow(missing_docs, clippy::all, missing_debug_implementations)]
-pub mod pb {
-    tonic::include_proto!("autopractice.reward.v1");
-}

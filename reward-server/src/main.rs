@@ -4,6 +4,7 @@
 //! `RewardService`. Prints `reward-server: listening on ADDR` once bound
 //! (port 0 picks a free port) and stops cleanly on SIGINT/SIGTERM.
 
+use reward_server::colour::ColourModels;
 use std::net::SocketAddr;
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -12,10 +13,11 @@ use std::time::Duration;
 
 use anyhow::Context;
 use clap::Parser;
+use protocol::channel::REWARD_MAX_MESSAGE_BYTES;
+use protocol::pb::reward::reward_service_server::RewardServiceServer;
 use reward_server::backend::{ColourBackend, RemoteBackend, Segmenter, TorchScriptBackend};
 use reward_server::config::{BackendKind, RewardConfig};
-use reward_server::pb::reward_service_server::RewardServiceServer;
-use reward_server::service::{MAX_MESSAGE_BYTES, RewardServer, TokenCheck, task_name};
+use reward_server::service::{RewardServer, TokenCheck, task_name};
 
 #[derive(Parser, Debug)]
 #[command(
@@ -121,8 +123,8 @@ fn run(args: Args) -> anyhow::Result<()> {
         use std::io::Write;
         std::io::stdout().flush()?;
         let server = RewardServiceServer::new(RewardServer::new(cfg, backend))
-            .max_decoding_message_size(MAX_MESSAGE_BYTES)
-            .max_encoding_message_size(MAX_MESSAGE_BYTES);
+            .max_decoding_message_size(REWARD_MAX_MESSAGE_BYTES)
+            .max_encoding_message_size(REWARD_MAX_MESSAGE_BYTES);
         let service =
             tonic::service::interceptor::InterceptedService::new(server, TokenCheck::new(token));
         let shutdown = async {
@@ -141,7 +143,7 @@ fn run(args: Args) -> anyhow::Result<()> {
         };
         let incoming =
             tonic::transport::server::TcpIncoming::from(listener).with_nodelay(Some(true));
-        let mut builder = tonic::transport::Server::builder();
+        let mut builder = protocol::channel::server();
         if let Some(tls) = tls {
             builder = builder
                 .tls_config(tls)
@@ -149,8 +151,6 @@ fn run(args: Args) -> anyhow::Result<()> {
             eprintln!("reward-server: serving TLS");
         }
         builder
-            .initial_stream_window_size(Some(4 << 20))
-            .initial_connection_window_size(Some(8 << 20))
             .add_service(service)
             .serve_with_incoming_shutdown(incoming, shutdown)
             .await?;

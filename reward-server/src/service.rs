@@ -12,19 +12,17 @@
 use std::sync::Arc;
 use std::time::Instant;
 
-use nalgebra::{Isometry2, Isometry3, Point2, Quaternion, Translation3, UnitQuaternion, Vector2};
+use nalgebra::{Isometry2, Isometry3, Point2, Vector2};
+use protocol::camera::{ImageDecodeError, check_rgb};
+use protocol::pb::reward as pb;
+use protocol::pb::reward::reward_service_server::RewardService;
 use tonic::{Request, Response, Status};
 
 use crate::backend::{BackendError, Image, Segmenter};
 use crate::config::{RewardConfig, RewardTask};
 use crate::estimate::{Estimate, EstimateError, RgbdFrame, estimate_with};
 use crate::geometry::Intrinsics;
-use crate::pb;
-use crate::pb::reward_service_server::RewardService;
 use crate::rewards::{TargetRect, chair_reward, dustpan_reward, sweep_reward, yaw_error};
-
-/// Largest message either side accepts (several 256 px RGB-D frames).
-pub const MAX_MESSAGE_BYTES: usize = 32 << 20;
 
 /// The task's name on the wire.
 pub fn task_name(task: RewardTask) -> &'static str {
@@ -68,36 +66,23 @@ fn bad(field: String, reason: impl std::fmt::Display) -> Status {
     Status::invalid_argument(format!("{field}: {reason}"))
 }
 
-/// Checks and decodes `frames[index]`; depth is required unless
-/// `rgb_only`.
-pub fn decode_frame(f: &pb::Frame, index: usize, rgb_only: bool) -> Result<DecodedFrame, Status> {
-    let field = |name: &str| format!("frames[{index}].{name}");
-    let (w, h) = (f.width as usize, f.height as usize);
-    if w == 0 || h == 0 || f.rgb.is_empty() {
-        return Err(bad(
-            field("rgb"),
-            format!("the image is empty ({w}x{h}, {} bytes)", f.rgb.len()),
-        ));
-    }
-    if f.rgb.len() != w * h * 3 {
-        return Err(bad(
-            field("rgb"),
-            format!(
-                "{} bytes, a {w}x{h} RGB image has {}",
-                f.rgb.len(),
-                w * h * 3
-            ),
-        ));
-    }
-    let image = Image {
-        width: w,
-        height: h,
-        rgb: Arc::from(f.rgb.as_slice()),
-    };
+/// Checks and decodes `frames[index]` (taking its buffers); depth is
+/// required unless `rgb_only`.
+pub fn decode_frame(
+    f: pb::RgbdImage,
+    index: usize,
+    rgb_only: bool,
+) -> Result<DecodedFrame, Status> {
+    let bad = |e: ImageDecodeError| Status::invalid_argument(format!("frames[{index}].{e}"));
     if rgb_only {
+        check_rgb(&f).map_err(bad)?;
         return Ok(DecodedFrame {
-            camera: f.camera.clone(),
-            image,
+            camera: f.camera,
+            image: Image {
+                width: f.width as usize,
+                height: f.height as usize,
+                rgb: Arc::from(f.rgb),
+            },
             depth_m: Vec::new(),
             intrinsics: Intrinsics {
                 fx: 1.0,
@@ -108,68 +93,17 @@ pub fn decode_frame(f: &pb::Frame, index: usize, rgb_only: bool) -> Result<Decod
             camera_in_world: Isometry3::identity(),
         });
     }
-    if f.depth_m.len() != w * h * 4 {
-        return Err(bad(
-            field("depth_m"),
-            format!(
-                "{} bytes, a {w}x{h} f32 depth image has {} (depth size mismatch)",
-                f.depth_m.len(),
-                w * h * 4
-            ),
-        ));
-    }
-    let k = f
-        .intrinsics
-        .ok_or_else(|| bad(field("intrinsics"), "missing"))?;
-    let intrinsics = Intrinsics {
-        fx: k.fx,
-        fy: k.fy,
-        cx: k.cx,
-        cy: k.cy,
-    };
-    intrinsics
-        .validate()
-        .map_err(|e| bad(format!("frames[{index}]"), e))?;
-    let e = f
-        .extrinsics
-        .ok_or_else(|| bad(field("extrinsics"), "missing"))?;
-    for (name, v) in [
-        ("x", e.x),
-        ("y", e.y),
-        ("z", e.z),
-        ("qw", e.qw),
-        ("qx", e.qx),
-        ("qy", e.qy),
-        ("qz", e.qz),
-    ] {
-        if !v.is_finite() {
-            return Err(bad(
-                field(&format!("extrinsics.{name}")),
-                format!("{v} is not finite"),
-            ));
-        }
-    }
-    let q = Quaternion::new(e.qw, e.qx, e.qy, e.qz);
-    if (q.norm() - 1.0).abs() > 1e-3 {
-        return Err(bad(
-            field("extrinsics"),
-            format!("the quaternion has norm {:.4}, not 1", q.norm()),
-        ));
-    }
-    let depth_m: Vec<f32> = f
-        .depth_m
-        .chunks_exact(4)
-        .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
-        .collect();
+    let frame = protocol::camera::RgbdFrame::decode(f).map_err(bad)?;
     Ok(DecodedFrame {
-        camera: f.camera.clone(),
-        image,
-        depth_m,
-        intrinsics,
-        camera_in_world: Isometry3::from_parts(
-            Translation3::new(e.x, e.y, e.z),
-            UnitQuaternion::from_quaternion(q),
-        ),
+        camera: frame.camera,
+        image: Image {
+            width: frame.width as usize,
+            height: frame.height as usize,
+            rgb: Arc::from(frame.rgb),
+        },
+        depth_m: frame.depth_m,
+        intrinsics: frame.intrinsics,
+        camera_in_world: frame.camera_in_world,
     })
 }
 
@@ -251,12 +185,12 @@ impl RewardServer {
         Ok(())
     }
 
-    fn decode_all(&self, frames: &[pb::Frame]) -> Result<Vec<DecodedFrame>, Status> {
+    fn decode_all(&self, frames: Vec<pb::RgbdImage>) -> Result<Vec<DecodedFrame>, Status> {
         if frames.is_empty() {
             return Err(Status::invalid_argument("frames: no frame given"));
         }
         frames
-            .iter()
+            .into_iter()
             .enumerate()
             .map(|(i, f)| decode_frame(f, i, false))
             .collect()
@@ -315,7 +249,7 @@ impl RewardService for RewardServer {
         request: Request<pb::EvaluateRequest>,
     ) -> Result<Response<pb::EvaluateReply>, Status> {
         let start = Instant::now();
-        let req = request.into_inner();
+        let mut req = request.into_inner();
         self.check_task(&req.task)?;
         if let Some(p) = &req.previous {
             state_in(p, "previous")?;
@@ -331,7 +265,7 @@ impl RewardService for RewardServer {
             }
             (_, g) => g,
         };
-        let frames = self.decode_all(&req.frames)?;
+        let frames = self.decode_all(std::mem::take(&mut req.frames))?;
         let decode_ms = start.elapsed().as_secs_f64() * 1e3;
         let (est, segment_ms, geometry_ms) = self.run_estimate(&frames).await?;
         let t = Instant::now();
@@ -405,7 +339,7 @@ impl RewardService for RewardServer {
         let frame = req
             .frame
             .ok_or_else(|| Status::invalid_argument("frame: missing"))?;
-        let frame = decode_frame(&frame, 0, true)?;
+        let frame = decode_frame(frame, 0, true)?;
         let detections = self
             .backend
             .segment(frame.image, &req.prompt, self.config.threshold)
@@ -433,9 +367,9 @@ impl RewardService for RewardServer {
         &self,
         request: Request<pb::GoalRequest>,
     ) -> Result<Response<pb::GoalReply>, Status> {
-        let req = request.into_inner();
+        let mut req = request.into_inner();
         self.check_task(&req.task)?;
-        let frames = self.decode_all(&req.frames)?;
+        let frames = self.decode_all(std::mem::take(&mut req.frames))?;
         let (est, _, _) = self.run_estimate(&frames).await?;
         let (accepted, rejected) = detections_out(&est);
         let Some(a) = est.accepted else {

@@ -8,9 +8,9 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command as Process, Stdio};
 use std::time::{Duration, Instant};
 
+use protocol::pb::reward as pb;
+use protocol::pb::reward::reward_service_client::RewardServiceClient;
 use reward_server::backend::{Image, Segmenter, TorchScriptBackend};
-use reward_server::pb;
-use reward_server::pb::reward_service_client::RewardServiceClient;
 use reward_server::rewards::{chair_reward, yaw_error};
 use robot_bridge::config::{BridgeConfig, StepMode};
 use robot_bridge::render::{Camera, Culling, Lighting, RgbdFrame, render};
@@ -118,32 +118,8 @@ fn shot(w: &World, overrides: &[(ObjectId, Pose2)], px: u32) -> RgbdFrame {
 }
 
 /// The wire form of a rendered frame.
-fn wire(f: &RgbdFrame) -> pb::Frame {
-    let q = f.camera.pose.rotation;
-    let t = f.camera.pose.translation.vector;
-    let k = f.camera.intrinsics;
-    pb::Frame {
-        camera: f.camera.name.clone(),
-        width: f.camera.px,
-        height: f.camera.px,
-        rgb: f.rgb.clone(),
-        depth_m: f.depth_m.iter().flat_map(|d| d.to_le_bytes()).collect(),
-        intrinsics: Some(pb::Intrinsics {
-            fx: k.fx,
-            fy: k.fy,
-            cx: k.cx,
-            cy: k.cy,
-        }),
-        extrinsics: Some(pb::Pose3 {
-            x: t.x,
-            y: t.y,
-            z: t.z,
-            qw: q.w,
-            qx: q.i,
-            qy: q.j,
-            qz: q.k,
-        }),
-    }
+fn wire(f: &RgbdFrame) -> pb::RgbdImage {
+    f.to_wire(0.0)
 }
 
 fn state(x: f64, y: f64, yaw: f64) -> pb::ObjectState {
@@ -295,7 +271,7 @@ async fn bad_input_is_refused_naming_the_field() {
     );
     let w = scene("chair-tablemiddle");
     let good = wire(&shot(&w, &[], 64));
-    let ask = |frames: Vec<pb::Frame>| {
+    let ask = |frames: Vec<pb::RgbdImage>| {
         let mut r = tonic::Request::new(pb::EvaluateRequest {
             task: "chair".into(),
             frames,

@@ -21,18 +21,7 @@ use rand_distr::{Distribution, Normal};
 
 use crate::world::{DrawBox, PEN_X_M, PEN_Y_M, Pose2, Tag, colours};
 
-/// Pinhole intrinsics, pixels.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct Intrinsics {
-    /// Focal length along x.
-    pub fx: f64,
-    /// Focal length along y.
-    pub fy: f64,
-    /// Principal point x.
-    pub cx: f64,
-    /// Principal point y.
-    pub cy: f64,
-}
+pub use protocol::camera::Intrinsics;
 
 /// A camera: size, intrinsics, and its pose in the playpen.
 #[derive(Debug, Clone, PartialEq)]
@@ -153,6 +142,22 @@ pub struct RgbdFrame {
     pub depth_m: Vec<f32>,
     /// What each pixel sees (none: floor or sky).
     pub tags: Vec<Option<Tag>>,
+}
+
+impl RgbdFrame {
+    /// The wire form, stamped with the simulated time it was taken at.
+    pub fn to_wire(&self, sim_time_s: f64) -> protocol::pb::common::RgbdImage {
+        let cam = &self.camera;
+        protocol::camera::encode_rgbd(
+            &cam.name,
+            cam.px,
+            &self.rgb,
+            &self.depth_m,
+            cam.intrinsics,
+            &cam.pose,
+            sim_time_s,
+        )
+    }
 }
 
 /// How the scene is lit and what noise the frame gets.

@@ -15,23 +15,20 @@ use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex, MutexGuard};
 use std::time::{Duration, Instant};
 
-use nalgebra::Isometry3;
 use tokio::sync::watch;
 use tonic::{Request, Response, Status};
 
+use protocol::channel::ROBOT_MAX_MESSAGE_BYTES;
+use protocol::pb::robot as pb;
+use protocol::pb::robot::camera_service_server::{CameraService, CameraServiceServer};
+use protocol::pb::robot::robot_service_server::{RobotService, RobotServiceServer};
+use protocol::pb::robot::world_service_server::{WorldService, WorldServiceServer};
+
 use crate::config::{BridgeConfig, IMAGE_PX_RANGE, SceneKind, StepMode};
-use crate::pb;
-use crate::pb::camera_service_server::{CameraService, CameraServiceServer};
-use crate::pb::robot_service_server::{RobotService, RobotServiceServer};
-use crate::pb::world_service_server::{WorldService, WorldServiceServer};
 use crate::render::{Camera, Culling, Lighting, RgbdFrame, render};
 use crate::world::{
-    Command, GraspHint, GraspOutcome, Gripper, HandPose, NavStatus, ObjectId, Pose2, Tag, World,
-    WorldError,
+    Command, GraspHint, GraspOutcome, NavStatus, ObjectId, Pose2, Tag, World, WorldError,
 };
-
-/// Largest gRPC message either side accepts (two 512 px RGB-D frames).
-pub const MAX_MESSAGE_BYTES: usize = 16 << 20;
 
 #[derive(Debug, Clone, Copy, PartialEq)]
 struct Timing {
@@ -161,23 +158,7 @@ fn image_px(requested: u32, configured: u32, field: &str) -> Result<u32, Status>
 }
 
 fn pose_in(p: Option<pb::Pose2>, field: &str) -> Result<Pose2, Status> {
-    let p = p.ok_or_else(|| Status::invalid_argument(format!("{field} is missing")))?;
-    for (name, v) in [("x", p.x), ("y", p.y), ("yaw", p.yaw)] {
-        if !v.is_finite() {
-            return Err(Status::invalid_argument(format!(
-                "{field}.{name} = {v}: must be finite"
-            )));
-        }
-    }
-    Ok(Pose2::new(p.x, p.y, p.yaw))
-}
-
-fn pose_out(p: Pose2) -> pb::Pose2 {
-    pb::Pose2 {
-        x: p.x,
-        y: p.y,
-        yaw: p.yaw,
-    }
+    Pose2::from_wire(p.as_ref(), field).map_err(|e| Status::invalid_argument(e.to_string()))
 }
 
 fn nav_out(s: NavStatus) -> pb::NavStatus {
@@ -188,40 +169,6 @@ fn nav_out(s: NavStatus) -> pb::NavStatus {
         NavStatus::Blocked => pb::NavStatus::NavBlocked,
         NavStatus::TimedOut => pb::NavStatus::NavTimedOut,
         NavStatus::Cancelled => pb::NavStatus::NavCancelled,
-    }
-}
-
-/// The wire form of a rendered frame.
-pub fn image_out(frame: &RgbdFrame, sim_time_s: f64) -> pb::RgbdImage {
-    let cam = &frame.camera;
-    let q = cam.pose.rotation;
-    let t = cam.pose.translation.vector;
-    let mut depth = Vec::with_capacity(frame.depth_m.len() * 4);
-    for d in &frame.depth_m {
-        depth.extend_from_slice(&d.to_le_bytes());
-    }
-    pb::RgbdImage {
-        camera: cam.name.clone(),
-        width: cam.px,
-        height: cam.px,
-        rgb: frame.rgb.clone(),
-        depth_m: depth,
-        intrinsics: Some(pb::Intrinsics {
-            fx: cam.intrinsics.fx,
-            fy: cam.intrinsics.fy,
-            cx: cam.intrinsics.cx,
-            cy: cam.intrinsics.cy,
-        }),
-        extrinsics: Some(pb::Pose3 {
-            x: t.x,
-            y: t.y,
-            z: t.z,
-            qw: q.w,
-            qx: q.i,
-            qy: q.j,
-            qz: q.k,
-        }),
-        sim_time_s,
     }
 }
 
@@ -331,37 +278,25 @@ impl Services {
     ) -> Result<(), tonic::transport::Error> {
         let incoming =
             tonic::transport::server::TcpIncoming::from(listener).with_nodelay(Some(true));
-        tonic::transport::Server::builder()
-            .initial_stream_window_size(Some(4 << 20))
-            .initial_connection_window_size(Some(8 << 20))
+        protocol::channel::server()
             .add_service(
                 RobotServiceServer::new(self.clone())
-                    .max_decoding_message_size(MAX_MESSAGE_BYTES)
-                    .max_encoding_message_size(MAX_MESSAGE_BYTES),
+                    .max_decoding_message_size(ROBOT_MAX_MESSAGE_BYTES)
+                    .max_encoding_message_size(ROBOT_MAX_MESSAGE_BYTES),
             )
             .add_service(
                 CameraServiceServer::new(self.clone())
-                    .max_decoding_message_size(MAX_MESSAGE_BYTES)
-                    .max_encoding_message_size(MAX_MESSAGE_BYTES),
+                    .max_decoding_message_size(ROBOT_MAX_MESSAGE_BYTES)
+                    .max_encoding_message_size(ROBOT_MAX_MESSAGE_BYTES),
             )
             .add_service(
                 WorldServiceServer::new(self)
-                    .max_decoding_message_size(MAX_MESSAGE_BYTES)
-                    .max_encoding_message_size(MAX_MESSAGE_BYTES),
+                    .max_decoding_message_size(ROBOT_MAX_MESSAGE_BYTES)
+                    .max_encoding_message_size(ROBOT_MAX_MESSAGE_BYTES),
             )
             .serve_with_incoming_shutdown(incoming, shutdown)
             .await
     }
-}
-
-fn hand_in(h: Option<pb::HandPose>) -> HandPose {
-    h.map(|h| HandPose {
-        x: h.x,
-        y: h.y,
-        z: h.z,
-        yaw: h.yaw,
-    })
-    .unwrap_or_default()
 }
 
 #[tonic::async_trait]
@@ -386,18 +321,13 @@ impl RobotService for Services {
             (obs, job)
         };
         let images = match job {
-            Some(job) => job.run().iter().map(|f| image_out(f, job.time_s)).collect(),
+            Some(job) => job.run().iter().map(|f| f.to_wire(job.time_s)).collect(),
             None => Vec::new(),
         };
         Ok(Response::new(pb::Observation {
             robot: obs.name,
-            body: Some(pose_out(obs.body)),
-            hand: Some(pb::HandPose {
-                x: obs.hand.x,
-                y: obs.hand.y,
-                z: obs.hand.z,
-                yaw: obs.hand.yaw,
-            }),
+            body: Some(obs.body.to_wire()),
+            hand: Some(obs.hand.to_wire()),
             gripper_open: obs.gripper_open,
             grasped_object: obs.holding.map(|o| o.name().to_owned()).unwrap_or_default(),
             images,
@@ -412,27 +342,8 @@ impl RobotService for Services {
         request: Request<pb::CommandRequest>,
     ) -> Result<Response<pb::CommandReply>, Status> {
         let req = request.into_inner();
-        let gripper = match pb::Gripper::try_from(req.gripper) {
-            Ok(pb::Gripper::Keep) => Gripper::Keep,
-            Ok(pb::Gripper::Open) => Gripper::Open,
-            Ok(pb::Gripper::Close) => Gripper::Close,
-            Err(_) => {
-                return Err(Status::invalid_argument(format!(
-                    "gripper = {}: must be GRIPPER_KEEP, GRIPPER_OPEN or GRIPPER_CLOSE",
-                    req.gripper
-                )));
-            }
-        };
-        let hand = req.hand.ok_or_else(|| {
-            Status::invalid_argument("hand is missing: a command sets the hand target")
-        })?;
-        let cmd = Command {
-            base_dx_m: req.base_dx_m,
-            base_dy_m: req.base_dy_m,
-            base_dyaw_rad: req.base_dyaw_rad,
-            hand: hand_in(Some(hand)),
-            gripper,
-        };
+        let cmd =
+            Command::from_request(&req).map_err(|e| Status::invalid_argument(e.to_string()))?;
         let i = self.robot(&req.robot)?;
         let (outcome, until) = {
             let mut world = self.sim.world();
@@ -447,7 +358,7 @@ impl RobotService for Services {
             allowed_fraction: outcome.allowed_fraction,
             clipped: outcome.allowed_fraction < 1.0,
             events,
-            body: Some(pose_out(world.robot_pose(i))),
+            body: Some(world.robot_pose(i).to_wire()),
             sim_time_s: world.time_s(),
         }))
     }
@@ -564,7 +475,7 @@ impl RobotService for Services {
                 if obs.nav != NavStatus::Running || !realtime || world.time_s() > deadline + 1.0 {
                     return Ok(Response::new(pb::NavigateReply {
                         status: nav_out(obs.nav) as i32,
-                        body: Some(pose_out(obs.body)),
+                        body: Some(obs.body.to_wire()),
                         sim_time_s: obs.time_s,
                     }));
                 }
@@ -596,7 +507,7 @@ impl CameraService for Services {
             let cam = camera(&world, None, &req.camera, px)?;
             RenderJob::new(&world, vec![cam], &[])
         };
-        Ok(Response::new(image_out(&job.run()[0], job.time_s)))
+        Ok(Response::new(job.run()[0].to_wire(job.time_s)))
     }
 }
 
@@ -731,7 +642,7 @@ impl WorldService for Services {
             .into_iter()
             .map(|o| pb::ObjectState {
                 object: o.id.name().to_owned(),
-                pose: Some(pose_out(o.pose)),
+                pose: Some(o.pose.to_wire()),
                 part_height_m: o.part_height_m,
                 upright: o.upright,
                 held_by: o.held_by.unwrap_or_default(),
@@ -740,7 +651,7 @@ impl WorldService for Services {
         let robots = (0..world.robot_names().len())
             .map(|i| pb::RobotPose {
                 robot: world.observe(i).name,
-                pose: Some(pose_out(world.robot_pose(i))),
+                pose: Some(world.robot_pose(i).to_wire()),
             })
             .collect();
         Ok(Response::new(pb::GroundTruthReply {
@@ -771,7 +682,7 @@ impl WorldService for Services {
             let cam = camera(&world, None, &req.camera, px)?;
             RenderJob::new(&world, vec![cam], &overrides)
         };
-        Ok(Response::new(image_out(&job.run()[0], job.time_s)))
+        Ok(Response::new(job.run()[0].to_wire(job.time_s)))
     }
 }
 
@@ -822,12 +733,4 @@ pub fn run_sim(
     sim.shutdown();
     let _ = clock.join();
     result
-}
-
-/// The playpen pose of a camera, for callers holding a wire image.
-pub fn extrinsics_in(p: &pb::Pose3) -> Isometry3<f64> {
-    let q = nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
-        p.qw, p.qx, p.qy, p.qz,
-    ));
-    Isometry3::from_parts(nalgebra::Translation3::new(p.x, p.y, p.z), q)
 }

@@ -28,7 +28,7 @@
 //! Everything is deterministic: the same seed and the same calls in the
 //! same order give the same states (single-threaded rapier, seeded noise).
 
-use nalgebra::{Isometry2, Point2, Vector2};
+use nalgebra::{Point2, Vector2};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rapier2d::prelude::{
@@ -93,114 +93,7 @@ pub const DUSTPAN_STAND_ROLL_DEG: f64 = 20.0;
 /// How far from the hint a graspable part may be, metres.
 pub const GRASP_HINT_RADIUS_M: f64 = 0.35;
 
-/// An SE(2) pose in the playpen frame (x east, y north, yaw from x).
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct Pose2 {
-    /// Metres.
-    pub x: f64,
-    /// Metres.
-    pub y: f64,
-    /// Radians.
-    pub yaw: f64,
-}
-
-impl Pose2 {
-    /// A pose.
-    pub fn new(x: f64, y: f64, yaw: f64) -> Self {
-        Self { x, y, yaw }
-    }
-
-    fn iso(self) -> Isometry2<f32> {
-        Isometry2::new(Vector2::new(self.x as f32, self.y as f32), self.yaw as f32)
-    }
-
-    fn from_iso(iso: &Isometry2<f32>) -> Self {
-        Self::new(
-            iso.translation.x as f64,
-            iso.translation.y as f64,
-            iso.rotation.angle() as f64,
-        )
-    }
-
-    /// The playpen point of body-frame point `(bx, by)`.
-    pub fn apply(self, bx: f64, by: f64) -> [f64; 2] {
-        let (s, c) = self.yaw.sin_cos();
-        [self.x + c * bx - s * by, self.y + s * bx + c * by]
-    }
-
-    /// The body-frame coordinates of playpen point `(px, py)`.
-    pub fn inverse_apply(self, px: f64, py: f64) -> [f64; 2] {
-        let (s, c) = self.yaw.sin_cos();
-        let (dx, dy) = (px - self.x, py - self.y);
-        [c * dx + s * dy, -s * dx + c * dy]
-    }
-
-    fn is_finite(self) -> bool {
-        self.x.is_finite() && self.y.is_finite() && self.yaw.is_finite()
-    }
-}
-
-/// Wraps an angle to (-pi, pi].
-pub fn wrap_angle(a: f64) -> f64 {
-    let mut a = a % std::f64::consts::TAU;
-    if a > std::f64::consts::PI {
-        a -= std::f64::consts::TAU;
-    } else if a <= -std::f64::consts::PI {
-        a += std::f64::consts::TAU;
-    }
-    a
-}
-
-/// What the gripper should do this step.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
-pub enum Gripper {
-    /// Leave it as it is.
-    #[default]
-    Keep,
-    /// Open it (releasing whatever it holds).
-    Open,
-    /// Close it (on nothing: grasping is `grasp`).
-    Close,
-}
-
-/// One control step.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct Command {
-    /// Forward base motion over the step, body frame, metres.
-    pub base_dx_m: f64,
-    /// Leftward base motion over the step, body frame, metres.
-    pub base_dy_m: f64,
-    /// Base rotation over the step, radians.
-    pub base_dyaw_rad: f64,
-    /// Hand target relative to the body.
-    pub hand: HandPose,
-    /// The gripper.
-    pub gripper: Gripper,
-}
-
-/// The hand relative to the body.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct HandPose {
-    /// Forward of the body centre, metres.
-    pub x: f64,
-    /// Left of the body centre, metres.
-    pub y: f64,
-    /// Above the floor, metres.
-    pub z: f64,
-    /// Relative to the body's heading, radians.
-    pub yaw: f64,
-}
-
-impl Default for HandPose {
-    fn default() -> Self {
-        Self {
-            x: 0.7,
-            y: 0.0,
-            z: 0.6,
-            yaw: 0.0,
-        }
-    }
-}
+pub use protocol::{Command, Gripper, HandPose, Pose2, wrap_angle};
 
 /// Where to grasp.
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -6,9 +6,10 @@ use std::path::PathBuf;
 use std::process::{Child, Command as Process, Stdio};
 use std::time::{Duration, Instant};
 
-use robot_bridge::client::{Frame, Playpen, Robot};
-use robot_bridge::pb;
-use robot_bridge::pb::robot_service_client::RobotServiceClient;
+use protocol::camera::RgbdFrame;
+use protocol::pb::robot as pb;
+use protocol::pb::robot::robot_service_client::RobotServiceClient;
+use protocol::robot::{Playpen, Robot};
 use robot_bridge::world::{Command, Gripper, HandPose, Pose2};
 use tonic::Code;
 
@@ -402,18 +403,19 @@ async fn wire_depth_back_projects_to_the_table_top() {
     let bridge = Bridge::start("chair-tablemiddle", &["--mode", "lockstep"]);
     let mut pen = Playpen::connect(&bridge.addr).await.unwrap();
     for px in [64, 128, 256] {
-        let frame = Frame::decode(&pen.third_person(px).await.unwrap()).unwrap();
-        assert_eq!(frame.px, px);
-        let [fx, fy, cx, cy] = frame.intrinsics;
+        let frame = RgbdFrame::decode(pen.third_person(px).await.unwrap()).unwrap();
+        assert_eq!((frame.width, frame.height), (px, px));
+        let protocol::camera::Intrinsics { fx, fy, cx, cy } = frame.intrinsics;
         // Project the table top's centre (3.0, 2.5, 0.765) into the image.
-        let cam = frame.extrinsics.inverse() * nalgebra::Point3::new(3.0, 2.5, 0.765);
+        let cam = frame.camera_in_world.inverse() * nalgebra::Point3::new(3.0, 2.5, 0.765);
         let (u, v) = (
             (fx * cam.x / cam.z + cx).floor(),
             (fy * cam.y / cam.z + cy).floor(),
         );
         let z = frame.depth_m[(v as u32 * px + u as u32) as usize] as f64;
         let (uc, vc) = (u + 0.5, v + 0.5);
-        let p = frame.extrinsics * nalgebra::Point3::new((uc - cx) * z / fx, (vc - cy) * z / fy, z);
+        let p = frame.camera_in_world
+            * nalgebra::Point3::new((uc - cx) * z / fx, (vc - cy) * z / fy, z);
         assert!(
             (p.z - 0.765).abs() < 0.01,
             "{px} px: the table top at height {:.4}",
@@ -485,9 +487,9 @@ async fn a_pixel_hint_grasps_what_the_camera_sees() {
     let chair = truth.objects[0].pose.unwrap();
     // Where the seat appears in the front-left camera.
     let obs = robot.observe(true).await.unwrap();
-    let frame = Frame::decode(&obs.images[0]).unwrap();
-    let cam = frame.extrinsics.inverse() * nalgebra::Point3::new(chair.x, chair.y, 0.47);
-    let [fx, fy, cx, cy] = frame.intrinsics;
+    let frame = RgbdFrame::decode(obs.images[0].clone()).unwrap();
+    let cam = frame.camera_in_world.inverse() * nalgebra::Point3::new(chair.x, chair.y, 0.47);
+    let protocol::camera::Intrinsics { fx, fy, cx, cy } = frame.intrinsics;
     let (u, v) = (fx * cam.x / cam.z + cx, fy * cam.y / cam.z + cy);
     assert!(
         cam.z > 0.0 && (0.0..64.0).contains(&u) && (0.0..64.0).contains(&v),

@@ -5,19 +5,20 @@
 //! the same run. Both ends use TCP_NODELAY and 4 MiB HTTP/2 stream windows,
 //! as the reward server and its clients do.
 
+use reward_server::colour::ColourModels;
 use std::path::PathBuf;
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use clap::Parser;
+use protocol::channel::REWARD_MAX_MESSAGE_BYTES;
+use protocol::pb::reward as pb;
 use reward_server::backend::ColourBackend;
 use reward_server::config::RewardConfig;
 use reward_server::estimate::{RgbdFrame as View, estimate};
-use reward_server::geometry::Intrinsics;
-use reward_server::pb;
 use reward_server::service::RewardServer;
 use robot_bridge::config::{BridgeConfig, StepMode};
-use robot_bridge::render::{Camera, Culling, Lighting, RgbdFrame, render};
+use robot_bridge::render::{Camera, Culling, Lighting, render};
 use robot_bridge::world::World;
 use shm_schemas::robots::Robots;
 
@@ -32,34 +33,6 @@ struct Args {
     /// Seconds per measurement.
     #[arg(long, default_value_t = 3.0)]
     seconds: f64,
-}
-
-fn wire(f: &RgbdFrame) -> pb::Frame {
-    let q = f.camera.pose.rotation;
-    let t = f.camera.pose.translation.vector;
-    let k = f.camera.intrinsics;
-    pb::Frame {
-        camera: f.camera.name.clone(),
-        width: f.camera.px,
-        height: f.camera.px,
-        rgb: f.rgb.clone(),
-        depth_m: f.depth_m.iter().flat_map(|d| d.to_le_bytes()).collect(),
-        intrinsics: Some(pb::Intrinsics {
-            fx: k.fx,
-            fy: k.fy,
-            cx: k.cx,
-            cy: k.cy,
-        }),
-        extrinsics: Some(pb::Pose3 {
-            x: t.x,
-            y: t.y,
-            z: t.z,
-            qw: q.w,
-            qx: q.i,
-            qy: q.j,
-            qz: q.k,
-        }),
-    }
 }
 
 fn main() -> anyhow::Result<()> {
@@ -82,25 +55,16 @@ fn main() -> anyhow::Result<()> {
     let addr = listener.local_addr()?;
     let incoming = tonic::transport::server::TcpIncoming::from(listener).with_nodelay(Some(true));
     runtime.spawn(
-        tonic::transport::Server::builder()
-            .initial_stream_window_size(Some(4 << 20))
-            .initial_connection_window_size(Some(8 << 20))
+        protocol::channel::server()
             .add_service(
                 pb::reward_service_server::RewardServiceServer::new(server)
-                    .max_decoding_message_size(32 << 20),
+                    .max_decoding_message_size(REWARD_MAX_MESSAGE_BYTES),
             )
             .serve_with_incoming(incoming),
     );
-    let channel = runtime.block_on(
-        tonic::transport::Endpoint::from_shared(format!("http://{addr}"))?
-            .tcp_nodelay(true)
-            .initial_stream_window_size(Some(4 << 20))
-            .initial_connection_window_size(Some(8 << 20))
-            .connect(),
-    )?;
-    let mut client = pb::reward_service_client::RewardServiceClient::new(channel)
-        .max_decoding_message_size(32 << 20)
-        .max_encoding_message_size(32 << 20);
+    let channel =
+        runtime.block_on(protocol::channel::endpoint(&addr.to_string(), "http")?.connect())?;
+    let mut client = protocol::reward::client(channel);
     println!(
         "| size | gRPC evals/s | in-process evals/s | decode ms | segment ms | geometry ms | reward ms | server total ms | round trip ms |"
     );
@@ -117,7 +81,7 @@ fn main() -> anyhow::Result<()> {
         );
         let request = pb::EvaluateRequest {
             task: "chair".into(),
-            frames: vec![wire(&frame)],
+            frames: vec![frame.to_wire(0.0)],
             previous: None,
             goal: Some(pb::ObjectState {
                 x: 4.4,
@@ -147,19 +111,13 @@ fn main() -> anyhow::Result<()> {
         let grpc = n as f64 / start.elapsed().as_secs_f64();
         let stages = stages.map(|s| s / n as f64);
         // In-process baseline.
-        let k = frame.camera.intrinsics;
         let view = View {
             camera: "third_person",
             width: px as usize,
             height: px as usize,
             rgb: &frame.rgb,
             depth_m: &frame.depth_m,
-            intrinsics: Intrinsics {
-                fx: k.fx,
-                fy: k.fy,
-                cx: k.cx,
-                cy: k.cy,
-            },
+            intrinsics: frame.camera.intrinsics,
             camera_in_world: frame.camera.pose,
         };
         let (mut m, start) = (0u64, Instant::now());

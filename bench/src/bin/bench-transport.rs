@@ -9,12 +9,12 @@ use std::sync::{Arc, Barrier, Mutex};
 use std::time::{Duration, Instant};
 
 use anyhow::Context;
-use autopractice_bench::proto::transition_sink_client::TransitionSinkClient;
-use autopractice_bench::proto::transition_sink_server::{TransitionSink, TransitionSinkServer};
-use autopractice_bench::proto::{StreamSummary, TransitionMessage};
 use autopractice_bench::stats::quantile;
 use clap::Parser;
 use prost::bytes::Bytes;
+use protocol::pb::bench::transition_sink_client::TransitionSinkClient;
+use protocol::pb::bench::transition_sink_server::{TransitionSink, TransitionSinkServer};
+use protocol::pb::bench::{StreamSummary, TransitionMessage};
 use serde::Serialize;
 use shm_schemas::clock::monotonic_ns;
 use shm_schemas::{

@@ -9,8 +9,6 @@ use std::path::Path;
 use serde::Deserialize;
 use shm_schemas::config::{ConfigError, invalid, load_validated};
 
-use crate::colour::ColourModel;
-
 /// Which task's reward and success criterion.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Default)]
 #[serde(rename_all = "snake_case")]
@@ -242,27 +240,6 @@ impl RewardConfig {
         Ok(())
     }
 
-    /// Every configured colour model, by prompt.
-    pub fn colour_models(&self) -> BTreeMap<String, ColourModel> {
-        self.colours
-            .iter()
-            .map(|(prompt, c)| {
-                let model = ColourModel {
-                    hue_from_deg: c.hue_from_deg,
-                    hue_to_deg: c.hue_to_deg,
-                    min_saturation: c.min_saturation,
-                    min_value: c.min_value,
-                };
-                (prompt.clone(), model)
-            })
-            .collect()
-    }
-
-    /// The colour model of the prompt, if configured.
-    pub fn colour_model(&self) -> Option<ColourModel> {
-        self.colour_models().remove(&self.prompt)
-    }
-
     /// Whether a floor point is inside the pen polygon (even-odd rule).
     pub fn in_pen(&self, x: f64, y: f64) -> bool {
         let mut inside = false;
@@ -307,7 +284,7 @@ exclusion_zones = [{ x0_m = 2.5, y0_m = 2.0, x1_m = 3.5, y1_m = 3.0 }]
         let c = parse(SWEEP).expect("valid");
         assert_eq!(c.task, RewardTask::Sweep);
         assert_eq!(c.threshold, 0.1);
-        assert!(c.colour_model().is_some());
+        assert!(c.colours.contains_key(&c.prompt));
         assert!(c.in_pen(1.0, 1.0));
         assert!(!c.in_pen(7.0, 1.0), "outside the railings");
         assert!(!c.in_pen(3.0, -0.1));

@@ -1,16 +1,17 @@
-//! The `Robot` API actors use: one robot of a bridge, addressed by name,
-//! plus the fixed camera and (simulation only) the world. The same calls
-//! work against any server of `proto/robot.proto`.
+//! The robots' client: [`Robot`] (one robot of a bridge, addressed by
+//! name) and [`Playpen`] (the fixed camera and, in simulation only, the
+//! world). The same calls work against any server of `proto/robot.proto`:
+//! the simulated playpen or a real-Spot bridge.
 
-use nalgebra::Isometry3;
-use tonic::transport::{Channel, Endpoint};
+use tonic::transport::Channel;
 
-use crate::pb;
-use crate::pb::camera_service_client::CameraServiceClient;
-use crate::pb::robot_service_client::RobotServiceClient;
-use crate::pb::world_service_client::WorldServiceClient;
-use crate::server::{MAX_MESSAGE_BYTES, extrinsics_in};
-use crate::world::{Command, Gripper, Pose2};
+use crate::channel::{ROBOT_MAX_MESSAGE_BYTES, endpoint};
+use crate::command::Command;
+use crate::pb::robot as pb;
+use crate::pb::robot::camera_service_client::CameraServiceClient;
+use crate::pb::robot::robot_service_client::RobotServiceClient;
+use crate::pb::robot::world_service_client::WorldServiceClient;
+use crate::pose::Pose2;
 
 /// Why a bridge call failed.
 #[derive(Debug, thiserror::Error)]
@@ -26,86 +27,18 @@ pub enum BridgeError {
     /// The bridge refused or failed the call.
     #[error("robot bridge: {0}")]
     Status(#[from] tonic::Status),
-    /// A reply that does not decode.
-    #[error("robot bridge sent a malformed {0}")]
-    Malformed(&'static str),
-}
-
-/// A decoded RGB-D frame.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Frame {
-    /// Camera name.
-    pub camera: String,
-    /// Width = height, pixels.
-    pub px: u32,
-    /// RGB bytes, row-major.
-    pub rgb: Vec<u8>,
-    /// Depth along the optical axis, metres (0: nothing).
-    pub depth_m: Vec<f32>,
-    /// Intrinsics `[fx, fy, cx, cy]`.
-    pub intrinsics: [f64; 4],
-    /// Camera-to-playpen transform.
-    pub extrinsics: Isometry3<f64>,
-    /// Simulated time of the frame.
-    pub sim_time_s: f64,
-}
-
-impl Frame {
-    /// Decodes a wire image, checking its sizes.
-    pub fn decode(img: &pb::RgbdImage) -> Result<Self, BridgeError> {
-        let n = (img.width as usize) * (img.height as usize);
-        if img.width != img.height || img.rgb.len() != 3 * n || img.depth_m.len() != 4 * n {
-            return Err(BridgeError::Malformed("image (sizes disagree)"));
-        }
-        let k = img
-            .intrinsics
-            .ok_or(BridgeError::Malformed("image (no intrinsics)"))?;
-        let e = img
-            .extrinsics
-            .ok_or(BridgeError::Malformed("image (no extrinsics)"))?;
-        Ok(Self {
-            camera: img.camera.clone(),
-            px: img.width,
-            rgb: img.rgb.clone(),
-            depth_m: img
-                .depth_m
-                .chunks_exact(4)
-                .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
-                .collect(),
-            intrinsics: [k.fx, k.fy, k.cx, k.cy],
-            extrinsics: extrinsics_in(&e),
-            sim_time_s: img.sim_time_s,
-        })
-    }
 }
 
 async fn channel(addr: &str) -> Result<Channel, BridgeError> {
-    let uri = if addr.contains("://") {
-        addr.to_owned()
-    } else {
-        format!("http://{addr}")
-    };
     let connect = |source| BridgeError::Connect {
         addr: addr.to_owned(),
         source,
     };
-    Endpoint::from_shared(uri)
-        .map_err(connect)?
-        .connect_timeout(std::time::Duration::from_secs(5))
-        .tcp_nodelay(true)
-        .initial_stream_window_size(Some(4 << 20))
-        .initial_connection_window_size(Some(8 << 20))
+    endpoint(addr, "http")
+        .map_err(|e| connect(e.source))?
         .connect()
         .await
         .map_err(connect)
-}
-
-fn pose_pb(p: Pose2) -> pb::Pose2 {
-    pb::Pose2 {
-        x: p.x,
-        y: p.y,
-        yaw: p.yaw,
-    }
 }
 
 /// One robot of a bridge.
@@ -123,8 +56,8 @@ impl Robot {
         let mut robot = Self {
             name: name.to_owned(),
             robots: RobotServiceClient::new(channel)
-                .max_decoding_message_size(MAX_MESSAGE_BYTES)
-                .max_encoding_message_size(MAX_MESSAGE_BYTES),
+                .max_decoding_message_size(ROBOT_MAX_MESSAGE_BYTES)
+                .max_encoding_message_size(ROBOT_MAX_MESSAGE_BYTES),
         };
         robot.observe(false).await?;
         Ok(robot)
@@ -166,24 +99,7 @@ impl Robot {
 
     /// One control step.
     pub async fn command(&mut self, c: &Command) -> Result<pb::CommandReply, BridgeError> {
-        let gripper = match c.gripper {
-            Gripper::Keep => pb::Gripper::Keep,
-            Gripper::Open => pb::Gripper::Open,
-            Gripper::Close => pb::Gripper::Close,
-        };
-        let req = pb::CommandRequest {
-            robot: self.name.clone(),
-            base_dx_m: c.base_dx_m,
-            base_dy_m: c.base_dy_m,
-            base_dyaw_rad: c.base_dyaw_rad,
-            hand: Some(pb::HandPose {
-                x: c.hand.x,
-                y: c.hand.y,
-                z: c.hand.z,
-                yaw: c.hand.yaw,
-            }),
-            gripper: gripper as i32,
-        };
+        let req = c.to_request(&self.name);
         Ok(self.robots.command(req).await?.into_inner())
     }
 
@@ -235,7 +151,7 @@ impl Robot {
     ) -> Result<pb::NavigateReply, BridgeError> {
         let req = pb::NavigateRequest {
             robot: self.name.clone(),
-            waypoints: waypoints.iter().map(|w| pose_pb(*w)).collect(),
+            waypoints: waypoints.iter().map(|w| w.to_wire()).collect(),
             timeout_s,
         };
         Ok(self.robots.navigate_to(req).await?.into_inner())
@@ -264,8 +180,9 @@ impl Playpen {
         let channel = channel(addr).await?;
         Ok(Self {
             cameras: CameraServiceClient::new(channel.clone())
-                .max_decoding_message_size(MAX_MESSAGE_BYTES),
-            world: WorldServiceClient::new(channel).max_decoding_message_size(MAX_MESSAGE_BYTES),
+                .max_decoding_message_size(ROBOT_MAX_MESSAGE_BYTES),
+            world: WorldServiceClient::new(channel)
+                .max_decoding_message_size(ROBOT_MAX_MESSAGE_BYTES),
         })
     }
 
@@ -294,7 +211,7 @@ impl Playpen {
         let req = pb::RenderRequest {
             overrides: vec![pb::ObjectPose {
                 object: object.to_owned(),
-                pose: Some(pose_pb(pose)),
+                pose: Some(pose.to_wire()),
             }],
             camera: "third_person".into(),
             image_px,

@@ -1,0 +1,82 @@
+//! How every gRPC link of the workspace is set up: the message-size
+//! limits of each protocol, the HTTP/2 windows sized for megabyte RGB-D
+//! images, TCP_NODELAY, and a connect timeout. Clients build their
+//! channel with [`endpoint`], servers start from [`server`].
+
+use std::time::Duration;
+
+use tonic::transport::{Endpoint, Server};
+
+/// Largest robot-protocol message, bytes (an observation with both front
+/// cameras at 256 px is about 1.3 MB).
+pub const ROBOT_MAX_MESSAGE_BYTES: usize = 16 << 20;
+
+/// Largest reward-protocol message, bytes (several RGB-D frames).
+pub const REWARD_MAX_MESSAGE_BYTES: usize = 32 << 20;
+
+/// HTTP/2 stream window: one 256 px RGB-D frame fits without a
+/// window update in between.
+pub const STREAM_WINDOW_BYTES: u32 = 4 << 20;
+
+/// HTTP/2 connection window: two streams' worth.
+pub const CONNECTION_WINDOW_BYTES: u32 = 8 << 20;
+
+/// How long a client waits for the TCP connection.
+pub const CONNECT_TIMEOUT: Duration = Duration::from_secs(5);
+
+/// Why an address cannot become a channel.
+#[derive(Debug, thiserror::Error)]
+#[error("{addr:?} is not a usable address: {source}")]
+pub struct EndpointError {
+    /// The address as given.
+    pub addr: String,
+    /// What tonic said.
+    pub source: tonic::transport::Error,
+}
+
+/// The tuned endpoint for `addr` (`host:port`, or a URI with its scheme;
+/// a bare address gets `default_scheme`). Connecting is the caller's:
+/// eagerly with `.connect()`, lazily with `.connect_lazy()`, with TLS
+/// settings added first where the link needs them.
+pub fn endpoint(addr: &str, default_scheme: &str) -> Result<Endpoint, EndpointError> {
+    let uri = if addr.contains("://") {
+        addr.to_owned()
+    } else {
+        format!("{default_scheme}://{addr}")
+    };
+    let endpoint = Endpoint::from_shared(uri).map_err(|source| EndpointError {
+        addr: addr.to_owned(),
+        source,
+    })?;
+    Ok(endpoint
+        .connect_timeout(CONNECT_TIMEOUT)
+        .tcp_nodelay(true)
+        .initial_stream_window_size(Some(STREAM_WINDOW_BYTES))
+        .initial_connection_window_size(Some(CONNECTION_WINDOW_BYTES)))
+}
+
+/// A server builder with the same windows as [`endpoint`].
+pub fn server() -> Server {
+    Server::builder()
+        .initial_stream_window_size(Some(STREAM_WINDOW_BYTES))
+        .initial_connection_window_size(Some(CONNECTION_WINDOW_BYTES))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn bare_addresses_get_the_default_scheme() {
+        let e = endpoint("127.0.0.1:50061", "http").expect("address");
+        assert_eq!(e.uri().to_string(), "http://127.0.0.1:50061/");
+        let e = endpoint("https://localhost:9", "http").expect("uri");
+        assert_eq!(e.uri().scheme_str(), Some("https"));
+    }
+
+    #[test]
+    fn a_bad_address_is_named() {
+        let err = endpoint("not an address", "http").expect_err("spaces");
+        assert!(err.to_string().contains("\"not an address\""), "{err}");
+    }
+}
