@@ -1,0 +1,86 @@
+//! The chair and the hand's grip on it: a force- and torque-limited spring
+//! at the backrest rather than a rigid joint, so the chair keeps its angle
+//! to the hand while nothing resists more than the grip can hold, turns in
+//! the hand when it catches on something, and slips from the gripper when
+//! the spring is stretched too far.
+
+use nalgebra::{Point2, Vector2};
+
+use super::{Pose2, World, wrap_angle};
+
+/// Half size of the chair's footprint, metres.
+pub const CHAIR_HALF_M: f64 = 0.25;
+/// The chair's backrest (its grasp) in the chair's frame, metres.
+pub const CHAIR_GRASP_LOCAL: [f64; 2] = [-0.22, 0.0];
+/// Stiffness of the hand-chair spring, N/m.
+pub const CHAIR_SPRING_N_PER_M: f64 = 800.0;
+/// Damping of the hand-chair spring, N s/m.
+pub const CHAIR_DAMPING_N_S_PER_M: f64 = 80.0;
+/// Largest force the grip transmits, N.
+pub const CHAIR_MAX_FORCE_N: f64 = 160.0;
+/// Stiffness of the grip against twisting the chair, N m/rad.
+pub const CHAIR_TWIST_N_M_PER_RAD: f64 = 150.0;
+/// Damping of the grip against twisting, N m s/rad.
+pub const CHAIR_TWIST_DAMPING: f64 = 15.0;
+/// Largest torque the grip transmits, N m: beyond it the chair turns in
+/// the hand (as when it catches on the table).
+pub const CHAIR_MAX_TORQUE_N_M: f64 = 25.0;
+/// Spring stretch at which the chair slips from the gripper, metres.
+pub const CHAIR_SLIP_M: f64 = 0.3;
+
+impl World {
+    pub(super) fn apply_chair_grip(&mut self) {
+        let Some(h) = self.chair else { return };
+        // User forces persist in rapier until reset: clear last step's grip
+        // force first, so a released chair is not pushed on for ever.
+        self.phys.bodies[h].reset_forces(true);
+        let Some((robot, local, twist)) = self.chair_grip else {
+            return;
+        };
+        let hand = self.hand_world(robot);
+        let wrist = self.hand_yaw_world(robot);
+        let (hand_vel, hand_angvel) = {
+            let body = &self.phys.bodies[self.robots[robot].body];
+            (
+                body.velocity_at_point(&Point2::new(hand[0] as f32, hand[1] as f32)),
+                body.angvel() as f64,
+            )
+        };
+        let chair = &mut self.phys.bodies[h];
+        let g = Pose2::from_iso(chair.position()).apply(local[0], local[1]);
+        let gp = Point2::new(g[0] as f32, g[1] as f32);
+        let delta = [hand[0] - g[0], hand[1] - g[1]];
+        let stretch = (delta[0] * delta[0] + delta[1] * delta[1]).sqrt();
+        if stretch > CHAIR_SLIP_M {
+            self.chair_grip = None;
+            let r = &mut self.robots[robot];
+            r.holding = None;
+            r.gripper_open = true;
+            let event = format!(
+                "{}: the chair slipped from the gripper (pulled {:.2} m from the grasp)",
+                r.name, stretch
+            );
+            // Bounded: events nobody collects are dropped oldest first.
+            if self.events.len() >= 64 {
+                self.events.remove(0);
+            }
+            self.events.push(event);
+            return;
+        }
+        let rel = hand_vel - chair.velocity_at_point(&gp);
+        let mut f = [
+            CHAIR_SPRING_N_PER_M * delta[0] + CHAIR_DAMPING_N_S_PER_M * rel.x as f64,
+            CHAIR_SPRING_N_PER_M * delta[1] + CHAIR_DAMPING_N_S_PER_M * rel.y as f64,
+        ];
+        let n = (f[0] * f[0] + f[1] * f[1]).sqrt();
+        if n > CHAIR_MAX_FORCE_N {
+            f = [f[0] * CHAIR_MAX_FORCE_N / n, f[1] * CHAIR_MAX_FORCE_N / n];
+        }
+        chair.add_force_at_point(Vector2::new(f[0] as f32, f[1] as f32), gp, true);
+        let yaw = chair.rotation().angle() as f64;
+        let torque = CHAIR_TWIST_N_M_PER_RAD * wrap_angle(wrist + twist - yaw)
+            + CHAIR_TWIST_DAMPING * (hand_angvel - chair.angvel() as f64);
+        let torque = torque.clamp(-CHAIR_MAX_TORQUE_N_M, CHAIR_MAX_TORQUE_N_M);
+        chair.add_torque(torque as f32, true);
+    }
+}
