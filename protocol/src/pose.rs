@@ -115,37 +115,61 @@ pub fn wrap_angle(a: f64) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use std::f64::consts::PI;
+    use std::f64::consts::{FRAC_PI_2, PI, TAU};
+
+    fn close(a: f64, b: f64) {
+        assert!((a - b).abs() < 1e-9, "{a} != {b}");
+    }
+
+    #[test]
+    fn wrap_angle_keeps_angles_already_in_range() {
+        for a in [0.0, 0.5, -0.5, 3.0, -3.0, PI] {
+            assert_eq!(wrap_angle(a), a);
+        }
+    }
 
     #[test]
     fn wrap_angle_lands_in_the_half_open_range() {
-        for a in [-7.0 * PI, -PI, -0.3, 0.0, 0.3, PI, 3.5 * PI, 100.0] {
+        for k in -200..=200 {
+            let a = k as f64 * 0.37;
             let w = wrap_angle(a);
-            assert!(w > -PI - 1e-12 && w <= PI + 1e-12, "{a} -> {w}");
-            // The same direction.
-            assert!((w.cos() - a.cos()).abs() < 1e-9 && (w.sin() - a.sin()).abs() < 1e-9);
+            assert!(w > -PI && w <= PI, "wrap_angle({a}) = {w}");
+            // The same direction: a whole number of turns away.
+            let turns = (a - w) / TAU;
+            close(turns, turns.round());
         }
-        assert_eq!(wrap_angle(-PI), PI);
-        assert_eq!(wrap_angle(0.25), 0.25);
+        close(wrap_angle(-PI), PI);
+        close(wrap_angle(TAU + 1.0), 1.0);
+        close(wrap_angle(1.5 * PI), -0.5 * PI);
+        close(wrap_angle(-1.5 * PI), 0.5 * PI);
     }
 
     #[test]
-    fn apply_and_inverse_apply_are_inverse() {
-        let pose = Pose2::new(1.5, -0.4, 2.1);
-        let p = pose.apply(0.3, -0.7);
-        let b = pose.inverse_apply(p[0], p[1]);
-        assert!((b[0] - 0.3).abs() < 1e-12 && (b[1] + 0.7).abs() < 1e-12);
-        // A quarter turn maps the body's x axis to the playpen's y axis.
-        let q = Pose2::new(0.0, 0.0, PI / 2.0).apply(1.0, 0.0);
-        assert!(q[0].abs() < 1e-12 && (q[1] - 1.0).abs() < 1e-12);
+    fn apply_and_inverse_apply_are_inverses() {
+        let pose = Pose2::new(1.5, -2.0, 2.4);
+        for (bx, by) in [(0.0, 0.0), (1.0, 0.0), (-0.3, 0.7), (2.5, -1.25)] {
+            let [px, py] = pose.apply(bx, by);
+            let [rx, ry] = pose.inverse_apply(px, py);
+            close(rx, bx);
+            close(ry, by);
+        }
+        // A quarter turn maps the body's forward axis onto playpen +y.
+        let [px, py] = Pose2::new(1.0, 2.0, FRAC_PI_2).apply(1.0, 0.0);
+        close(px, 1.0);
+        close(py, 3.0);
     }
 
     #[test]
-    fn isometry_round_trip() {
-        let pose = Pose2::new(2.0, 3.0, -1.2);
+    fn iso_round_trip_keeps_the_pose() {
+        let pose = Pose2::new(2.25, 1.5, -1.0);
         let back = Pose2::from_iso(&pose.iso());
-        assert!((back.x - 2.0).abs() < 1e-6 && (back.y - 3.0).abs() < 1e-6);
-        assert!((back.yaw + 1.2).abs() < 1e-6);
+        // The isometry is f32.
+        assert!((back.x - pose.x).abs() < 1e-6);
+        assert!((back.y - pose.y).abs() < 1e-6);
+        assert!((back.yaw - pose.yaw).abs() < 1e-6);
+        assert!(!Pose2::new(f64::NAN, 0.0, 0.0).is_finite());
+        assert!(!Pose2::new(0.0, 0.0, f64::INFINITY).is_finite());
+        assert!(pose.is_finite());
     }
 
     #[test]
