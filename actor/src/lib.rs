@@ -5,7 +5,8 @@
 //! rewards from the reward server only, goal-cycles, the sweeping task's
 //! resetting robot, eval); [`config`] is its `[actor]` section. The
 //! synthetic episode source ([`synthetic`]) exercises the transport without
-//! a robot (`actor --synthetic`). [`planning`] holds the chair prior's RRT* in SE(2) and
+//! a robot (`actor --synthetic`); both act with [`policy`] and ask for
+//! resets through [`handshake`]. [`planning`] holds the chair prior's RRT* in SE(2) and
 //! the world-to-body conversion of its waypoints, and [`chair_prior`] turns
 //! them into the policy's action space; [`safety`] clips every
 //! base command to keep the footprint's margin; [`control`] composes prior
@@ -15,7 +16,9 @@ pub mod chair_prior;
 pub mod config;
 pub mod control;
 pub mod episode;
+pub mod handshake;
 pub mod planning;
+pub mod policy;
 pub mod safety;
 pub use shm_schemas::robots;
 pub mod synthetic;

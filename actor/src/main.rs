@@ -154,7 +154,7 @@ fn parse(args: Args) -> anyhow::Result<Config> {
     };
     let bridge_cfg = robot_bridge::config::BridgeConfig::load(&args.config).ok();
     if !args.synthetic {
-        if actor::episode::TaskKind::from_task_name(&task.name).is_none() {
+        if actor::episode::task_for(&task.name).is_none() {
             anyhow::bail!(
                 "{}: [task] name {:?} is not a chair-*, dustpan-* or sweep task",
                 args.config.display(),
@@ -300,7 +300,7 @@ fn run(config: Config) -> anyhow::Result<()> {
 fn acting_policy(
     config: &Config,
     transport: &Transport,
-) -> anyhow::Result<actor::synthetic::ActingPolicy> {
+) -> anyhow::Result<actor::policy::ActingPolicy> {
     let lc = &config.learner;
     let spec = learner::nets::encoder::EncoderSpec {
         vector_dim: config.observation.vector_dim as i64,
@@ -330,13 +330,13 @@ fn acting_policy(
             version,
             "policy weights loaded from file (nothing is taken from the learner)"
         );
-        return Ok(actor::synthetic::ActingPolicy {
+        return Ok(actor::policy::ActingPolicy {
             policy,
             weights: None,
             version: Some(version),
         });
     }
-    Ok(actor::synthetic::ActingPolicy {
+    Ok(actor::policy::ActingPolicy {
         policy,
         weights: Some(transport.weights_subscriber()?),
         version: None,
@@ -345,12 +345,14 @@ fn acting_policy(
 
 /// One robot against the bridge and the reward server.
 fn run_robot(config: Config) -> anyhow::Result<()> {
-    use actor::episode::{ActionScale, LearnLoop, Links, LoopError, ResetLoop, Summary, TaskKind};
+    use actor::episode::{
+        ActionScale, LearnLoop, Links, LoopError, ResetLoop, Rig, Summary, task_for,
+    };
     std::fs::create_dir_all(&config.run_dir)
         .with_context(|| format!("creating run dir {}", config.run_dir.display()))?;
     let node = format!("actor-{}", config.robot);
     let transport = Transport::new(config.run_id.clone(), &node, config.transport.clone())?;
-    let task = TaskKind::from_task_name(&config.task.name).context("task kind")?;
+    let task = task_for(&config.task.name).context("task kind")?;
     let mut summary = Summary {
         robot: config.robot.clone(),
         role: config.role.name().to_owned(),
@@ -399,8 +401,13 @@ fn run_robot(config: Config) -> anyhow::Result<()> {
                 );
             }
             let mut run = LearnLoop {
-                cfg: config.actor.clone(),
                 task,
+                rig: Rig {
+                    cfg: config.actor.clone(),
+                    links,
+                    scale,
+                    handle_threshold_m: config.handle_threshold_m,
+                },
                 horizon: config.task.horizon,
                 action_dim: config.observation.action_dim,
                 goal_poses: config.task.goals.clone(),
@@ -408,12 +415,9 @@ fn run_robot(config: Config) -> anyhow::Result<()> {
                 publisher,
                 cycle,
                 policy,
-                links,
-                scale,
                 eval: config.eval,
                 episodes: config.learn.episodes,
                 actor_id: config.actor_id,
-                handle_threshold_m: config.handle_threshold_m,
                 others: config.others.clone(),
                 last_object: None,
                 pixels: {

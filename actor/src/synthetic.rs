@@ -6,14 +6,16 @@
 use std::time::{Duration, Instant};
 
 use learner::nets::encoder::ObsBatch;
-use learner::policy::Policy;
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
 use serde::Serialize;
 use shm_schemas::{
     Controller, CycleChannel, CycleKind, CycleMessage, FrameLayout, TransitionFlags,
-    TransitionHeader, TransitionPublisher, TransitionSendError, Transport, WeightsSubscriber,
+    TransitionHeader, TransitionPublisher, TransitionSendError, Transport,
 };
+
+use crate::handshake::{ResetAnswer, ResetRequest, request_reset};
+use crate::policy::{ActingPolicy, WeightsCounters};
 
 /// Settings of the synthetic learning robot.
 #[derive(Debug, Clone)]
@@ -56,59 +58,10 @@ pub struct ActorSummary {
     pub resets: u64,
     /// Reset requests that timed out.
     pub reset_timeouts: u64,
-    /// Newest weights version applied (0: the initial weights or none).
-    pub weights_version: u64,
-    /// Weight updates applied.
-    pub weights_applied: u64,
-    /// Weight updates refused (checksum, shape).
-    pub weights_refused: u64,
-}
-
-/// The learner's policy as this actor runs it: the same network code,
-/// loaded with the newest published weights between episodes.
-#[derive(Debug)]
-pub struct ActingPolicy {
-    /// The network.
-    pub policy: Policy,
-    /// Where weights arrive (None: fixed weights loaded from a file).
-    pub weights: Option<WeightsSubscriber>,
-    /// Version loaded, if any.
-    pub version: Option<u64>,
-}
-
-impl ActingPolicy {
-    /// Applies the newest published weights if they are newer than ours.
-    pub fn refresh(&mut self, summary: &mut ActorSummary) {
-        let Some(weights) = &mut self.weights else {
-            return;
-        };
-        let update = match weights.latest() {
-            Ok(Some(u)) => u,
-            Ok(None) => return,
-            Err(e) => {
-                summary.weights_refused += 1;
-                tracing::warn!("weights: {e}");
-                return;
-            }
-        };
-        if self.version.is_some_and(|v| update.version <= v) {
-            return;
-        }
-        match self.policy.load_weights(&update.bytes) {
-            Ok(()) => {
-                if self.version.is_none() {
-                    tracing::info!(version = update.version, "first policy weights applied");
-                }
-                self.version = Some(update.version);
-                summary.weights_version = update.version;
-                summary.weights_applied += 1;
-            }
-            Err(e) => {
-                summary.weights_refused += 1;
-                tracing::warn!(version = update.version, "refusing weights: {e}");
-            }
-        }
-    }
+    /// Newest weights version applied, weight updates applied and refused
+    /// (`weights_version`, `weights_applied`, `weights_refused`).
+    #[serde(flatten)]
+    pub weights: WeightsCounters,
 }
 
 /// Runs the learning robot until `episodes` or until `transport.wait`
@@ -139,7 +92,7 @@ pub fn run_learn(
     let mut episode = 0u64;
     'episodes: while settings.episodes.is_none_or(|n| episode < n) {
         if let Some(p) = policy.as_mut() {
-            p.refresh(summary);
+            p.refresh(&mut summary.weights);
         }
         let version = policy.as_ref().and_then(|p| p.version);
         for step in 0..settings.horizon {
@@ -148,8 +101,7 @@ pub fn run_learn(
                     let batch = ObsBatch::vectors_only(
                         tch::Tensor::from_slice(&obs).view([1, obs.len() as i64]),
                     );
-                    Vec::<f32>::try_from(p.policy.act(&batch, false).view([-1]))
-                        .unwrap_or_else(|_| vec![0.0; settings.action_dim])
+                    p.act(&batch, false, settings.action_dim)
                 }
                 _ => (0..settings.action_dim)
                     .map(|_| rng.random_range(-1.0..1.0))
@@ -227,14 +179,17 @@ pub fn run_learn(
         {
             let cycle_index = episode / settings.episodes_per_cycle;
             summary.resets += 1;
-            if !request_reset(
-                transport,
-                channel,
-                cycle_index,
-                settings.reset_timeout,
-                summary,
-            ) {
-                break;
+            let request = ResetRequest {
+                cycle: cycle_index,
+                object: None,
+                timeout: settings.reset_timeout,
+                poll: Duration::from_millis(2),
+                waiting: "goal cycle done; waiting for the bag reset",
+            };
+            match request_reset(transport, channel, &request) {
+                ResetAnswer::Stopped => break,
+                ResetAnswer::TimedOut => summary.reset_timeouts += 1,
+                ResetAnswer::Done | ResetAnswer::Failed | ResetAnswer::NotSent => {}
             }
         }
     }
@@ -243,43 +198,6 @@ pub fn run_learn(
     summary.dropped = stats.dropped;
     summary.waited = stats.waited;
     Ok(())
-}
-
-/// Asks the resetting robot for a reset and waits for it; returns `false`
-/// when asked to stop meanwhile.
-fn request_reset(
-    transport: &Transport,
-    channel: &mut CycleChannel,
-    cycle: u64,
-    timeout: Duration,
-    summary: &mut ActorSummary,
-) -> bool {
-    if let Err(e) = channel.send(CycleMessage::new(CycleKind::NeedsReset, 0, cycle, 0)) {
-        tracing::warn!("{e}");
-        return true;
-    }
-    tracing::info!(cycle, "goal cycle done; waiting for the bag reset");
-    let started = Instant::now();
-    while started.elapsed() < timeout {
-        match channel.try_recv() {
-            Ok(Some(m)) if m.kind() == Some(CycleKind::ResetDone) && m.cycle == cycle => {
-                tracing::info!(cycle, "reset done");
-                return true;
-            }
-            Ok(_) => {}
-            Err(e) => tracing::warn!("{e}"),
-        }
-        if !transport.wait(Duration::from_millis(2)) {
-            return false;
-        }
-    }
-    summary.reset_timeouts += 1;
-    tracing::warn!(
-        cycle,
-        timeout_s = timeout.as_secs_f64(),
-        "no reset arrived; going on"
-    );
-    true
 }
 
 /// Runs the resetting robot: answers every reset request after `reset_time`.
@@ -367,5 +285,31 @@ impl FrameSet {
         }
         parts.push(self.current.as_slice());
         parts
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_summary_json_keeps_its_field_names_and_order() {
+        let summary = ActorSummary {
+            robot: "spot-2".into(),
+            role: "reset".into(),
+            reset_timeouts: 1,
+            weights: WeightsCounters {
+                weights_version: 4,
+                weights_applied: 3,
+                weights_refused: 0,
+            },
+            ..ActorSummary::default()
+        };
+        assert_eq!(
+            serde_json::to_string(&summary).expect("json"),
+            "{\"robot\":\"spot-2\",\"role\":\"reset\",\"episodes\":0,\"sent\":0,\
+             \"dropped\":0,\"waited\":0,\"resets\":0,\"reset_timeouts\":1,\
+             \"weights_version\":4,\"weights_applied\":3,\"weights_refused\":0}"
+        );
     }
 }

@@ -4,7 +4,7 @@
 //! hold no success for offline RL or RLPD to learn from.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
-use actor::episode::{ActionScale, DustpanPrior, TaskKind, command_of};
+use actor::episode::{ActionScale, ActionSpace, DustpanPrior, command_of};
 use rand::SeedableRng;
 use rand::rngs::StdRng;
 use robot_bridge::config::{BridgeConfig, SceneKind, StepMode, TablePlacement};
@@ -43,7 +43,7 @@ fn episode(seed: u64) -> bool {
     for step in 0..horizon {
         let hand = w.observe(0).hand;
         let action = prior.action(step, horizon, &mut rng);
-        let mut command = command_of(TaskKind::Dustpan, &action, hand, grip_z, scale);
+        let mut command = command_of(ActionSpace::Wrist, &action, hand, grip_z, scale);
         let last = command.gripper == Gripper::Open || step + 1 == horizon;
         // Move first, then let go on the episode's last step (as the actor does).
         command.gripper = Gripper::Keep;

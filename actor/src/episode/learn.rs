@@ -1,0 +1,493 @@
+//! The learning robot's loop: episodes until the budget or a signal, the
+//! goal cycle, the weights between episodes, auto-nav and auto-grasp before
+//! each episode, delivery of its transitions, the scene put back when the
+//! object is stuck, and the reset requests of a task with a resetting
+//! robot. What happens within an episode is in `steps.rs`; what differs
+//! between tasks is asked of its [`Task`].
+
+use std::time::Duration;
+
+use learner::frames::FrameStacker;
+use learner::nets::encoder::ObsBatch;
+use nalgebra::Vector2;
+use parry2d::shape::Cuboid;
+use rand::rngs::StdRng;
+use rand::{Rng, SeedableRng};
+use reward_server::pb as rpb;
+use robot_bridge::world::{Command, HandPose, Pose2};
+use shm_schemas::{
+    CycleChannel, TransitionFlags, TransitionHeader, TransitionPublisher, TransitionSendError,
+    Transport,
+};
+
+use super::eval::success_rate;
+use super::links::{LoopError, bridge_err};
+use super::map::{free_pose_facing, with_object};
+use super::observation::{body_of, hand_of, iso};
+use super::rig::Rig;
+use super::summary::Summary;
+use super::task::{Hold, Task};
+use crate::control::GoalCycle;
+use crate::handshake::{ResetAnswer, ResetRequest, request_reset};
+use crate::planning::{CollisionMap, Obstacle};
+use crate::policy::ActingPolicy;
+
+/// Everything the learning robot's loop needs.
+#[derive(Debug)]
+pub struct LearnLoop<'a> {
+    /// The task: which task the robot practises.
+    pub task: Box<dyn Task>,
+    /// The robot: connections, `[actor]` section, action scale.
+    pub rig: Rig,
+    /// Steps per episode.
+    pub horizon: u32,
+    /// Action length.
+    pub action_dim: usize,
+    /// Goals of the goal cycle (`[task] goals`).
+    pub goal_poses: Vec<[f64; 3]>,
+    /// The learner transport.
+    pub transport: &'a Transport,
+    /// Where transitions go (none in eval).
+    pub publisher: Option<TransitionPublisher>,
+    /// The reset handshake (sweeping with a resetting robot).
+    pub cycle: Option<CycleChannel>,
+    /// The policy.
+    pub policy: Option<ActingPolicy>,
+    /// Evaluate instead of training: deterministic policy, nothing sent.
+    pub eval: bool,
+    /// Stop after this many episodes.
+    pub episodes: Option<u64>,
+    /// The actor id (its episodes' random draws are seeded with it).
+    pub actor_id: u32,
+    /// The other robots, to plan around.
+    pub others: Vec<String>,
+    /// The object's last estimated state.
+    pub last_object: Option<rpb::ObjectState>,
+    /// The pixel profile's frames (None: the state profile).
+    pub pixels: Option<PixelObservation>,
+}
+
+/// The pixel profile on the acting side: which frames each transition
+/// carries and the policy's frame stacks.
+#[derive(Debug, Clone)]
+pub struct PixelObservation {
+    /// Sources and sizes, as the learner was configured.
+    pub layout: shm_schemas::FrameLayout,
+    /// Frames per per-step source in the policy's input.
+    pub frame_stack: usize,
+}
+
+/// How an episode ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub(super) enum End {
+    Done { success: bool },
+    NoReward,
+    Skipped,
+}
+
+/// What one look for the object found.
+#[derive(Debug)]
+enum Sighting {
+    /// The reward server stays away.
+    Away,
+    /// This attempt is over: the object is not in view (the robot turned
+    /// to look), or the task first put it right.
+    Again,
+    /// The object's estimate, and the robot's body pose.
+    Seen(rpb::ObjectState, Pose2),
+}
+
+/// The run's episode counts.
+#[derive(Debug, Default)]
+struct Tally {
+    episode: u64,
+    successes: u64,
+    attempts: u64,
+    skipped_in_a_row: u32,
+}
+
+impl LearnLoop<'_> {
+    /// Runs episodes until the budget or a signal.
+    pub fn run(&mut self, summary: &mut Summary) -> Result<(), LoopError> {
+        let mut rng =
+            StdRng::seed_from_u64(self.rig.cfg.seed.wrapping_add(u64::from(self.actor_id)));
+        let goals = self.task.goals(&mut self.rig, &self.goal_poses)?;
+        if goals.is_empty() {
+            return Err(bridge_err(
+                &self.rig.links.bridge_addr,
+                "the task has no [task] goals",
+            ));
+        }
+        for (i, g) in goals.iter().enumerate() {
+            tracing::info!(
+                goal = i,
+                x = g.x,
+                y = g.y,
+                yaw = g.yaw,
+                "goal state (from the goal image)"
+            );
+        }
+        let mut cycle = GoalCycle::new(goals.len(), self.rig.cfg.episodes_per_goal);
+        // Weights loaded from a file do not change; say which they are.
+        if let Some(p) = &self.policy
+            && p.weights.is_none()
+        {
+            summary.weights.weights_version = p.version.unwrap_or(0);
+        }
+        let mut tally = Tally::default();
+        while self.episodes.is_none_or(|n| tally.attempts < n) {
+            if self
+                .rig
+                .cfg
+                .needs_intervention(self.eval, tally.skipped_in_a_row)
+            {
+                tally.skipped_in_a_row = 0;
+                self.intervene(&mut rng, summary);
+            }
+            if !self.transport.wait(Duration::ZERO) {
+                break;
+            }
+            if let Some(p) = self.policy.as_mut() {
+                p.refresh(&mut summary.weights);
+            }
+            let goal = goals[cycle.current()];
+            if self.eval {
+                self.eval_start(cycle.current(), &mut rng)?;
+            }
+            let end = match self.episode(tally.episode, &goal, &mut rng, summary) {
+                Ok(end) => end,
+                Err(LoopError::Stopped) => break,
+                Err(e) => return Err(e),
+            };
+            let switched = cycle.trajectory_done().is_some();
+            if !self.count(end, switched, &mut tally, summary)? {
+                break;
+            }
+        }
+        if self.eval {
+            summary.eval_success_rate = Some(success_rate(tally.successes, tally.attempts));
+        }
+        if let Some(p) = &self.publisher {
+            let stats = p.stats();
+            summary.dropped = stats.dropped;
+        }
+        Ok(())
+    }
+
+    /// Counts an episode's end and does what follows it (a reset, a
+    /// pause); `Ok(false)` when a signal arrived meanwhile.
+    fn count(
+        &mut self,
+        end: End,
+        switched: bool,
+        tally: &mut Tally,
+        summary: &mut Summary,
+    ) -> Result<bool, LoopError> {
+        tally.attempts += 1;
+        if end != End::Skipped {
+            tally.skipped_in_a_row = 0;
+        }
+        let reset = self.task.reset_robot_puts_back();
+        match end {
+            End::Done { success } => {
+                tally.episode += 1;
+                summary.episodes = tally.episode;
+                if success {
+                    tally.successes += 1;
+                    summary.successes = tally.successes;
+                }
+                if reset && success {
+                    self.request_reset(summary)?;
+                }
+            }
+            End::NoReward => summary.truncated_no_reward += 1,
+            End::Skipped => {
+                summary.skipped += 1;
+                tally.skipped_in_a_row += 1;
+                // Give the world (and whoever looks at the log) a moment.
+                if !self.transport.wait(Duration::from_secs(1)) {
+                    return Ok(false);
+                }
+            }
+        }
+        if switched || end == End::Skipped {
+            summary.goal_switches += 1;
+            // With one target, the goal cycle is the other robot putting
+            // the object somewhere new (unless that was just done after a
+            // success).
+            let reset_done = reset && matches!(end, End::Done { success: true });
+            if reset && !reset_done {
+                self.request_reset(summary)?;
+            }
+        }
+        if end == End::Skipped && self.task.holds_object() {
+            let _ = self.rig.let_go();
+        }
+        Ok(true)
+    }
+
+    /// The object has not been found or grasped in `stuck_after` episodes
+    /// (it lies where no grasp reaches it, or where no camera sees it): the
+    /// playpen puts the scene back, as a person would for a real robot;
+    /// counted in the summary. Without a world service (real robots) it is
+    /// logged and practice goes on.
+    fn intervene(&mut self, rng: &mut StdRng, summary: &mut Summary) {
+        match self.rig.links.reset_scene(rng.random()) {
+            Ok(()) => {
+                summary.interventions += 1;
+                tracing::warn!(
+                    after = self.rig.cfg.stuck_after,
+                    interventions = summary.interventions,
+                    "the {} could not be found or grasped in {} episodes in a row: the playpen \
+                     puts the scene back (counted as an intervention)",
+                    self.task.object(),
+                    self.rig.cfg.stuck_after
+                );
+            }
+            Err(e) => tracing::warn!(
+                "the {} could not be found or grasped in {} episodes in a row and the playpen \
+                 cannot put the scene back ({e}); it needs a person",
+                self.task.object(),
+                self.rig.cfg.stuck_after
+            ),
+        }
+    }
+
+    /// Auto-nav and auto-grasp: `Ok(Some(state))` once in position (and
+    /// holding the object where the task needs it).
+    pub(super) fn prepare(
+        &mut self,
+        goal: &rpb::ObjectState,
+        rng: &mut StdRng,
+        summary: &mut Summary,
+    ) -> Result<Option<rpb::ObjectState>, LoopError> {
+        for attempt in 1..=self.rig.cfg.grasp_attempts {
+            let (object, body) = match self.look(goal, attempt)? {
+                Sighting::Away => return Ok(None),
+                Sighting::Again => continue,
+                Sighting::Seen(object, body) => (object, body),
+            };
+            let Some((stand, grip, map)) = self.pre_grasp_pose(&object, goal, body, attempt)?
+            else {
+                tracing::warn!(
+                    attempt,
+                    "no free pose to approach the {} from",
+                    self.task.object()
+                );
+                summary.grasp_failures += 1;
+                continue;
+            };
+            if !self.rig.go_to(&map, stand, rng)? {
+                tracing::warn!(attempt, "could not reach the pre-grasp pose {stand:?}");
+                summary.grasp_failures += 1;
+                continue;
+            }
+            match self.task.take_hold(&mut self.rig, grip)? {
+                Hold::Ready => return Ok(Some(object)),
+                Hold::Failed(reason) => {
+                    summary.grasp_failures += 1;
+                    tracing::warn!(attempt, "grasp failed: {reason}");
+                    let backoff = Duration::from_millis(200 * u64::from(attempt));
+                    if !self.transport.wait(backoff) {
+                        return Err(LoopError::Stopped);
+                    }
+                }
+            }
+        }
+        Ok(None)
+    }
+
+    /// One look for the object, and where the robot stands.
+    fn look(&mut self, goal: &rpb::ObjectState, attempt: u32) -> Result<Sighting, LoopError> {
+        let reward = self.task.reward_name();
+        let Some(seen) =
+            self.rig
+                .links
+                .evaluate(self.transport, reward, Some(*goal), None, false)?
+        else {
+            return Ok(Sighting::Away);
+        };
+        let Some(object) = seen.state else {
+            tracing::warn!(
+                attempt,
+                "the {} is not in view; turning to look",
+                self.task.object()
+            );
+            let obs = self.rig.links.observe()?;
+            self.rig.links.command(&Command {
+                base_dyaw_rad: 0.5,
+                hand: hand_of(&obs),
+                ..Command::default()
+            })?;
+            return Ok(Sighting::Again);
+        };
+        let obs = self.rig.links.observe()?;
+        tracing::debug!(
+            attempt,
+            x = object.x,
+            y = object.y,
+            yaw = object.yaw,
+            height = object.part_height_m,
+            "estimated the {}",
+            self.task.object()
+        );
+        if self.task.tidy(&mut self.rig, &object)? {
+            return Ok(Sighting::Again);
+        }
+        Ok(Sighting::Seen(object, body_of(&obs)))
+    }
+
+    /// The free pose to approach the object from, its grip point, and the
+    /// map to walk there over (the object and the other robots in it).
+    fn pre_grasp_pose(
+        &mut self,
+        object: &rpb::ObjectState,
+        goal: &rpb::ObjectState,
+        body: Pose2,
+        attempt: u32,
+    ) -> Result<Option<(Pose2, [f64; 3], CollisionMap)>, LoopError> {
+        let mut candidates = self.task.approach(object, goal, body);
+        // After a failed grasp, try the other end first (the dustpan's
+        // free end is not known from its axis alone).
+        if attempt.is_multiple_of(2) {
+            candidates.reverse();
+        }
+        let mut map = with_object(self.rig.prior_map(), (object.x, object.y), 0.3);
+        for other in self.other_robots()? {
+            map = map.with_obstacle(Obstacle {
+                obstacle_in_world: iso(other),
+                shape: Cuboid::new(Vector2::new(0.7, 0.4)),
+            });
+        }
+        // Near a railing the ideal pose may be blocked: turn the approach
+        // (as far as the task allows).
+        let max_turn = self.task.approach_turn_deg();
+        let free = candidates.iter().find_map(|a| {
+            let (stand, target) = (a.stand, a.facing);
+            let dist = ((stand.x - target.0).powi(2) + (stand.y - target.1).powi(2)).sqrt();
+            free_pose_facing(&map, target, stand.yaw, dist, max_turn).map(|p| (p, a.grip))
+        });
+        Ok(free.map(|(stand, grip)| (stand, grip, map)))
+    }
+
+    fn other_robots(&mut self) -> Result<Vec<Pose2>, LoopError> {
+        let mut out = Vec::new();
+        for n in self.others.clone() {
+            out.push(self.rig.links.other_pose(&n)?);
+        }
+        Ok(out)
+    }
+
+    pub(super) fn send(
+        &mut self,
+        (header, payload): &(TransitionHeader, Vec<u8>),
+        summary: &mut Summary,
+    ) -> Result<(), LoopError> {
+        let Some(publisher) = self.publisher.as_mut() else {
+            return Ok(());
+        };
+        loop {
+            match publisher.send(header, &[payload.as_slice()]) {
+                Ok(_) => {
+                    summary.sent += 1;
+                    return Ok(());
+                }
+                Err(TransitionSendError::Interrupted { .. }) => return Err(LoopError::Stopped),
+                Err(TransitionSendError::Invalid(e)) => {
+                    return Err(LoopError::Transport(TransitionSendError::Invalid(e)));
+                }
+                Err(e) => {
+                    tracing::warn!("{e}; retrying");
+                    if !self.transport.wait(Duration::from_millis(100)) {
+                        return Err(LoopError::Stopped);
+                    }
+                }
+            }
+        }
+    }
+
+    /// The episode cannot be completed: the transition before the failed
+    /// step goes out marked truncated; the failed step is not sent.
+    pub(super) fn truncate(
+        &mut self,
+        pending: Option<(TransitionHeader, Vec<u8>)>,
+        summary: &mut Summary,
+    ) -> Result<End, LoopError> {
+        if let Some(mut p) = pending {
+            p.0.flags = p.0.flags | TransitionFlags::TRUNCATED;
+            self.send(&p, summary)?;
+        }
+        if self.task.holds_object() {
+            let _ = self.rig.let_go();
+        }
+        Ok(End::NoReward)
+    }
+
+    pub(super) fn policy_action(
+        &self,
+        obs: &[f32],
+        frames: Option<&FrameStacker>,
+        rng: &mut StdRng,
+    ) -> (Vec<f32>, Option<u64>) {
+        match &self.policy {
+            Some(p) if p.version.is_some() => {
+                let batch = ObsBatch {
+                    vectors: tch::Tensor::from_slice(obs).view([1, obs.len() as i64]),
+                    images: frames.map(FrameStacker::images).unwrap_or_default(),
+                };
+                (p.act(&batch, self.eval, self.action_dim), p.version)
+            }
+            _ => (
+                (0..self.action_dim)
+                    .map(|_| rng.random_range(-1.0..=1.0f32))
+                    .collect(),
+                None,
+            ),
+        }
+    }
+
+    /// Asks the resetting robot to put the object back, after backing off
+    /// out of its way; a failed or unanswered request is counted, and
+    /// practice goes on.
+    fn request_reset(&mut self, summary: &mut Summary) -> Result<(), LoopError> {
+        if self.cycle.is_none() {
+            return Ok(());
+        }
+        // Out of the way: back off with the broom raised clear.
+        for _ in 0..2 {
+            self.rig.links.command(&Command {
+                base_dx_m: -self.rig.scale.step_m,
+                hand: HandPose {
+                    x: HandPose::default().x,
+                    z: 0.3,
+                    ..HandPose::default()
+                },
+                ..Command::default()
+            })?;
+        }
+        let Some(channel) = self.cycle.as_mut() else {
+            return Ok(());
+        };
+        // Each request has its own cycle number; the reply repeats it.
+        let waiting = format!(
+            "{} in the target: waiting for the resetting robot",
+            self.task.object()
+        );
+        let request = ResetRequest {
+            cycle: summary.resets,
+            object: self.last_object.map(|o| (o.x as f32, o.y as f32)),
+            timeout: Duration::from_secs(240),
+            poll: Duration::from_millis(20),
+            waiting: &waiting,
+        };
+        summary.resets += 1;
+        match request_reset(self.transport, channel, &request) {
+            ResetAnswer::Done => Ok(()),
+            ResetAnswer::Failed | ResetAnswer::TimedOut | ResetAnswer::NotSent => {
+                summary.reset_failures += 1;
+                Ok(())
+            }
+            ResetAnswer::Stopped => Err(LoopError::Stopped),
+        }
+    }
+}

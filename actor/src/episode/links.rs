@@ -1,0 +1,531 @@
+//! The actor's connections: the robot bridge (robot, world service, camera
+//! frames) and the reward server, every call named by address in its error,
+//! reward calls retried with back-off. The bridge's and the reward server's
+//! wire types stay here as far as possible.
+
+use std::time::Duration;
+
+use learner::frames::FrameGeometry;
+use rand::rngs::StdRng;
+use reward_server::pb as rpb;
+use reward_server::pb::reward_service_client::RewardServiceClient;
+use robot_bridge::client::{Playpen, Robot};
+use robot_bridge::pb as bpb;
+use robot_bridge::world::{Command, Pose2};
+use shm_schemas::{FrameSource, TransitionSendError, Transport};
+use tonic::transport::Channel;
+
+use super::observation::{body_of, iso, pose_of};
+use crate::config::ActorConfig;
+use crate::planning::{CollisionMap, RrtSettings, rrt_star};
+
+/// Why the loop stopped before its end.
+#[derive(Debug, thiserror::Error)]
+pub enum LoopError {
+    /// SIGINT/SIGTERM arrived.
+    #[error("stopped by a signal")]
+    Stopped,
+    /// The robot bridge failed a call.
+    #[error("robot bridge at {addr}: {message}")]
+    Bridge {
+        /// Its address.
+        addr: String,
+        /// What failed.
+        message: String,
+    },
+    /// The reward server refused a request as malformed (a bug, not an
+    /// outage).
+    #[error("reward server at {addr} refused the request: {message}")]
+    RewardRefused {
+        /// Its address.
+        addr: String,
+        /// Its message.
+        message: String,
+    },
+    /// The learner transport failed.
+    #[error(transparent)]
+    Transport(#[from] TransitionSendError),
+}
+
+/// What the reward server made of one moment.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Seen {
+    /// The object's state, when a detection was accepted.
+    pub state: Option<rpb::ObjectState>,
+    /// The step's reward (only with a state).
+    pub reward: Option<f64>,
+    /// The step meets the task's success condition.
+    pub success: bool,
+}
+
+/// The connections of one actor: its robot, the fixed camera, the reward
+/// server, each named by address in every error.
+#[derive(Debug)]
+pub struct Links {
+    rt: tokio::runtime::Runtime,
+    /// This actor's robot.
+    pub robot: Robot,
+    pen: Playpen,
+    reward: RewardServiceClient<Channel>,
+    /// The bridge's address.
+    pub bridge_addr: String,
+    /// The reward server's address.
+    pub reward_addr: String,
+    attempts: u32,
+    backoff: Duration,
+}
+
+/// A bridge failure at `addr`, or the stop when a signal cut the call short.
+pub(crate) fn bridge_err(addr: &str, e: impl std::fmt::Display) -> LoopError {
+    // Shutting down: a call cut short by the stop is not a failure.
+    if shm_schemas::signal::termination_requested() {
+        return LoopError::Stopped;
+    }
+    LoopError::Bridge {
+        addr: addr.to_owned(),
+        message: e.to_string(),
+    }
+}
+
+/// Appends an image's RGB bytes, which must have the layout's size.
+fn push_rgb(
+    set: &mut Vec<u8>,
+    image: &bpb::RgbdImage,
+    source: &learner::frames::SourceSlice,
+    addr: &str,
+) -> Result<(), LoopError> {
+    let bytes = source.width * source.height * source.channels;
+    if image.rgb.len() != bytes {
+        return Err(bridge_err(
+            addr,
+            format!(
+                "{} image of {}x{} ({} bytes), the layout needs {}x{} RGB",
+                image.camera,
+                image.width,
+                image.height,
+                image.rgb.len(),
+                source.width,
+                source.height
+            ),
+        ));
+    }
+    set.extend_from_slice(&image.rgb);
+    Ok(())
+}
+
+/// Converts a bridge image into the reward server's frame.
+pub fn frame_of(img: bpb::RgbdImage) -> rpb::Frame {
+    rpb::Frame {
+        camera: img.camera,
+        width: img.width,
+        height: img.height,
+        rgb: img.rgb,
+        depth_m: img.depth_m,
+        intrinsics: img.intrinsics.map(|k| rpb::Intrinsics {
+            fx: k.fx,
+            fy: k.fy,
+            cx: k.cx,
+            cy: k.cy,
+        }),
+        extrinsics: img.extrinsics.map(|e| rpb::Pose3 {
+            x: e.x,
+            y: e.y,
+            z: e.z,
+            qw: e.qw,
+            qx: e.qx,
+            qy: e.qy,
+            qz: e.qz,
+        }),
+    }
+}
+
+impl Links {
+    /// Connects to the bridge and the reward server, retrying every second
+    /// (saying so) until both answer or a signal arrives.
+    pub fn connect(
+        transport: &Transport,
+        cfg: &ActorConfig,
+        robot_name: &str,
+    ) -> Result<Self, LoopError> {
+        let rt = tokio::runtime::Builder::new_current_thread()
+            .enable_all()
+            .build()
+            .map_err(|e| bridge_err(&cfg.bridge, e))?;
+        let mut said = false;
+        loop {
+            let robot = rt.block_on(Robot::connect(&cfg.bridge, robot_name));
+            let pen = rt.block_on(Playpen::connect(&cfg.bridge));
+            // The reward server is reached lazily: an outage is handled
+            // per call (pause, retry, truncate), never by guessing.
+            let _runtime = rt.enter();
+            let reward = tonic::transport::Endpoint::from_shared(format!("http://{}", cfg.reward))
+                .map(|e| {
+                    e.connect_timeout(Duration::from_secs(2))
+                        .tcp_nodelay(true)
+                        .initial_stream_window_size(Some(4 << 20))
+                        .initial_connection_window_size(Some(8 << 20))
+                        .connect_lazy()
+                })
+                .map_err(|e| format!("reward = {:?}: {e}", cfg.reward));
+            match (robot, pen, reward) {
+                (Ok(robot), Ok(pen), Ok(channel)) => {
+                    return Ok(Self {
+                        rt,
+                        robot,
+                        pen,
+                        reward: RewardServiceClient::new(channel)
+                            .max_decoding_message_size(32 << 20)
+                            .max_encoding_message_size(32 << 20),
+                        bridge_addr: cfg.bridge.clone(),
+                        reward_addr: cfg.reward.clone(),
+                        attempts: cfg.reward_attempts,
+                        backoff: Duration::from_millis(cfg.reward_backoff_ms),
+                    });
+                }
+                (Err(robot_bridge::client::BridgeError::Status(s)), _, _)
+                    if s.code() == tonic::Code::NotFound =>
+                {
+                    return Err(bridge_err(&cfg.bridge, s.message()));
+                }
+                (_, _, Err(e)) => {
+                    return Err(LoopError::RewardRefused {
+                        addr: cfg.reward.clone(),
+                        message: e,
+                    });
+                }
+                (robot, _, reward) => {
+                    if !said {
+                        if let Err(e) = robot {
+                            tracing::warn!("robot bridge at {} not reachable yet: {e}", cfg.bridge);
+                        }
+                        if let Err(e) = reward {
+                            tracing::warn!(
+                                "reward server at {} not reachable yet: {e}",
+                                cfg.reward
+                            );
+                        }
+                        said = true;
+                    }
+                    if !transport.wait(Duration::from_secs(1)) {
+                        return Err(LoopError::Stopped);
+                    }
+                }
+            }
+        }
+    }
+
+    /// Runs a future on this actor's runtime.
+    pub fn block<F: std::future::Future>(&self, f: F) -> F::Output {
+        self.rt.block_on(f)
+    }
+
+    /// Runs a bridge or reward call, giving up on it when SIGINT/SIGTERM
+    /// arrives (a navigation may take a while).
+    fn call<T, E: std::fmt::Display>(
+        rt: &tokio::runtime::Runtime,
+        addr: &str,
+        f: impl std::future::Future<Output = Result<T, E>>,
+    ) -> Result<T, LoopError> {
+        rt.block_on(async {
+            tokio::pin!(f);
+            loop {
+                tokio::select! {
+                    r = &mut f => return r.map_err(|e| bridge_err(addr, e)),
+                    _ = tokio::time::sleep(Duration::from_millis(50)) => {
+                        if shm_schemas::signal::termination_requested() {
+                            return Err(LoopError::Stopped);
+                        }
+                    }
+                }
+            }
+        })
+    }
+
+    /// The robot's state.
+    pub fn observe(&mut self) -> Result<bpb::Observation, LoopError> {
+        Self::call(&self.rt, &self.bridge_addr, self.robot.observe(false))
+    }
+
+    /// Another robot's body pose (to plan around it).
+    pub fn other_pose(&mut self, name: &str) -> Result<Pose2, LoopError> {
+        let mut other = self.robot.peer(name);
+        let obs = Self::call(&self.rt, &self.bridge_addr, other.observe(false))?;
+        Ok(body_of(&obs))
+    }
+
+    /// Plans with RRT* over `map` from where the robot is to `goal` and
+    /// walks the path; `false` when no path was found or the walk did not
+    /// arrive. A start inside the margin (which the planner refuses) walks
+    /// straight to a free goal.
+    pub fn walk_to(
+        &mut self,
+        map: &CollisionMap,
+        goal: Pose2,
+        settings: &RrtSettings,
+        rng: &mut StdRng,
+    ) -> Result<bool, LoopError> {
+        let start = iso(body_of(&self.observe()?));
+        let waypoints: Vec<Pose2> = match rrt_star(map, start, iso(goal), settings, rng) {
+            Some(path) => path.iter().skip(1).map(pose_of).collect(),
+            None if map.is_free(&iso(goal)) && !map.is_free(&start) => vec![goal],
+            None => return Ok(false),
+        };
+        if waypoints.is_empty() {
+            return Ok(true);
+        }
+        Ok(self.navigate(&waypoints, 60.0)? == bpb::NavStatus::NavArrived as i32)
+    }
+
+    /// One control step.
+    pub fn command(&mut self, c: &Command) -> Result<bpb::CommandReply, LoopError> {
+        Self::call(&self.rt, &self.bridge_addr, self.robot.command(c))
+    }
+
+    /// Walks through `waypoints`; returns the navigation's end state. A
+    /// route the bridge refuses (into the railings) counts as blocked.
+    pub fn navigate(&mut self, waypoints: &[Pose2], timeout_s: f64) -> Result<i32, LoopError> {
+        let refused = |r: Result<bpb::NavigateReply, robot_bridge::client::BridgeError>| match r {
+            Err(robot_bridge::client::BridgeError::Status(s))
+                if s.code() == tonic::Code::InvalidArgument =>
+            {
+                tracing::warn!("the bridge refused the route: {}", s.message());
+                Ok(bpb::NavigateReply {
+                    status: bpb::NavStatus::NavBlocked as i32,
+                    ..Default::default()
+                })
+            }
+            other => other,
+        };
+        let nav = async { refused(self.robot.navigate_to(waypoints, timeout_s).await) };
+        Ok(Self::call(&self.rt, &self.bridge_addr, nav)?.status)
+    }
+
+    /// Grasps near a playpen point.
+    pub fn grasp(&mut self, p: [f64; 3]) -> Result<bpb::GraspReply, LoopError> {
+        Self::call(&self.rt, &self.bridge_addr, self.robot.grasp_point(p))
+    }
+
+    /// Opens the hand.
+    pub fn release(&mut self) -> Result<bpb::ReleaseReply, LoopError> {
+        Self::call(&self.rt, &self.bridge_addr, self.robot.release())
+    }
+
+    /// The world service (simulation only: eval starts, goal images).
+    pub fn pen(&mut self) -> &mut Playpen {
+        &mut self.pen
+    }
+
+    /// The third-person frame, and with `ego` the robot's front cameras.
+    fn frames(&mut self, ego: bool) -> Result<Vec<rpb::Frame>, LoopError> {
+        let addr = self.bridge_addr.clone();
+        let third = self
+            .rt
+            .block_on(self.pen.third_person(0))
+            .map_err(|e| bridge_err(&addr, e))?;
+        let mut frames = vec![frame_of(third)];
+        if ego {
+            let obs = self
+                .rt
+                .block_on(self.robot.observe(true))
+                .map_err(|e| bridge_err(&addr, e))?;
+            frames.extend(obs.images.into_iter().map(frame_of));
+        }
+        Ok(frames)
+    }
+
+    /// Puts the whole playpen back to its initial state with `seed`
+    /// (`WorldService.Reset`; simulation only).
+    pub fn reset_scene(&mut self, seed: u64) -> Result<(), LoopError> {
+        let addr = self.bridge_addr.clone();
+        let reset = bpb::ResetRequest {
+            scene: String::new(),
+            seed,
+        };
+        self.rt
+            .block_on(self.pen.world().reset(reset))
+            .map(|_| ())
+            .map_err(|e| bridge_err(&addr, e))
+    }
+
+    /// Moves `object` to `pose` (`WorldService.SetObjectPose`; simulation only).
+    pub fn place(&mut self, object: &str, pose: Pose2) -> Result<(), LoopError> {
+        let addr = self.bridge_addr.clone();
+        let req = bpb::ObjectPose {
+            object: object.into(),
+            pose: Some(bpb::Pose2 {
+                x: pose.x,
+                y: pose.y,
+                yaw: pose.yaw,
+            }),
+        };
+        self.rt
+            .block_on(self.pen.world().set_object_pose(req))
+            .map(|_| ())
+            .map_err(|e| bridge_err(&addr, e))
+    }
+
+    /// One frame set of the pixel profile: every per-step source of
+    /// `geometry`, rendered by the bridge at the layout's size, RGB, in
+    /// payload order.
+    pub fn frame_set(&mut self, geometry: &FrameGeometry) -> Result<Vec<u8>, LoopError> {
+        let addr = self.bridge_addr.clone();
+        let mut set = Vec::with_capacity(geometry.step_bytes);
+        let mut ego: Option<Vec<bpb::RgbdImage>> = None;
+        for s in &geometry.step {
+            let image = match s.source {
+                FrameSource::EgoFrontLeft | FrameSource::EgoFrontRight => {
+                    if ego.is_none() {
+                        let obs = self
+                            .rt
+                            .block_on(self.robot.observe_at(s.width as u32))
+                            .map_err(|e| bridge_err(&addr, e))?;
+                        ego = Some(obs.images);
+                    }
+                    let name = if s.source == FrameSource::EgoFrontLeft {
+                        "front_left"
+                    } else {
+                        "front_right"
+                    };
+                    ego.as_ref()
+                        .and_then(|imgs| imgs.iter().find(|i| i.camera.ends_with(name)))
+                        .cloned()
+                        .ok_or_else(|| bridge_err(&addr, format!("no {name} camera image")))?
+                }
+                _ => self
+                    .rt
+                    .block_on(self.pen.third_person(s.width as u32))
+                    .map_err(|e| bridge_err(&addr, e))?,
+            };
+            push_rgb(&mut set, &image, s, &addr)?;
+        }
+        Ok(set)
+    }
+
+    /// The goal frames of the pixel profile: `object` rendered at `pose`
+    /// by the third-person camera, per goal source of `geometry`.
+    pub fn goal_frames(
+        &mut self,
+        geometry: &FrameGeometry,
+        object: &str,
+        pose: Pose2,
+    ) -> Result<Vec<u8>, LoopError> {
+        let addr = self.bridge_addr.clone();
+        let mut set = Vec::with_capacity(geometry.goal_bytes);
+        for s in &geometry.goal {
+            let image = self
+                .rt
+                .block_on(self.pen.goal_image(object, pose, s.width as u32))
+                .map_err(|e| bridge_err(&addr, e))?;
+            push_rgb(&mut set, &image, s, &addr)?;
+        }
+        Ok(set)
+    }
+
+    /// Asks the reward server about the current frames: the fixed
+    /// third-person camera (whose whole view of the pen gives the best
+    /// estimate), and the robot's front cameras too when it sees nothing
+    /// (the robot may stand in its way). An outage is retried with
+    /// doubling back-off; `Ok(None)` when it stays away.
+    pub fn evaluate(
+        &mut self,
+        transport: &Transport,
+        task: &str,
+        goal: Option<rpb::ObjectState>,
+        previous: Option<rpb::ObjectState>,
+        last_step: bool,
+    ) -> Result<Option<Seen>, LoopError> {
+        let seen = self.evaluate_with(transport, task, goal, previous, last_step, false)?;
+        match seen {
+            Some(s) if s.state.is_none() => {
+                self.evaluate_with(transport, task, goal, previous, last_step, true)
+            }
+            other => Ok(other),
+        }
+    }
+
+    fn evaluate_with(
+        &mut self,
+        transport: &Transport,
+        task: &str,
+        goal: Option<rpb::ObjectState>,
+        previous: Option<rpb::ObjectState>,
+        last_step: bool,
+        ego: bool,
+    ) -> Result<Option<Seen>, LoopError> {
+        let mut backoff = self.backoff;
+        for attempt in 1..=self.attempts {
+            let frames = self.frames(ego)?;
+            let request = rpb::EvaluateRequest {
+                task: task.to_owned(),
+                frames,
+                previous,
+                goal,
+                last_step,
+            };
+            match self.rt.block_on(self.reward.evaluate(request)) {
+                Ok(reply) => {
+                    let r = reply.into_inner();
+                    return Ok(Some(Seen {
+                        state: r.state,
+                        reward: r.reward,
+                        success: r.success,
+                    }));
+                }
+                Err(s) if s.code() == tonic::Code::InvalidArgument => {
+                    return Err(LoopError::RewardRefused {
+                        addr: self.reward_addr.clone(),
+                        message: s.message().to_owned(),
+                    });
+                }
+                Err(s) => {
+                    tracing::warn!(
+                        attempt,
+                        "reward server at {} unavailable ({:?}: {}); pausing {} ms",
+                        self.reward_addr,
+                        s.code(),
+                        s.message(),
+                        backoff.as_millis()
+                    );
+                    if !transport.wait(backoff) {
+                        return Err(LoopError::Stopped);
+                    }
+                    backoff *= 2;
+                }
+            }
+        }
+        Ok(None)
+    }
+
+    /// The goal state from a goal image of `object` at `pose` (the paper
+    /// extracts the goal from the goal image; here the simulated playpen
+    /// renders it).
+    pub fn goal_from_image(
+        &mut self,
+        task: &str,
+        object: &str,
+        pose: Pose2,
+    ) -> Result<rpb::ObjectState, LoopError> {
+        let addr = self.bridge_addr.clone();
+        let image = self
+            .rt
+            .block_on(self.pen.goal_image(object, pose, 0))
+            .map_err(|e| bridge_err(&addr, e))?;
+        let reply = self
+            .rt
+            .block_on(self.reward.goal_from_image(rpb::GoalRequest {
+                task: task.to_owned(),
+                frames: vec![frame_of(image)],
+            }))
+            .map_err(|s| LoopError::RewardRefused {
+                addr: self.reward_addr.clone(),
+                message: format!("goal image: {}", s.message()),
+            })?;
+        reply
+            .into_inner()
+            .goal
+            .ok_or_else(|| LoopError::RewardRefused {
+                addr: self.reward_addr.clone(),
+                message: "goal image: no goal in the reply".into(),
+            })
+    }
+}

@@ -1,0 +1,162 @@
+//! What the policy sees of the world in the state profile: the observation
+//! vector, and the conversions between the bridge's poses and the
+//! planner's isometries.
+
+use nalgebra::{Isometry2, Vector2};
+use reward_server::pb as rpb;
+use robot_bridge::pb as bpb;
+use robot_bridge::world::{HandPose, Pose2};
+
+/// Length of the state observation vector (see [`observation`]).
+pub const STATE_DIM: usize = 18;
+
+/// The body pose of an observation.
+pub fn body_of(obs: &bpb::Observation) -> Pose2 {
+    let b = obs.body.unwrap_or_default();
+    Pose2::new(b.x, b.y, b.yaw)
+}
+
+/// The hand of an observation.
+pub fn hand_of(obs: &bpb::Observation) -> HandPose {
+    let h = obs.hand.unwrap_or_default();
+    HandPose {
+        x: h.x,
+        y: h.y,
+        z: h.z,
+        yaw: h.yaw,
+    }
+}
+
+pub(crate) fn iso(p: Pose2) -> Isometry2<f32> {
+    Isometry2::new(Vector2::new(p.x as f32, p.y as f32), p.yaw as f32)
+}
+
+pub(crate) fn pose_of(i: &Isometry2<f32>) -> Pose2 {
+    Pose2::new(
+        i.translation.x as f64,
+        i.translation.y as f64,
+        i.rotation.angle() as f64,
+    )
+}
+
+/// The state observation (18 numbers, about unit scale): the object in the
+/// body frame (x, y, cos, sin of its relative yaw), the goal relative to
+/// the object in the body frame (dx, dy, cos, sin of the yaw error), the
+/// body in the pen (x / 6, y / 5, cos, sin), the hand (x, y, z, yaw), the
+/// object's part height, and the episode's progress.
+pub fn observation(
+    body: Pose2,
+    hand: HandPose,
+    object: &rpb::ObjectState,
+    goal: &rpb::ObjectState,
+    step: u32,
+    horizon: u32,
+) -> Vec<f32> {
+    let rel = body.inverse_apply(object.x, object.y);
+    let (sb, cb) = body.yaw.sin_cos();
+    let (gx, gy) = (goal.x - object.x, goal.y - object.y);
+    let g = [cb * gx + sb * gy, -sb * gx + cb * gy];
+    let rel_yaw = object.yaw - body.yaw;
+    let err_yaw = goal.yaw - object.yaw;
+    [
+        rel[0],
+        rel[1],
+        rel_yaw.cos(),
+        rel_yaw.sin(),
+        g[0],
+        g[1],
+        err_yaw.cos(),
+        err_yaw.sin(),
+        body.x / 6.0,
+        body.y / 5.0,
+        cb,
+        sb,
+        hand.x,
+        hand.y,
+        hand.z,
+        hand.yaw,
+        object.part_height_m,
+        step as f32 as f64 / horizon.max(1) as f64,
+    ]
+    .map(|v| v as f32)
+    .to_vec()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn state(x: f64, y: f64, yaw: f64, part_height_m: f64) -> rpb::ObjectState {
+        rpb::ObjectState {
+            x,
+            y,
+            yaw,
+            part_height_m,
+        }
+    }
+
+    fn close(a: f32, b: f64) -> bool {
+        (f64::from(a) - b).abs() < 1e-5
+    }
+
+    #[test]
+    fn the_vector_has_the_documented_layout() {
+        let body = Pose2::new(3.0, 2.5, 0.0);
+        let hand = HandPose {
+            x: 0.9,
+            y: -0.1,
+            z: 0.4,
+            yaw: 0.2,
+        };
+        let object = state(4.0, 3.0, 0.5, 0.7);
+        let goal = state(5.0, 3.0, 0.5, 0.0);
+        let o = observation(body, hand, &object, &goal, 0, 10);
+        assert_eq!(o.len(), STATE_DIM);
+        // Object in the body frame, its yaw relative to the body.
+        assert!(close(o[0], 1.0) && close(o[1], 0.5), "{o:?}");
+        assert!(close(o[2], 0.5f64.cos()) && close(o[3], 0.5f64.sin()));
+        // Goal already at the object's yaw: no yaw error.
+        assert!(close(o[6], 1.0) && close(o[7], 0.0));
+        // Body in the pen, scaled by its 6 x 5 m size.
+        assert!(close(o[8], 0.5) && close(o[9], 0.5));
+        assert!(close(o[10], 1.0) && close(o[11], 0.0));
+        assert_eq!(&o[12..16], &[0.9, -0.1, 0.4, 0.2]);
+        assert!(close(o[16], 0.7));
+    }
+
+    #[test]
+    fn the_goal_is_placed_relative_to_the_object_in_the_body_frame() {
+        // The body faces +y: a goal 1 m along +x of the object lies to the
+        // body's right, whatever the object's place.
+        let body = Pose2::new(1.0, 1.0, std::f64::consts::FRAC_PI_2);
+        let object = state(2.0, 4.0, 0.0, 0.0);
+        let goal = state(3.0, 4.0, 0.3, 0.0);
+        let o = observation(body, HandPose::default(), &object, &goal, 0, 10);
+        assert!(close(o[4], 0.0) && close(o[5], -1.0), "{:?}", &o[4..6]);
+        assert!(close(o[6], 0.3f64.cos()) && close(o[7], 0.3f64.sin()));
+        // The object: 3 m ahead, 1 m to the right.
+        assert!(close(o[0], 3.0) && close(o[1], -1.0), "{:?}", &o[0..2]);
+        assert!(close(o[10], 0.0) && close(o[11], 1.0));
+    }
+
+    #[test]
+    fn the_time_feature_is_the_episode_progress() {
+        let at = |step, horizon| {
+            let s = state(1.0, 1.0, 0.0, 0.0);
+            observation(Pose2::default(), HandPose::default(), &s, &s, step, horizon)[17]
+        };
+        assert_eq!(at(0, 8), 0.0);
+        assert_eq!(at(4, 8), 0.5);
+        assert_eq!(at(8, 8), 1.0);
+        // A zero horizon counts as one step, not a division by zero.
+        assert_eq!(at(3, 0), 3.0);
+    }
+
+    #[test]
+    fn poses_and_isometries_convert_both_ways() {
+        let p = Pose2::new(1.25, -0.5, 0.75);
+        let back = pose_of(&iso(p));
+        assert!((back.x - p.x).abs() < 1e-6 && (back.y - p.y).abs() < 1e-6);
+        assert!((back.yaw - p.yaw).abs() < 1e-6);
+    }
+}

@@ -1,0 +1,403 @@
+//! One episode of the learning loop: its start (controllers, prior, safety
+//! layer, first frames), each step (act, score, record its transition) and
+//! its end. A transition is held back one step, so that the one before a
+//! step without reward can go out marked truncated.
+
+use learner::frames::{FrameGeometry, FrameStacker};
+use nalgebra::Vector2;
+use rand::rngs::StdRng;
+use reward_server::pb as rpb;
+use robot_bridge::world::{Command, Gripper, Pose2};
+use shm_schemas::{Controller, TransitionFlags, TransitionHeader, TransitionSendError};
+
+use super::action::command_of;
+use super::learn::{End, LearnLoop};
+use super::links::{LoopError, bridge_err};
+use super::observation::{body_of, hand_of, iso, observation};
+use super::summary::Summary;
+use super::task::{Prior, StepView};
+use crate::config::EpisodeControl;
+use crate::control::{PolicyMode, compose};
+use crate::safety::{BaseCommand, SafetyLayer};
+
+/// An episode under way.
+struct Ongoing {
+    episode: u64,
+    object: rpb::ObjectState,
+    grip_z: f64,
+    mode: Option<PolicyMode>,
+    prior_data: bool,
+    prior: Box<dyn Prior>,
+    safety: SafetyLayer,
+    obs_now: Vec<f32>,
+    frames: Option<Frames>,
+    pending: Option<(TransitionHeader, Vec<u8>)>,
+    rewards: Vec<f64>,
+    success: bool,
+}
+
+/// The pixel profile's frames of an episode.
+struct Frames {
+    geometry: FrameGeometry,
+    stacker: FrameStacker,
+    /// The first frame set and the goal frames, for the first transition.
+    first: Vec<u8>,
+}
+
+/// What a step's action was made of.
+struct Acted {
+    command: Command,
+    /// The episode's last step: the horizon's, or one that opens the hand.
+    last: bool,
+    action: Vec<f32>,
+    prior_action: Vec<f32>,
+    controller: Controller,
+    version: Option<u64>,
+}
+
+/// What the reward server made of a step.
+struct Scored {
+    state: rpb::ObjectState,
+    reward: f64,
+    success: bool,
+}
+
+/// How a step left the episode.
+enum After {
+    Next,
+    Ended,
+    Cut,
+}
+
+impl LearnLoop<'_> {
+    pub(super) fn episode(
+        &mut self,
+        episode: u64,
+        goal: &rpb::ObjectState,
+        rng: &mut StdRng,
+        summary: &mut Summary,
+    ) -> Result<End, LoopError> {
+        let Some(object) = self.prepare(goal, rng, summary)? else {
+            tracing::warn!(
+                "episode {episode}: could not find or grasp the {} after {} attempts; next goal",
+                self.task.object(),
+                self.rig.cfg.grasp_attempts
+            );
+            return Ok(End::Skipped);
+        };
+        let mut run = self.start(episode, object, goal, rng)?;
+        for step in 0..self.horizon {
+            match self.step(&mut run, goal, step, rng, summary)? {
+                After::Next => {}
+                After::Ended => break,
+                After::Cut => return self.truncate(run.pending.take(), summary),
+            }
+        }
+        self.finish(run, summary)
+    }
+
+    fn start(
+        &mut self,
+        episode: u64,
+        object: rpb::ObjectState,
+        goal: &rpb::ObjectState,
+        rng: &mut StdRng,
+    ) -> Result<Ongoing, LoopError> {
+        let obs0 = self.rig.links.observe()?;
+        let grip_z = hand_of(&obs0).z;
+        // Which controller acts this episode. A fresh actor without weights
+        // runs the prior alone in `ours` (the policy would be random);
+        // `only-rl` acts randomly until weights come.
+        let no_weights = self.policy.as_ref().is_none_or(|p| p.version.is_none());
+        let EpisodeControl {
+            policy: mode,
+            prior_data,
+        } = self.rig.cfg.episode_control(episode, self.eval, no_weights);
+        let prior = self.task.prior(&self.rig, goal, body_of(&obs0), rng);
+        let safety = SafetyLayer::new(self.rig.prior_map());
+        let obs_now = observation(
+            body_of(&obs0),
+            hand_of(&obs0),
+            &object,
+            goal,
+            0,
+            self.horizon,
+        );
+        let frames = self.first_frames(goal)?;
+        Ok(Ongoing {
+            episode,
+            object,
+            grip_z,
+            mode,
+            prior_data,
+            prior,
+            safety,
+            obs_now,
+            frames,
+            pending: None,
+            rewards: Vec::new(),
+            success: false,
+        })
+    }
+
+    /// The pixel profile: the episode's first frame set and goal frames.
+    fn first_frames(&mut self, goal: &rpb::ObjectState) -> Result<Option<Frames>, LoopError> {
+        let Some(px) = &self.pixels else {
+            return Ok(None);
+        };
+        let geometry = FrameGeometry::new(&px.layout);
+        let initial = self.rig.links.frame_set(&geometry)?;
+        let goal_frames = self.rig.links.goal_frames(
+            &geometry,
+            self.task.object(),
+            Pose2::new(goal.x, goal.y, goal.yaw),
+        )?;
+        let mut stacker = FrameStacker::new(&px.layout, px.frame_stack);
+        stacker
+            .start(&initial, &goal_frames)
+            .map_err(|e| bridge_err(&self.rig.links.bridge_addr, e))?;
+        let mut first = initial;
+        first.extend_from_slice(&goal_frames);
+        Ok(Some(Frames {
+            geometry,
+            stacker,
+            first,
+        }))
+    }
+
+    fn step(
+        &mut self,
+        run: &mut Ongoing,
+        goal: &rpb::ObjectState,
+        step: u32,
+        rng: &mut StdRng,
+        summary: &mut Summary,
+    ) -> Result<After, LoopError> {
+        let acted = self.act(run, step, rng, summary)?;
+        let Some(scored) = self.score(run, goal, step, &acted)? else {
+            return Ok(After::Cut);
+        };
+        self.record(run, goal, step, &acted, &scored, summary)
+    }
+
+    /// The step's action (prior, policy, or both composed) and its command,
+    /// checked by the safety layer.
+    fn act(
+        &mut self,
+        run: &mut Ongoing,
+        step: u32,
+        rng: &mut StdRng,
+        summary: &mut Summary,
+    ) -> Result<Acted, LoopError> {
+        let robot = self.rig.links.observe()?;
+        let body = body_of(&robot);
+        let hand = hand_of(&robot);
+        let now = StepView {
+            step,
+            horizon: self.horizon,
+            body,
+            hand,
+            object: run.object,
+        };
+        let prior_action = run.prior.act(&now, rng);
+        let stacker = run.frames.as_ref().map(|f| &f.stacker);
+        let (policy_action, version) = self.policy_action(&run.obs_now, stacker, rng);
+        let (action, controller) = match run.mode {
+            None => (prior_action.clone(), Controller::Prior),
+            Some(m) => compose(m, step, &prior_action, &policy_action),
+        };
+        let scale = self.rig.scale;
+        let mut command = command_of(self.task.action_space(), &action, hand, run.grip_z, scale);
+        let checked = run.safety.check(
+            &iso(body),
+            BaseCommand {
+                delta_m: Vector2::new(command.base_dx_m as f32, command.base_dy_m as f32),
+                delta_yaw_rad: command.base_dyaw_rad as f32,
+            },
+        );
+        if checked.clipped() {
+            summary.safety_clips += 1;
+        }
+        // Back from the layer's f32, within the per-step limits.
+        let (lin, ang) = (scale.step_m, scale.turn_rad);
+        command.base_dx_m = f64::from(checked.command.delta_m.x).clamp(-lin, lin);
+        command.base_dy_m = f64::from(checked.command.delta_m.y).clamp(-lin, lin);
+        command.base_dyaw_rad = f64::from(checked.command.delta_yaw_rad).clamp(-ang, ang);
+        let released = command.gripper == Gripper::Open;
+        Ok(Acted {
+            command,
+            last: released || step + 1 == self.horizon,
+            action,
+            prior_action,
+            controller,
+            version,
+        })
+    }
+
+    /// Sends the command and asks the reward server; `None` when no reward
+    /// can be had for the step.
+    fn score(
+        &mut self,
+        run: &Ongoing,
+        goal: &rpb::ObjectState,
+        step: u32,
+        acted: &Acted,
+    ) -> Result<Option<Scored>, LoopError> {
+        let (mut command, last) = (acted.command, acted.last);
+        self.task.finish_command(&mut command, last);
+        self.rig.links.command(&command)?;
+        self.task.after_command(&mut self.rig, last)?;
+        let seen = self.rig.links.evaluate(
+            self.transport,
+            self.task.reward_name(),
+            Some(*goal),
+            Some(run.object),
+            last && self.task.judges_last_step(),
+        )?;
+        let Some(seen) = seen else {
+            return Ok(None);
+        };
+        let (Some(state), Some(reward)) = (seen.state, seen.reward) else {
+            tracing::warn!(
+                "episode {} step {step}: the {} is not detected; no reward to give",
+                run.episode,
+                self.task.object()
+            );
+            return Ok(None);
+        };
+        tracing::debug!(
+            step,
+            x = state.x,
+            y = state.y,
+            yaw = state.yaw,
+            reward,
+            success = seen.success,
+            "step scored"
+        );
+        Ok(Some(Scored {
+            state,
+            reward,
+            success: seen.success,
+        }))
+    }
+
+    /// Takes in the scored step and queues its transition (sending the one
+    /// before it).
+    fn record(
+        &mut self,
+        run: &mut Ongoing,
+        goal: &rpb::ObjectState,
+        step: u32,
+        acted: &Acted,
+        scored: &Scored,
+        summary: &mut Summary,
+    ) -> Result<After, LoopError> {
+        run.object = scored.state;
+        self.last_object = Some(scored.state);
+        run.rewards.push(scored.reward);
+        let after = self.rig.links.observe()?;
+        let next = observation(
+            body_of(&after),
+            hand_of(&after),
+            &run.object,
+            goal,
+            step + 1,
+            self.horizon,
+        );
+        let stop_early = self
+            .task
+            .stops_early(&self.rig.cfg, acted.last, scored.success);
+        run.success |= scored.success;
+        let end_now = stop_early || step + 1 == self.horizon;
+        let (flags, payload) = self.flags_and_frames(run, step, stop_early, end_now)?;
+        let mut header = TransitionHeader {
+            episode: run.episode,
+            step,
+            policy_version: acted.version.unwrap_or(0),
+            controller: acted.controller as u8,
+            flags,
+            reward: scored.reward as f32,
+            ..TransitionHeader::default()
+        };
+        let prior_padded = padded(&acted.prior_action, self.action_dim);
+        let action_padded = padded(&acted.action, self.action_dim);
+        header
+            .set_vectors(&run.obs_now, &next, &action_padded, &prior_padded)
+            .map_err(|e| LoopError::Transport(TransitionSendError::Invalid(e)))?;
+        if let Some(p) = run.pending.take() {
+            self.send(&p, summary)?;
+        }
+        run.pending = Some((header, payload));
+        run.obs_now = next;
+        Ok(if end_now { After::Ended } else { After::Next })
+    }
+
+    /// The transition's flags, and its frames: the new observation's (after
+    /// the first ones and the goal in an episode's first transition).
+    fn flags_and_frames(
+        &mut self,
+        run: &mut Ongoing,
+        step: u32,
+        stop_early: bool,
+        end_now: bool,
+    ) -> Result<(TransitionFlags, Vec<u8>), LoopError> {
+        let mut flags = TransitionFlags::empty();
+        if step == 0 {
+            flags = flags | TransitionFlags::FIRST;
+        }
+        let mut payload = Vec::new();
+        if let Some(f) = run.frames.as_mut() {
+            let next_frames = self.rig.links.frame_set(&f.geometry)?;
+            f.stacker
+                .push(&next_frames)
+                .map_err(|e| bridge_err(&self.rig.links.bridge_addr, e))?;
+            if step == 0 {
+                payload = std::mem::take(&mut f.first);
+                // Replay starts an episode's frames on this flag, even
+                // when the layout has goal sources only.
+                flags = flags | TransitionFlags::INITIAL_FRAMES;
+                if !f.geometry.goal.is_empty() {
+                    flags = flags | TransitionFlags::GOAL_FRAMES;
+                }
+            }
+            payload.extend_from_slice(&next_frames);
+        }
+        if run.prior_data {
+            flags = flags | TransitionFlags::PRIOR_DATA;
+        }
+        if end_now {
+            let terminal = self.task.stop_is_terminal() && stop_early;
+            flags = flags
+                | if terminal {
+                    TransitionFlags::TERMINAL
+                } else {
+                    TransitionFlags::TRUNCATED
+                };
+            if run.success {
+                flags = flags | TransitionFlags::SUCCESS;
+            }
+        }
+        Ok((flags, payload))
+    }
+
+    fn finish(&mut self, mut run: Ongoing, summary: &mut Summary) -> Result<End, LoopError> {
+        if let Some(p) = run.pending.take() {
+            self.send(&p, summary)?;
+        }
+        self.task.after_episode(&mut self.rig)?;
+        let ok = self.task.episode_success(&run.rewards, run.success);
+        tracing::info!(
+            episode = run.episode,
+            steps = run.rewards.len(),
+            return_ = run.rewards.iter().sum::<f64>(),
+            success = ok,
+            "episode done"
+        );
+        Ok(End::Done { success: ok })
+    }
+}
+
+/// `v` cut or padded with zeros to `dim`.
+fn padded(v: &[f32], dim: usize) -> Vec<f32> {
+    (0..dim).map(|i| v.get(i).copied().unwrap_or(0.0)).collect()
+}
