@@ -8,7 +8,8 @@
 //! - [`session`]: a run: ingest, enforced update-to-data ratio, metrics.
 //! - [`device`]: `--gpu N` / `--cpu`.
 //! - [`fused`]: fused CPU kernels (layer norm + affine + ReLU, Adam, Polyak).
-//! - [`replay`] with [`frames`]: replay storing each frame once.
+//! - [`replay`] with [`frames`]: replay storing each frame once, RLPD's
+//!   symmetric sampling, the buffers' checkpoint codec.
 //! - [`checkpoint`] with [`tensors`]: atomic, checksummed checkpoints.
 //! - [`metrics`]: the `metrics.csv` writer; [`plot`]: `learning_curve.png`.
 //!
