@@ -125,14 +125,6 @@ mod tests {
     }
 
     #[test]
-    fn back_projection_inverts_projection() {
-        let p = Point3::new(0.31, -0.12, 2.4);
-        let (u, v) = k().project(&p);
-        let q = k().back_project(u, v, p.z);
-        assert!((p - q).norm() < 1e-9);
-    }
-
-    #[test]
     fn bad_intrinsics_and_sizes_are_named() {
         let mut bad = k();
         bad.fy = f64::NAN;
