@@ -5,12 +5,13 @@
 use std::path::Path;
 
 use serde::Deserialize;
-use shm_schemas::config::{ConfigError, invalid, load_validated};
+use shm_schemas::config::{ConfigError, invalid};
+use taskfile::{TaskFile, TaskFileError};
 
 use crate::control::PolicyMode;
 
 /// Which controllers act (the paper's comparison).
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Default)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Default, clap::ValueEnum)]
 #[serde(rename_all = "kebab-case")]
 pub enum RunMode {
     /// Prior and policy, combined as `policy_mode` says.
@@ -185,9 +186,15 @@ impl ActorConfig {
         !eval && self.stuck_after > 0 && skipped_in_a_row >= self.stuck_after
     }
 
-    /// Reads and checks `[actor]` of a task file.
-    pub fn load(path: &Path) -> Result<Self, ConfigError> {
-        load_validated(path, "actor", Self::validate)
+    /// Reads the task file at `path` (all of it, checked) and returns its
+    /// `[actor]`.
+    pub fn load(path: &Path) -> Result<Self, TaskFileError> {
+        Ok(Self::from_task(&TaskFile::load(path)?)?)
+    }
+
+    /// `[actor]` of a task file already read.
+    pub fn from_task(file: &TaskFile) -> Result<Self, ConfigError> {
+        file.component("actor", Self::validate)
     }
 
     /// Checks every field; `path` names the file in errors.

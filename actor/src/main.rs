@@ -7,10 +7,11 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Duration;
 
-use actor::robots::{Robots, Role};
+use actor::robots::Role;
 use actor::synthetic::{ActorSummary, SyntheticLearn};
 use anyhow::Context;
 use clap::Parser;
+use shm_schemas::observation::ObservationProfile;
 use shm_schemas::{ObservationConfig, RunId, Transport, TransportConfig};
 
 /// One robot's actor process.
@@ -23,9 +24,9 @@ struct Args {
     /// Robot name, one of the task's [[robots]].
     #[arg(long)]
     robot: String,
-    /// What this robot does: learn or reset.
-    #[arg(long)]
-    role: String,
+    /// What this robot does.
+    #[arg(long, value_enum)]
+    role: Role,
     /// Run id shared by every process of this run.
     #[arg(long, default_value = "local")]
     run_id: String,
@@ -35,9 +36,9 @@ struct Args {
     /// Stream synthetic episodes (no robot, no reward server).
     #[arg(long)]
     synthetic: bool,
-    /// Which controllers act: ours, only-rl, only-prior (default: [actor] mode).
-    #[arg(long)]
-    mode: Option<String>,
+    /// Which controllers act (default: [actor] mode).
+    #[arg(long, value_enum)]
+    mode: Option<actor::config::RunMode>,
     /// Evaluate: deterministic policy, object near the opposite goal,
     /// nothing sent to the learner; writes the success rate.
     #[arg(long)]
@@ -61,9 +62,9 @@ struct Args {
     /// synthetic data).
     #[arg(long)]
     seed: Option<u64>,
-    /// Observation profile, overriding [observation] profile: state or pixels.
-    #[arg(long)]
-    profile: Option<String>,
+    /// Observation profile, overriding [observation] profile.
+    #[arg(long, value_enum)]
+    profile: Option<ObservationProfile>,
     /// Act with the policy weights in this file (the learner's
     /// `policy.safetensors`) instead of those the learner publishes.
     #[arg(long)]
@@ -93,13 +94,10 @@ struct Config {
 }
 
 fn parse(args: Args) -> anyhow::Result<Config> {
-    let robots = Robots::load(&args.config)?;
+    let file = taskfile::TaskFile::load(&args.config)?;
+    let robots = file.robots();
     let (actor_id, entry) = robots.find(&args.robot, &args.config)?;
-    let role = match args.role.as_str() {
-        "learn" => Role::Learn,
-        "reset" => Role::Reset,
-        other => anyhow::bail!("--role {other:?}: expected learn or reset"),
-    };
+    let role = args.role;
     if role != entry.role {
         anyhow::bail!(
             "--role {}: {} says robot {} has role {}",
@@ -109,14 +107,9 @@ fn parse(args: Args) -> anyhow::Result<Config> {
             entry.role.name()
         );
     }
-    let mut actor_cfg = actor::config::ActorConfig::load(&args.config)?;
-    if let Some(mode) = &args.mode {
-        actor_cfg.mode = actor::config::RunMode::from_name(mode).ok_or_else(|| {
-            anyhow::anyhow!(
-                "--mode {mode:?}: expected one of {}",
-                actor::config::RunMode::NAMES.join(", ")
-            )
-        })?;
+    let mut actor_cfg = actor::config::ActorConfig::from_task(&file)?;
+    if let Some(mode) = args.mode {
+        actor_cfg.mode = mode;
     }
     if let Some(seed) = args.seed {
         actor_cfg.seed = seed;
@@ -141,20 +134,16 @@ fn parse(args: Args) -> anyhow::Result<Config> {
     if args.episodes_per_cycle == 0 {
         anyhow::bail!("--episodes-per-cycle 0: must be positive");
     }
-    let task = actor::robots::TaskInfo::load(&args.config)?;
-    let observation = ObservationConfig::load(&args.config)?
-        .with_profile(args.profile.as_deref())
-        .map_err(anyhow::Error::msg)?;
+    let task = file.task().clone();
+    let observation = file.observation().clone().with_profile(args.profile);
     // The reward section matters only to the robot loop (the dustpan's
     // standing height); synthetic runs need no reward server.
     let handle_threshold_m = if args.synthetic {
         0.0
     } else {
-        taskfile::reward::RewardConfig::load(&args.config)?.handle_height_threshold_m
+        file.reward()?.handle_height_threshold_m
     };
-    // A bad [bridge] section is an error here too: the action scale comes
-    // from its limits.
-    let bridge_cfg = taskfile::bridge::BridgeConfig::load(&args.config)?;
+    let bridge_cfg = file.bridge()?.clone();
     if !args.synthetic {
         if actor::episode::task_for(&task.name).is_none() {
             anyhow::bail!(
@@ -186,7 +175,7 @@ fn parse(args: Args) -> anyhow::Result<Config> {
         has_resetter: robots.has_resetter(),
         run_id: RunId::new(&args.run_id)?,
         run_dir: args.run_dir,
-        transport: TransportConfig::load(&args.config)?,
+        transport: file.transport().clone(),
         learn: SyntheticLearn {
             horizon: task.horizon,
             vector_dim: observation.vector_dim,
@@ -198,7 +187,7 @@ fn parse(args: Args) -> anyhow::Result<Config> {
             seed: args.seed.unwrap_or(0).wrapping_add(u64::from(actor_id)),
         },
         observation,
-        learner: learner::config::LearnerConfig::load(&args.config)?,
+        learner: learner::config::LearnerConfig::from_task(&file)?,
         synthetic: args.synthetic,
         eval: args.eval,
         actor: actor_cfg,

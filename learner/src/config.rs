@@ -5,7 +5,8 @@
 use std::path::Path;
 
 use serde::Deserialize;
-use shm_schemas::config::{ConfigError, invalid, load_validated};
+use shm_schemas::config::{ConfigError, invalid};
+use taskfile::{TaskFile, TaskFileError};
 
 use crate::nets::Precision;
 use crate::rlpd::RlpdConfig;
@@ -91,9 +92,15 @@ impl Default for LearnerConfig {
 }
 
 impl LearnerConfig {
-    /// Reads and validates `[learner]` of a task file.
-    pub fn load(path: &Path) -> Result<Self, ConfigError> {
-        load_validated(path, "learner", Self::validate)
+    /// Reads the task file at `path` (all of it, checked) and returns its
+    /// `[learner]`.
+    pub fn load(path: &Path) -> Result<Self, TaskFileError> {
+        Ok(Self::from_task(&TaskFile::load(path)?)?)
+    }
+
+    /// `[learner]` of a task file already read.
+    pub fn from_task(file: &TaskFile) -> Result<Self, ConfigError> {
+        file.component("learner", Self::validate)
     }
 
     /// Checks ranges; `path` names the file in errors.

@@ -35,9 +35,9 @@ struct Args {
     /// Seconds between metrics rows.
     #[arg(long, default_value_t = 1.0)]
     metrics_interval_s: f64,
-    /// Observation profile, overriding [observation] profile: state or pixels.
-    #[arg(long)]
-    profile: Option<String>,
+    /// Observation profile, overriding [observation] profile.
+    #[arg(long, value_enum)]
+    profile: Option<shm_schemas::observation::ObservationProfile>,
     /// Override [learner] seed.
     #[arg(long)]
     seed: Option<u64>,
@@ -67,16 +67,15 @@ fn parse(args: Args) -> anyhow::Result<Config> {
         );
     }
     let device = learner::device::select_device(args.gpu)?;
+    let file = taskfile::TaskFile::load(&args.config)?;
     Ok(Config {
         run_dir: args.run_dir,
         device,
         run_id: RunId::new(&args.run_id)?,
-        transport: TransportConfig::load(&args.config)?,
-        observation: ObservationConfig::load(&args.config)?
-            .with_profile(args.profile.as_deref())
-            .map_err(anyhow::Error::msg)?,
+        transport: file.transport().clone(),
+        observation: file.observation().clone().with_profile(args.profile),
         learner: {
-            let mut lc = learner::config::LearnerConfig::load(&args.config)?;
+            let mut lc = learner::config::LearnerConfig::from_task(&file)?;
             if let Some(seed) = args.seed {
                 lc.seed = seed;
             }

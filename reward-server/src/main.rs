@@ -75,7 +75,7 @@ fn backend(cfg: &RewardConfig, token: Option<String>) -> anyhow::Result<Arc<dyn 
 }
 
 fn run(args: Args) -> anyhow::Result<()> {
-    let cfg = RewardConfig::load(&args.config)?;
+    let cfg = taskfile::TaskFile::load(&args.config)?.reward()?.clone();
     let token = match &args.token_file {
         Some(path) => Some(
             std::fs::read_to_string(path)

@@ -38,8 +38,8 @@ struct SimArgs {
     #[arg(long)]
     listen: Option<SocketAddr>,
     /// Override [bridge] mode.
-    #[arg(long, value_parser = ["realtime", "lockstep"])]
-    mode: Option<String>,
+    #[arg(long, value_enum)]
+    mode: Option<StepMode>,
     /// Override [bridge] speedup.
     #[arg(long)]
     speedup: Option<f64>,
@@ -65,9 +65,8 @@ enum SimAction {
 }
 
 fn load(path: &std::path::Path) -> anyhow::Result<(BridgeConfig, Robots)> {
-    let cfg = BridgeConfig::load(path)?;
-    let robots = Robots::load(path)?;
-    Ok((cfg, robots))
+    let file = taskfile::TaskFile::load(path)?;
+    Ok((file.bridge()?.clone(), file.robots().clone()))
 }
 
 fn run(cli: Cli) -> anyhow::Result<()> {
@@ -96,11 +95,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
     })?;
     let (mut cfg, robots) = load(&config)?;
     if let Some(mode) = sim.mode {
-        cfg.mode = if mode == "lockstep" {
-            StepMode::Lockstep
-        } else {
-            StepMode::Realtime
-        };
+        cfg.mode = mode;
     }
     if let Some(speedup) = sim.speedup {
         cfg.speedup = speedup;

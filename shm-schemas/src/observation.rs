@@ -11,6 +11,7 @@ use crate::{MAX_ACTION_DIM, MAX_FRAME_SOURCES, MAX_OBS_DIM};
 
 /// Which observation set a run uses.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Default)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 #[serde(rename_all = "snake_case")]
 pub enum ObservationProfile {
     /// Vectors only (body pose, hand pose, goal, estimated object state).
@@ -134,14 +135,12 @@ impl ObservationConfig {
         Ok(())
     }
 
-    /// This section with `--profile NAME` applied, if one was given; an
-    /// unknown name is an error naming it.
-    pub fn with_profile(mut self, name: Option<&str>) -> Result<Self, String> {
-        if let Some(name) = name {
-            self.profile = ObservationProfile::from_name(name)
-                .ok_or_else(|| format!("--profile {name:?}: expected state or pixels"))?;
+    /// This section with a `--profile` override applied, if one was given.
+    pub fn with_profile(mut self, profile: Option<ObservationProfile>) -> Self {
+        if let Some(profile) = profile {
+            self.profile = profile;
         }
-        Ok(self)
+        self
     }
 
     /// The frames each transition carries in this profile.
@@ -183,17 +182,19 @@ mod tests {
     }
 
     #[test]
-    fn a_profile_override_is_applied_or_refused_by_name() {
+    fn a_profile_override_is_applied_and_unknown_names_are_refused() {
         let c = parse("[observation]\nprofile = \"state\"\nvector_dim = 20\n").expect("valid");
-        let pixels = c.clone().with_profile(Some("pixels")).expect("pixels");
+        let pixels = c
+            .clone()
+            .with_profile(ObservationProfile::from_name("pixels"));
         assert_eq!(pixels.profile, ObservationProfile::Pixels);
         assert_eq!(pixels.frame_layout().sources().len(), 4);
-        assert_eq!(c.clone().with_profile(None).expect("none"), c);
-        let err = c.with_profile(Some("rgbd")).expect_err("unknown");
-        assert!(
-            err.contains("\"rgbd\"") && err.contains("state or pixels"),
-            "{err}"
-        );
+        assert_eq!(c.clone().with_profile(None), c);
+        // The command lines parse `--profile` into the enum (clap names a
+        // bad value and the choices); a config spelling is refused too.
+        assert_eq!(ObservationProfile::from_name("rgbd"), None);
+        let err = parse("[observation]\nprofile = \"rgbd\"\n").expect_err("unknown");
+        assert!(err.to_string().contains("rgbd"), "{err}");
     }
 
     #[test]

@@ -37,6 +37,13 @@ impl TaskInfo {
     /// Reads and checks `[task]` of a task file.
     pub fn load(path: &Path) -> Result<Self, ConfigError> {
         let task: Self = load_section(path, "task")?;
+        task.validate(path)?;
+        Ok(task)
+    }
+
+    /// Checks ranges; `path` names the file in errors.
+    pub fn validate(&self, path: &Path) -> Result<(), ConfigError> {
+        let task = self;
         if task.horizon == 0 || task.horizon > 1000 {
             return Err(invalid(
                 path,
@@ -55,12 +62,13 @@ impl TaskInfo {
                 "every goal must be three finite numbers [x_m, y_m, yaw_rad]",
             ));
         }
-        Ok(task)
+        Ok(())
     }
 }
 
 /// What a robot does in a run.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 #[serde(rename_all = "snake_case")]
 pub enum Role {
     /// Practices the task; its transitions train the policy.

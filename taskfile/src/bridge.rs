@@ -7,6 +7,13 @@ use std::path::Path;
 use serde::Deserialize;
 use shm_schemas::config::{ConfigError, invalid, load_validated};
 
+/// The playpen's floor along x, metres (the paper's 6 x 5 m pen; the
+/// simulated world builds its railings here and `[reward] pen` must lie
+/// within it).
+pub const PEN_X_M: f64 = 6.0;
+/// The playpen's floor along y, metres.
+pub const PEN_Y_M: f64 = 5.0;
+
 /// Which objects the playpen holds.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Default)]
 #[serde(rename_all = "snake_case")]
@@ -53,6 +60,7 @@ pub enum TablePlacement {
 
 /// How simulated time advances.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Default)]
+#[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 #[serde(rename_all = "snake_case")]
 pub enum StepMode {
     /// A physics thread steps the world in real time times `speedup`;

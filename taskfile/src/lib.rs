@@ -1,8 +1,11 @@
-//! The sections of a task file (`deploy/tasks/<task>.toml`) that more than
-//! one process reads, as plain typed data: no simulator, no libtorch, no
-//! gRPC, so an actor can read the playpen's limits and the reward's
-//! thresholds without linking the servers that own them.
+//! A task file (`deploy/tasks/<task>.toml`), read once: [`TaskFile::load`]
+//! parses it, refuses unknown sections, checks the sections it owns,
+//! cross-checks the facts stated twice, and hands each component its
+//! section. No simulator, no libtorch, no gRPC: an actor reads the
+//! playpen's limits and the reward's thresholds without linking the
+//! servers that own them.
 //!
+//! - [`file`]: [`TaskFile`] and its cross-checks; start here;
 //! - [`bridge`]: `[bridge]` (scene, clock, limits, cameras, noise knobs),
 //!   served by `robot-bridge`, whose control step and speed limits the
 //!   actor scales its actions by;
@@ -10,8 +13,14 @@
 //!   models, pen, zones, goal region, the dustpan's standing height),
 //!   served by `reward-server`.
 //!
-//! Each section is read with `shm_schemas::config`'s loader: unknown keys
-//! are errors that name the file and the key.
+//! `[task]`, `[[robots]]`, `[transport]` and `[observation]` are
+//! `shm_schemas`' types (the transport needs them); `[learner]` and
+//! `[actor]` belong to their crates and come out of
+//! [`TaskFile::component`]. Unknown keys are errors that name the file and
+//! the key.
 
 pub mod bridge;
+pub mod file;
 pub mod reward;
+
+pub use file::{TaskFile, TaskFileError};

@@ -9,6 +9,8 @@ use std::path::Path;
 use serde::Deserialize;
 use shm_schemas::config::{ConfigError, invalid, load_validated};
 
+use crate::bridge::{PEN_X_M, PEN_Y_M};
+
 /// Which task's reward and success criterion.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Default)]
 #[serde(rename_all = "snake_case")]
@@ -123,7 +125,12 @@ impl Default for RewardConfig {
             threshold: 0.4,
             colours: BTreeMap::new(),
             min_area_px: 20,
-            pen: vec![[0.0, 0.0], [6.0, 0.0], [6.0, 5.0], [0.0, 5.0]],
+            pen: vec![
+                [0.0, 0.0],
+                [PEN_X_M, 0.0],
+                [PEN_X_M, PEN_Y_M],
+                [0.0, PEN_Y_M],
+            ],
             exclusion_zones: Vec::new(),
             trim_keep: 0.9,
             handle_height_threshold_m: 0.25,

@@ -20,10 +20,9 @@ use super::physics::{
 use super::{CHAIR_HALF_M, HandPose, NavStatus, Pose2, Robot, World, WorldError};
 use crate::config::{SceneKind, TablePlacement};
 
-/// Pen size along x, metres.
-pub const PEN_X_M: f64 = 6.0;
-/// Pen size along y, metres.
-pub const PEN_Y_M: f64 = 5.0;
+/// The pen's size (the task file's facts, cross-checked there against
+/// `[reward] pen`).
+pub use taskfile::bridge::{PEN_X_M, PEN_Y_M};
 /// Half length and half width of a robot's footprint, metres.
 pub const ROBOT_HALF_M: [f64; 2] = [0.55, 0.25];
 /// Half size of the table's footprint (the top and its base), metres.
