@@ -87,15 +87,8 @@ fn parse(args: Args) -> anyhow::Result<Config> {
 }
 
 fn main() -> std::process::ExitCode {
-    tracing_subscriber::fmt()
-        .with_env_filter(
-            tracing_subscriber::EnvFilter::try_from_default_env()
-                .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info")),
-        )
-        .with_writer(std::io::stderr)
-        .with_ansi(std::io::IsTerminal::is_terminal(&std::io::stderr()))
-        .init();
-    shm_schemas::quiet_iceoryx2_logs();
+    shm_schemas::logging::init();
+    shm_schemas::signal::install();
     learner::tune_allocator();
     match parse(Args::parse()).and_then(run) {
         Ok(()) => std::process::ExitCode::SUCCESS,

@@ -109,8 +109,8 @@ fn run(args: Args) -> anyhow::Result<()> {
         .build()?;
     runtime.block_on(async move {
         let backend = backend(&cfg, token.clone())?;
-        eprintln!(
-            "reward-server: task {}, prompt {:?} (threshold {}), {}",
+        tracing::info!(
+            "task {}, prompt {:?} (threshold {}), {}",
             task_name(cfg.task),
             cfg.prompt,
             cfg.threshold,
@@ -128,18 +128,8 @@ fn run(args: Args) -> anyhow::Result<()> {
         let service =
             tonic::service::interceptor::InterceptedService::new(server, TokenCheck::new(token));
         let shutdown = async {
-            let mut term =
-                tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()).ok();
-            tokio::select! {
-                _ = tokio::signal::ctrl_c() => {}
-                _ = async {
-                    match term.as_mut() {
-                        Some(t) => { t.recv().await; }
-                        None => std::future::pending::<()>().await,
-                    }
-                } => {}
-            }
-            eprintln!("reward-server: stopping");
+            shm_schemas::signal::terminated().await;
+            tracing::info!("stopping");
         };
         let incoming =
             tonic::transport::server::TcpIncoming::from(listener).with_nodelay(Some(true));
@@ -148,7 +138,7 @@ fn run(args: Args) -> anyhow::Result<()> {
             builder = builder
                 .tls_config(tls)
                 .context("the TLS certificate or key is unusable")?;
-            eprintln!("reward-server: serving TLS");
+            tracing::info!("serving TLS");
         }
         builder
             .add_service(service)
@@ -159,6 +149,8 @@ fn run(args: Args) -> anyhow::Result<()> {
 }
 
 fn main() -> ExitCode {
+    shm_schemas::logging::init();
+    shm_schemas::signal::install();
     match run(Args::parse()) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {

@@ -108,8 +108,8 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Some(addr) => addr,
         None => cfg.listen.parse()?,
     };
-    eprintln!(
-        "robot-bridge: {} scene, {} robot(s), {:?} at {}x, seed {}",
+    tracing::info!(
+        "{} scene, {} robot(s), {:?} at {}x, seed {}",
         SceneKind::name(cfg.scene),
         robots.entries().len(),
         cfg.mode,
@@ -120,6 +120,8 @@ fn run(cli: Cli) -> anyhow::Result<()> {
 }
 
 fn main() -> ExitCode {
+    shm_schemas::logging::init();
+    shm_schemas::signal::install();
     let cli = Cli::parse();
     match run(cli) {
         Ok(()) => ExitCode::SUCCESS,

@@ -714,18 +714,8 @@ pub fn run_sim(
         use std::io::Write;
         std::io::stdout().flush()?;
         let shutdown = async {
-            let mut term =
-                tokio::signal::unix::signal(tokio::signal::unix::SignalKind::terminate()).ok();
-            tokio::select! {
-                _ = tokio::signal::ctrl_c() => {}
-                _ = async {
-                    match term.as_mut() {
-                        Some(t) => { t.recv().await; }
-                        None => std::future::pending::<()>().await,
-                    }
-                } => {}
-            }
-            eprintln!("robot-bridge: stopping");
+            shm_schemas::signal::terminated().await;
+            tracing::info!("stopping");
         };
         Services::new(sim.clone()).serve(listener, shutdown).await?;
         anyhow::Ok(())

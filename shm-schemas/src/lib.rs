@@ -48,6 +48,7 @@ pub mod clock;
 pub mod config;
 pub mod cycle;
 mod cycle_port;
+pub mod logging;
 pub mod observation;
 pub mod robots;
 pub mod service;
@@ -74,12 +75,6 @@ pub use weights::{WeightsHeader, weights_checksum};
 pub use weights_port::{
     WeightsPublishError, WeightsPublisher, WeightsReceiveError, WeightsSubscriber, WeightsUpdate,
 };
-
-/// Quiets iceoryx2's own stderr logging to errors only; binaries call this
-/// once at start-up (their own logs go through `tracing`).
-pub fn quiet_iceoryx2_logs() {
-    iceoryx2::prelude::set_log_level(iceoryx2::prelude::LogLevel::Error);
-}
 
 /// Version of every message layout in this crate; bump on any change.
 pub const SCHEMA_VERSION: u32 = 2;

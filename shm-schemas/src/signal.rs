@@ -26,3 +26,65 @@ pub fn termination_requested() -> bool {
 pub(crate) fn note_termination() {
     REQUESTED.store(true, Ordering::Relaxed);
 }
+
+/// Installs the SIGINT / SIGTERM handlers now, so a signal that arrives
+/// before the first check is not lost. Every binary calls this at
+/// start-up (the ports and [`termination_requested`] also install them).
+pub fn install() {
+    // The first query creates iceoryx2's handler, which registers both.
+    if iceoryx2_bb_posix::signal::SignalHandler::termination_requested() {
+        note_termination();
+    }
+}
+
+/// How often [`terminated`]'s watcher looks at the flag.
+const WATCH_PERIOD: std::time::Duration = std::time::Duration::from_millis(20);
+
+/// Wakers of pending [`terminated`] futures; one watcher thread serves them
+/// all and wakes each once, when the signal is seen.
+static WAITERS: std::sync::Mutex<Vec<std::task::Waker>> = std::sync::Mutex::new(Vec::new());
+static WATCHER: std::sync::Once = std::sync::Once::new();
+
+/// Resolves once SIGINT or SIGTERM has arrived: the same signal, seen the
+/// same way, for servers that stop through a future (tonic's
+/// `serve_with_shutdown`). Runtime-agnostic: no tokio signal handler
+/// competes with the one the ports use.
+pub async fn terminated() {
+    std::future::poll_fn(|cx| {
+        if termination_requested() {
+            return std::task::Poll::Ready(());
+        }
+        WAITERS
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner)
+            .push(cx.waker().clone());
+        WATCHER.call_once(|| {
+            let spawned = std::thread::Builder::new()
+                .name("termination-watch".into())
+                .spawn(|| {
+                    while !termination_requested() {
+                        std::thread::sleep(WATCH_PERIOD);
+                    }
+                    let waiters = std::mem::take(
+                        &mut *WAITERS
+                            .lock()
+                            .unwrap_or_else(std::sync::PoisonError::into_inner),
+                    );
+                    for waker in waiters {
+                        waker.wake();
+                    }
+                });
+            if let Err(e) = spawned {
+                tracing::error!("cannot start the termination watcher: {e}");
+            }
+        });
+        // The flag may have been set between the first check and the
+        // push, after the watcher's last wake-up round.
+        if termination_requested() {
+            std::task::Poll::Ready(())
+        } else {
+            std::task::Poll::Pending
+        }
+    })
+    .await;
+}

@@ -92,7 +92,7 @@ struct Row {
 }
 
 fn main() -> anyhow::Result<()> {
-    shm_schemas::quiet_iceoryx2_logs();
+    shm_schemas::logging::quiet_iceoryx2();
     let args = Args::parse();
     let runtime = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)

@@ -46,7 +46,7 @@ fn config(max_actors: usize) -> TransportConfig {
 }
 
 fn main() -> ExitCode {
-    shm_schemas::quiet_iceoryx2_logs();
+    shm_schemas::logging::quiet_iceoryx2();
     let args = Args::parse();
     match run(args) {
         Ok(()) => ExitCode::SUCCESS,
