@@ -135,7 +135,7 @@ mod tests {
     fn round_trip_and_every_kind_of_damage_is_refused() {
         let dir = std::env::temp_dir().join(format!("ckpt-unit-{}", std::process::id()));
         std::fs::create_dir_all(&dir).expect("dir");
-        let path = dir.join("checkpoint.bin");
+        let path = dir.join(runfiles::CHECKPOINT_FILE);
         write(&path, &blocks()).expect("write");
         assert_eq!(read(&path).expect("read"), blocks());
         assert!(

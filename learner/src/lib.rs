@@ -11,7 +11,8 @@
 //! - [`replay`] with [`frames`]: replay storing each frame once, RLPD's
 //!   symmetric sampling, the buffers' checkpoint codec.
 //! - [`checkpoint`] with [`tensors`]: atomic, checksummed checkpoints.
-//! - [`metrics`]: the `metrics.csv` writer; [`plot`]: `learning_curve.png`.
+//! - [`metrics`]: the `metrics.csv` writer (the reader, the file names and
+//!   `learning_curve.png` are in the `runfiles` crate).
 //!
 //! Start reading at [`session::Session`].
 
@@ -24,7 +25,6 @@ pub mod fused;
 pub mod metrics;
 pub mod nets;
 pub mod optim;
-pub mod plot;
 pub mod policy;
 pub mod replay;
 pub mod rlpd;

@@ -138,7 +138,7 @@ fn run(config: Config) -> anyhow::Result<()> {
         warmup: lc.warmup,
         seed: lc.seed,
     };
-    let checkpoint = config.run_dir.join("checkpoint.bin");
+    let checkpoint = config.run_dir.join(runfiles::CHECKPOINT_FILE);
     let mut session = if config.resume {
         if !checkpoint.is_file() {
             anyhow::bail!("--resume: there is no checkpoint {}", checkpoint.display());
@@ -277,8 +277,9 @@ fn run(config: Config) -> anyhow::Result<()> {
 
 /// Redraws the learning curve; a failure is logged, never fatal.
 fn plot(run_dir: &std::path::Path) {
-    let png = run_dir.join("learning_curve.png");
-    if let Err(e) = learner::plot::draw_learning_curve(&run_dir.join("metrics.csv"), &png) {
+    let png = run_dir.join(runfiles::LEARNING_CURVE_FILE);
+    if let Err(e) = runfiles::plot::draw_learning_curve(&run_dir.join(runfiles::METRICS_FILE), &png)
+    {
         tracing::warn!("{e}");
     }
 }

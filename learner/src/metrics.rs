@@ -1,5 +1,6 @@
 //! `metrics.csv` in the run folder: one row per interval, appended and
 //! flushed as it goes, so a crash loses at most the current interval.
+//! `runfiles::metrics` reads it back.
 
 use std::fs::File;
 use std::io::{BufWriter, Write};
@@ -27,7 +28,7 @@ pub struct MetricsCsv {
 impl MetricsCsv {
     /// Opens `run_dir/metrics.csv`, writing the header when the file is new.
     pub fn open(run_dir: &Path) -> Result<Self, MetricsWriteError> {
-        let path = run_dir.join("metrics.csv");
+        let path = run_dir.join(runfiles::METRICS_FILE);
         let error = |source| MetricsWriteError {
             path: path.clone(),
             source,
@@ -55,12 +56,4 @@ impl MetricsCsv {
         writeln!(self.out, "{}", row.csv()).map_err(error)?;
         self.out.flush().map_err(error)
     }
-}
-/// Column `column` of the last row of the metrics CSV at `path` (None
-/// without the file, the column or a row).
-pub fn last_value(path: &Path, column: &str) -> Option<f64> {
-    let text = std::fs::read_to_string(path).ok()?;
-    let mut lines = text.lines();
-    let index = lines.next()?.split(',').position(|n| n == column)?;
-    lines.last()?.split(',').nth(index)?.parse().ok()
 }

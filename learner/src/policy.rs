@@ -137,7 +137,7 @@ impl Policy {
 }
 
 /// The file name the learner writes the newest policy to, in its run folder.
-pub const POLICY_FILE: &str = "policy.safetensors";
+pub use runfiles::POLICY_FILE;
 
 /// The tensor in a saved policy file that holds its version.
 const VERSION_TENSOR: &str = "policy_version";
@@ -157,7 +157,7 @@ impl Policy {
         let bytes = crate::tensors::encode(&named).map_err(std::io::Error::other)?;
         crate::atomic::write(&dir.join(POLICY_FILE), &bytes)?;
         crate::atomic::write(
-            &dir.join("policy.json"),
+            &dir.join(runfiles::POLICY_JSON_FILE),
             format!("{{\"version\": {version}, \"bytes\": {}}}\n", bytes.len()).as_bytes(),
         )
     }

@@ -89,7 +89,7 @@ fn a_resumed_session_continues_bit_identically() {
     let _turn = turn();
     let dir = std::env::temp_dir().join(format!("session-ckpt-{}", std::process::id()));
     std::fs::create_dir_all(&dir).expect("dir");
-    let path = dir.join("checkpoint.bin");
+    let path = dir.join(runfiles::CHECKPOINT_FILE);
     let mut a = session(10);
     for i in 0..40 {
         let r = i as f32 * 0.1;

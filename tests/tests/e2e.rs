@@ -201,15 +201,8 @@ fn json(path: &std::path::Path) -> serde_json::Value {
 
 /// A column of the last row of the learner's metrics.csv.
 fn learner_total(dir: &std::path::Path, column: &str) -> f64 {
-    let text = std::fs::read_to_string(dir.join("metrics.csv")).expect("metrics.csv");
-    let mut lines = text.lines();
-    let header: Vec<&str> = lines.next().expect("header").split(',').collect();
-    let last: Vec<&str> = lines.last().expect("a row").split(',').collect();
-    let i = header
-        .iter()
-        .position(|h| *h == column)
-        .unwrap_or_else(|| panic!("no column {column} in {header:?}"));
-    last[i].parse().expect("number")
+    runfiles::metrics::last_value(&dir.join(runfiles::METRICS_FILE), column)
+        .unwrap_or_else(|e| panic!("{e}"))
 }
 
 fn check_run(run: &Run) {
@@ -218,8 +211,8 @@ fn check_run(run: &Run) {
         launch_log.contains("synthetic episodes"),
         "launch must say what it runs"
     );
-    let sweeper = json(&run.dir.join("actor-spot-1.json"));
-    let resetter = json(&run.dir.join("actor-spot-2.json"));
+    let sweeper = json(&run.dir.join(runfiles::actor_summary_file("spot-1")));
+    let resetter = json(&run.dir.join(runfiles::actor_summary_file("spot-2")));
     let sent = sweeper["sent"].as_u64().expect("sent");
     let received = learner_total(&run.dir, "transitions") as u64;
     let rejected = learner_total(&run.dir, "rejected") as u64;
@@ -238,7 +231,7 @@ fn check_run(run: &Run) {
         "achieved UTD {utd} against the fixture's 2"
     );
     assert!(
-        run.dir.join("learning_curve.png").is_file(),
+        run.dir.join(runfiles::LEARNING_CURVE_FILE).is_file(),
         "no learning curve"
     );
     let applied = sweeper["weights_version"]
@@ -272,7 +265,7 @@ fn a_launched_run_stops_cleanly_on_sigint_and_loses_nothing() {
 
     // The learner left a checkpoint; a new learner refuses to overwrite it,
     // resumes it with --resume, and refuses it once it is damaged.
-    let checkpoint = run.dir.join("checkpoint.bin");
+    let checkpoint = run.dir.join(runfiles::CHECKPOINT_FILE);
     assert!(checkpoint.is_file(), "no checkpoint at shutdown");
     let updates = learner_total(&run.dir, "updates") as u64;
     let (status, log) = learner_on(&run.dir, &[]);
@@ -297,7 +290,7 @@ fn a_launched_run_stops_cleanly_on_sigint_and_loses_nothing() {
         "resumed a corrupt checkpoint:\n{log}"
     );
     assert!(
-        log.contains("checkpoint.bin") && log.contains("corrupt"),
+        log.contains(runfiles::CHECKPOINT_FILE) && log.contains("corrupt"),
         "{log}"
     );
 }
@@ -404,8 +397,8 @@ fn the_sweep_task_learns_end_to_end_in_the_playpen() {
             "{name} did not stop cleanly:\n{launch_log}"
         );
     }
-    let sweeper = json(&dir.join("actor-spot-1.json"));
-    let resetter = json(&dir.join("actor-spot-2.json"));
+    let sweeper = json(&dir.join(runfiles::actor_summary_file("spot-1")));
+    let resetter = json(&dir.join(runfiles::actor_summary_file("spot-2")));
     // Transitions: sent = received, nothing dropped, rejected or lost.
     let sent = sweeper["sent"].as_u64().expect("sent");
     let received = learner_total(&dir, "transitions") as u64;
@@ -443,11 +436,10 @@ fn the_sweep_task_learns_end_to_end_in_the_playpen() {
         resetter["resets"].as_u64().expect("resets") >= 1,
         "the reset robot completed no reset: {resetter}"
     );
-    let rows = std::fs::read_to_string(dir.join("metrics.csv"))
-        .expect("metrics")
-        .lines()
-        .count();
-    assert!(rows > 3, "metrics.csv has {rows} lines");
+    let rows = runfiles::metrics::Metrics::read(&dir.join(runfiles::METRICS_FILE))
+        .unwrap_or_else(|e| panic!("{e}"))
+        .rows();
+    assert!(rows > 2, "metrics.csv has {rows} rows");
 }
 
 #[test]
@@ -512,7 +504,7 @@ fn an_actor_against_a_stopped_reward_server_sends_no_transition() {
         let status = wait_with_timeout(child, Duration::from_secs(30)).expect("stops");
         assert!(status.success(), "exit {status}");
     }
-    let summary = json(&dir.join("actor-spot-1.json"));
+    let summary = json(&dir.join(runfiles::actor_summary_file("spot-1")));
     assert_eq!(summary["sent"].as_u64(), Some(0), "{summary}");
     assert_eq!(learner_total(&dir, "transitions"), 0.0);
     let log = std::fs::read_to_string(dir.join("actor.log")).unwrap_or_default();
@@ -552,7 +544,7 @@ fn train_until_done(
     let (status, log) = launch_to_end(&train, task, args);
     assert!(status.success(), "training exited {status}:\n{log}");
     assert!(
-        train.join("policy.safetensors").is_file(),
+        train.join(runfiles::POLICY_FILE).is_file(),
         "no saved policy"
     );
     (train, log)
@@ -568,7 +560,7 @@ fn evaluate_saved_policy(
     extra: &[&str],
 ) -> serde_json::Value {
     let eval = dir.join("eval");
-    let weights = train.join("policy.safetensors").display().to_string();
+    let weights = train.join(runfiles::POLICY_FILE).display().to_string();
     let episodes = episodes.to_string();
     let mut args = vec!["--eval-episodes", &episodes, "--weights", &weights];
     args.extend_from_slice(extra);
@@ -577,7 +569,7 @@ fn evaluate_saved_policy(
     assert!(!eval.join("learner.log").exists(), "eval starts no learner");
     let actor_log = std::fs::read_to_string(eval.join("actor-spot-1.log")).unwrap_or_default();
     assert!(actor_log.contains("loaded from file"), "{actor_log}");
-    let summary = json(&eval.join("eval-spot-1.json"));
+    let summary = json(&eval.join(runfiles::eval_summary_file("spot-1")));
     assert_eq!(summary["sent"].as_u64(), Some(0), "eval sends nothing");
     assert!(summary["eval_success_rate"].as_f64().is_some(), "{summary}");
     summary
@@ -613,7 +605,7 @@ fn offline_rl_trains_on_prior_data_alone_and_its_saved_policy_is_evaluated() {
         learner_total(&train, "updates") > 0.0,
         "the learner trained offline"
     );
-    let version = json(&train.join("policy.json"))["version"]
+    let version = json(&train.join(runfiles::POLICY_JSON_FILE))["version"]
         .as_u64()
         .expect("version");
     assert_eq!(version as f64, learner_total(&train, "updates"));
@@ -703,7 +695,7 @@ fn the_pixel_profile_carries_the_image_set_from_the_playpen_to_the_learner_and_b
         "{learner_log}"
     );
     // The actor acted with published weights through its image encoders.
-    let actor = json(&train.join("actor-spot-1.json"));
+    let actor = json(&train.join(runfiles::actor_summary_file("spot-1")));
     assert!(
         actor["weights_version"].as_u64().expect("version") > 0,
         "{actor}"

@@ -8,6 +8,16 @@
 //! rate against samples during training; for offline RL that is the
 //! prior collecting its data); each run's folder (logs, metrics,
 //! checkpoint, policy) stays under DIR/runs/.
+//!
+//! - this file: the arguments, the loop over tasks, seeds and methods, one
+//!   method's training and evaluation through `launch` (found next to this
+//!   binary), the samples reached and the evaluation summary read back,
+//!   Figure 4.
+//! - [`table`]: Table 2 as `table2.json` and `table2.md`.
+//!
+//! It starts `launch` and never links the learner (nor libtorch): the run
+//! folder's file names, the `metrics.csv` reader and the plots come from
+//! the `runfiles` crate.
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
@@ -15,7 +25,10 @@ use std::time::Instant;
 
 use anyhow::Context;
 use clap::Parser;
-use learner::plot::{Curve, draw_success_curves};
+use runfiles::plot::{Curve, draw_success_curves};
+use table::{Row, mode_title, task_title};
+
+mod table;
 
 const TASKS: [&str; 4] = [
     "chair-tablecorner",
@@ -24,14 +37,6 @@ const TASKS: [&str; 4] = [
     "sweep",
 ];
 const MODES: [&str; 4] = ["ours", "only-rl", "only-prior", "offline-rl"];
-
-/// The paper's Table 2 (success %, same task and method order).
-const PAPER: [[u32; 4]; 4] = [
-    [100, 20, 22, 10],
-    [80, 50, 38, 20],
-    [60, 20, 18, 60],
-    [80, 0, 5, 10],
-];
 
 #[derive(Debug, Parser)]
 #[command(name = "experiments", version)]
@@ -64,29 +69,6 @@ struct Args {
     /// under OUT/runs) again, without training.
     #[arg(long)]
     eval_only: bool,
-}
-
-/// One evaluated policy.
-#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
-struct Row {
-    task: String,
-    mode: String,
-    seed: u64,
-    /// The run's budget: samples asked for and evaluation episodes.
-    samples_budget: u64,
-    eval_budget: u64,
-    /// Transitions the learner received in training (0: not trained).
-    samples: u64,
-    /// Training wall time, seconds.
-    train_s: f64,
-    /// Evaluation attempts (every started episode, including those whose
-    /// grasp or detection failed: they count as failures).
-    eval_attempts: u64,
-    eval_successes: u64,
-    /// Percent of attempts that succeeded; None when the run failed.
-    success_pct: Option<f64>,
-    /// What went wrong, if anything.
-    error: Option<String>,
 }
 
 fn main() -> std::process::ExitCode {
@@ -224,7 +206,7 @@ fn one(
     };
     let mut weights = None;
     if mode != "only-prior" && args.eval_only {
-        let policy = train.join(learner::policy::POLICY_FILE);
+        let policy = train.join(runfiles::POLICY_FILE);
         if !policy.is_file() {
             anyhow::bail!(
                 "--eval-only: {} has no trained policy {}",
@@ -232,7 +214,7 @@ fn one(
                 policy.display()
             );
         }
-        row.samples = last_transitions(&train.join("metrics.csv"));
+        row.samples = last_transitions(&train.join(runfiles::METRICS_FILE));
         row.train_s = earlier.map_or(0.0, |r| r.train_s);
         weights = Some(policy);
     } else if mode != "only-prior" {
@@ -258,8 +240,8 @@ fn one(
             ],
         )?;
         row.train_s = t0.elapsed().as_secs_f64();
-        row.samples = last_transitions(&train.join("metrics.csv"));
-        let policy = train.join(learner::policy::POLICY_FILE);
+        row.samples = last_transitions(&train.join(runfiles::METRICS_FILE));
+        let policy = train.join(runfiles::POLICY_FILE);
         if !ok || !policy.is_file() {
             row.error = Some(format!(
                 "training did not finish cleanly; see {}",
@@ -333,166 +315,39 @@ fn launch_run(launch: &Path, task: &str, dir: &Path, extra: &[String]) -> anyhow
 
 /// The last `transitions` value of a metrics CSV (0 without one).
 fn last_transitions(csv: &Path) -> u64 {
-    learner::metrics::last_value(csv, "transitions").map_or(0, |v| v as u64)
+    runfiles::metrics::last_value(csv, "transitions").map_or(0, |v| v as u64)
 }
 
 /// (attempts, successes) from the learning robot's eval-<robot>.json.
-fn read_eval(dir: &Path) -> Option<(u64, u64)> {
-    let entry = std::fs::read_dir(dir).ok()?.find_map(|e| {
-        let e = e.ok()?;
-        let name = e.file_name().to_string_lossy().into_owned();
-        (name.starts_with("eval-") && name.ends_with(".json")).then(|| e.path())
-    })?;
-    let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(entry).ok()?).ok()?;
-    let get = |k: &str| v.get(k).and_then(serde_json::Value::as_u64).unwrap_or(0);
-    let attempts = get("episodes") + get("skipped") + get("truncated_no_reward");
-    Some((attempts, get("successes")))
-}
-
-fn task_title(task: &str) -> &'static str {
-    match task {
-        "chair-tablecorner" => "Chair-tablecorner",
-        "chair-tablemiddle" => "Chair-tablemiddle",
-        "dustpan-standup" => "Dustpan Standup",
-        _ => "Sweeping",
-    }
-}
-
-fn mode_title(mode: &str) -> &'static str {
-    match mode {
-        "ours" => "Ours",
-        "only-rl" => "Only RL",
-        "only-prior" => "Only Prior",
-        _ => "Offline RL",
-    }
-}
-
+/// Writes `table2.json`, then `table2.md`, under OUT.
 fn write_results(
     args: &Args,
     tasks: &[String],
     modes: &[String],
     rows: &[Row],
 ) -> anyhow::Result<()> {
-    let json = serde_json::json!({
-        "experiment": "table2",
-        "samples_per_run": args.samples,
-        "seeds": args.seeds,
-        "eval_episodes": args.eval_episodes,
-        "max_minutes_per_run": args.max_minutes,
-        "rows": rows,
-    });
+    let json = table::table2_json(args, rows);
     std::fs::write(
         args.out.join("table2.json"),
         serde_json::to_string_pretty(&json)?,
     )?;
-    let mut md = String::new();
-    md.push_str("# Table 2 in the simulated playpen\n\n");
-    md.push_str(&format!(
-        "Written by `deploy/experiments table2 --samples {} --seeds {} --eval-episodes {} \
-         --max-minutes {}{}`. Success rate of the final policy over {} deterministic \
-         evaluation episodes per seed, each from the scene's initial state with the object \
-         moved near the opposite goal (sweeping: the bag dropped at a random point of the \
-         reset region; the dustpan lying where the scene puts it); every started episode \
-         counts, a failed grasp or a lost detection is a failure. Training used the \
-         `state` observation profile on this machine's CPU with at most {} samples per run \
-         (the Samples row gives what each run reached); Only Prior is evaluated without \
-         training. Cells: mean success over seeds (successes / attempts).\n\n",
-        args.samples,
-        args.seeds,
-        args.eval_episodes,
-        args.max_minutes,
-        if tasks.len() < TASKS.len() {
-            format!(" --tasks {}", tasks.join(","))
-        } else {
-            String::new()
-        },
-        args.eval_episodes,
-        args.samples,
-    ));
-    let per_task = |md: &mut String, cell_of: &dyn Fn(&str, &str) -> String| {
-        md.push_str("| |");
-        for m in modes {
-            md.push_str(&format!(" {} |", mode_title(m)));
-        }
-        md.push_str("\n|---|");
-        for _ in modes {
-            md.push_str("---:|");
-        }
-        md.push('\n');
-        for task in tasks {
-            md.push_str(&format!("| {} |", task_title(task)));
-            for mode in modes {
-                md.push_str(&format!(" {} |", cell_of(task, mode)));
-            }
-            md.push('\n');
-        }
-    };
-    let rows_of = |task: &str, mode: &str| -> Vec<&Row> {
-        rows.iter()
-            .filter(|r| r.task == task && r.mode == mode)
-            .collect()
-    };
-    per_task(&mut md, &|task, mode| cell(&rows_of(task, mode)));
-    md.push_str("\nSamples reached in training (mean over seeds; - : not trained):\n\n");
-    per_task(&mut md, &|task, mode| {
-        let trained: Vec<&Row> = rows_of(task, mode)
-            .into_iter()
-            .filter(|r| r.samples > 0)
-            .collect();
-        if trained.is_empty() {
-            return "-".to_owned();
-        }
-        let n = trained.len() as f64;
-        let mean = trained.iter().map(|r| r.samples as f64).sum::<f64>() / n;
-        let minutes = trained.iter().map(|r| r.train_s).sum::<f64>() / 60.0 / n;
-        format!("{mean:.0} ({minutes:.1} min)")
-    });
-    md.push_str("\nThe paper's Table 2 (real robots, hours of practice):\n\n| | Ours | Only RL | Only Prior | Offline RL |\n|---|---:|---:|---:|---:|\n");
-    for (task, paper) in TASKS.iter().zip(PAPER) {
-        md.push_str(&format!(
-            "| {} | {}% | {}% | {}% | {}% |\n",
-            task_title(task),
-            paper[0],
-            paper[1],
-            paper[2],
-            paper[3]
-        ));
-    }
-    let failures: Vec<&Row> = rows.iter().filter(|r| r.error.is_some()).collect();
-    if !failures.is_empty() {
-        md.push_str("\nRuns that failed:\n\n");
-        for r in failures {
-            md.push_str(&format!(
-                "- {} {} seed {}: {}\n",
-                r.task,
-                r.mode,
-                r.seed,
-                r.error.as_deref().unwrap_or("")
-            ));
-        }
-    }
-    md.push_str("\nFigures: ");
-    md.push_str(
-        &tasks
-            .iter()
-            .map(|t| format!("[{t}](figure4-{t}.png)"))
-            .collect::<Vec<_>>()
-            .join(", "),
-    );
-    md.push('\n');
-    std::fs::write(args.out.join("table2.md"), md)?;
+    std::fs::write(
+        args.out.join("table2.md"),
+        table::table2_md(args, tasks, modes, rows),
+    )?;
     Ok(())
 }
 
-fn cell(rows: &[&Row]) -> String {
-    let done: Vec<&&Row> = rows.iter().filter(|r| r.success_pct.is_some()).collect();
-    if done.is_empty() {
-        return if rows.is_empty() { "-" } else { "failed" }.to_owned();
-    }
-    let mean = done.iter().filter_map(|r| r.success_pct).sum::<f64>() / done.len() as f64;
-    let successes: u64 = done.iter().map(|r| r.eval_successes).sum();
-    let attempts: u64 = done.iter().map(|r| r.eval_attempts).sum();
-    format!("{mean:.0}% ({successes}/{attempts})")
+fn read_eval(dir: &Path) -> Option<(u64, u64)> {
+    let entry = std::fs::read_dir(dir).ok()?.find_map(|e| {
+        let e = e.ok()?;
+        let name = e.file_name().to_string_lossy().into_owned();
+        runfiles::is_eval_summary_file(&name).then(|| e.path())
+    })?;
+    let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(entry).ok()?).ok()?;
+    let get = |k: &str| v.get(k).and_then(serde_json::Value::as_u64).unwrap_or(0);
+    let attempts = get("episodes") + get("skipped") + get("truncated_no_reward");
+    Some((attempts, get("successes")))
 }
 
 /// Figure 4 for one task: each trained method's training success rate
@@ -502,7 +357,9 @@ fn draw_figure(args: &Args, task: &str, modes: &[String]) -> anyhow::Result<()> 
     let mut curves = Vec::new();
     let mut x_max: f64 = 1.0;
     for mode in modes.iter().filter(|m| m.as_str() != "only-prior") {
-        let csv = run_dir(args, task, mode, 0).join("train/metrics.csv");
+        let csv = run_dir(args, task, mode, 0)
+            .join("train")
+            .join(runfiles::METRICS_FILE);
         // Offline RL's training episodes are the prior's (it collects the
         // data); its policy is only seen in the evaluation.
         let name = if mode == "offline-rl" {
@@ -510,7 +367,8 @@ fn draw_figure(args: &Args, task: &str, modes: &[String]) -> anyhow::Result<()> 
         } else {
             mode_title(mode)
         };
-        let curve = Curve::from_metrics(name, &csv);
+        // No metrics (the run failed before its first row): an empty line.
+        let curve = Curve::from_metrics(name, &csv).unwrap_or_else(|_| Curve::empty(name));
         x_max = curve.points.iter().map(|p| p.0).fold(x_max, f64::max);
         curves.push(curve);
     }
@@ -538,40 +396,13 @@ fn draw_figure(args: &Args, task: &str, modes: &[String]) -> anyhow::Result<()> 
 mod tests {
     use super::*;
 
-    fn row(mode: &str, seed: u64, result: Option<(u64, u64)>) -> Row {
-        Row {
-            task: "sweep".to_owned(),
-            mode: mode.to_owned(),
-            seed,
-            samples_budget: 100,
-            eval_budget: 10,
-            samples: 100,
-            train_s: 60.0,
-            eval_attempts: result.map_or(0, |r| r.0),
-            eval_successes: result.map_or(0, |r| r.1),
-            success_pct: result.map(|(a, s)| 100.0 * s as f64 / a as f64),
-            error: result.is_none().then(|| "boom".to_owned()),
-        }
-    }
-
-    #[test]
-    fn a_cell_averages_seeds_and_says_when_runs_failed() {
-        let a = row("ours", 0, Some((10, 8)));
-        let b = row("ours", 1, Some((10, 6)));
-        assert_eq!(cell(&[&a, &b]), "70% (14/20)");
-        let failed = row("ours", 2, None);
-        assert_eq!(cell(&[&a, &failed]), "80% (8/10)");
-        assert_eq!(cell(&[&failed]), "failed");
-        assert_eq!(cell(&[]), "-");
-    }
-
     #[test]
     fn every_started_evaluation_episode_is_an_attempt() {
         let dir = std::env::temp_dir().join(format!("table2-eval-{}", std::process::id()));
         std::fs::create_dir_all(&dir).expect("dir");
         assert_eq!(read_eval(&dir), None);
         std::fs::write(
-            dir.join("eval-spot-1.json"),
+            dir.join(runfiles::eval_summary_file("spot-1")),
             r#"{"episodes": 7, "successes": 3, "skipped": 2, "truncated_no_reward": 1}"#,
         )
         .expect("write");
@@ -583,7 +414,7 @@ mod tests {
     fn the_samples_reached_come_from_the_last_metrics_row() {
         let dir = std::env::temp_dir().join(format!("table2-csv-{}", std::process::id()));
         std::fs::create_dir_all(&dir).expect("dir");
-        let csv = dir.join("metrics.csv");
+        let csv = dir.join(runfiles::METRICS_FILE);
         assert_eq!(last_transitions(&csv), 0);
         std::fs::write(&csv, "elapsed_s,updates,transitions\n1,0,10\n2,5,250\n").expect("csv");
         assert_eq!(last_transitions(&csv), 250);

@@ -1,11 +1,14 @@
 //! `learning_curve.png`: mean return and success rate against samples,
 //! drawn from `metrics.csv` (so a resumed run's curve includes what came
-//! before it).
+//! before it); and the paper's Figure 4, success rate against samples with
+//! one line per method ([`draw_success_curves`]).
 
-use std::path::Path;
+use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
 
 use plotters::prelude::*;
+
+use crate::metrics::{Metrics, MetricsError};
 
 const FONT_FILE: &str = "/usr/share/fonts/truetype/dejavu/DejaVuSans.ttf";
 
@@ -24,46 +27,42 @@ fn font_available() -> bool {
 
 /// Why the plot could not be drawn.
 #[derive(Debug, thiserror::Error)]
-#[error("drawing {path}: {why}")]
-pub struct PlotError {
-    /// The image.
-    pub path: String,
-    /// What failed.
-    pub why: String,
-}
-
-/// Reads columns `x` and `ys` of a metrics CSV, skipping NaN values.
-fn columns(csv: &str, x: &str, y: &str) -> Vec<(f64, f64)> {
-    let mut lines = csv.lines();
-    let Some(header) = lines.next() else {
-        return Vec::new();
-    };
-    let names: Vec<&str> = header.split(',').collect();
-    let (Some(xi), Some(yi)) = (
-        names.iter().position(|n| *n == x),
-        names.iter().position(|n| *n == y),
-    ) else {
-        return Vec::new();
-    };
-    lines
-        .filter_map(|l| {
-            let f: Vec<&str> = l.split(',').collect();
-            let xv: f64 = f.get(xi)?.parse().ok()?;
-            let yv: f64 = f.get(yi)?.parse().ok()?;
-            (xv.is_finite() && yv.is_finite()).then_some((xv, yv))
-        })
-        .collect()
+pub enum PlotError {
+    /// The metrics file could not be read.
+    #[error("drawing {path}: {source}")]
+    Metrics {
+        /// The image.
+        path: PathBuf,
+        /// What was wrong with the metrics.
+        source: MetricsError,
+    },
+    /// Drawing or writing the image failed.
+    #[error("drawing {path}: {why}")]
+    Draw {
+        /// The image.
+        path: PathBuf,
+        /// What failed.
+        why: String,
+    },
 }
 
 /// Redraws `png` from the metrics CSV at `csv_path`.
 pub fn draw_learning_curve(csv_path: &Path, png: &Path) -> Result<(), PlotError> {
-    let err = |why: String| PlotError {
-        path: png.display().to_string(),
+    let err = |why: String| PlotError::Draw {
+        path: png.to_owned(),
         why,
     };
-    let csv = std::fs::read_to_string(csv_path).map_err(|e| err(e.to_string()))?;
-    let returns = columns(&csv, "transitions", "mean_return");
-    let success = columns(&csv, "transitions", "success_rate");
+    let metrics_err = |source| PlotError::Metrics {
+        path: png.to_owned(),
+        source,
+    };
+    let metrics = Metrics::read(csv_path).map_err(metrics_err)?;
+    let returns = metrics
+        .points("transitions", "mean_return")
+        .map_err(metrics_err)?;
+    let success = metrics
+        .points("transitions", "success_rate")
+        .map_err(metrics_err)?;
     let labels = font_available();
     let root = BitMapBackend::new(png, (900, 700)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| err(e.to_string()))?;
@@ -125,17 +124,25 @@ pub struct Curve {
 }
 
 impl Curve {
-    /// `success_rate` (x100) against `transitions` of the metrics CSV at `csv`.
-    pub fn from_metrics(name: &str, csv: &Path) -> Self {
-        let points = std::fs::read_to_string(csv)
-            .map(|t| columns(&t, "transitions", "success_rate"))
-            .unwrap_or_default()
+    /// `success_rate` (x100) against `transitions` of the metrics CSV at
+    /// `csv` (rows without a finite value left out).
+    pub fn from_metrics(name: &str, csv: &Path) -> Result<Self, MetricsError> {
+        let points = Metrics::read(csv)?
+            .points("transitions", "success_rate")?
             .into_iter()
             .map(|(x, y)| (x, 100.0 * y))
             .collect();
-        Self {
+        Ok(Self {
             name: name.to_owned(),
             points,
+        })
+    }
+
+    /// A line with no points (a method whose training left no metrics).
+    pub fn empty(name: &str) -> Self {
+        Self {
+            name: name.to_owned(),
+            points: Vec::new(),
         }
     }
 }
@@ -143,8 +150,8 @@ impl Curve {
 /// The paper's Figure 4 for one task: success rate against samples, one
 /// line per method.
 pub fn draw_success_curves(png: &Path, title: &str, curves: &[Curve]) -> Result<(), PlotError> {
-    let err = |why: String| PlotError {
-        path: png.display().to_string(),
+    let err = |why: String| PlotError::Draw {
+        path: png.to_owned(),
         why,
     };
     let labels = font_available();
@@ -206,11 +213,20 @@ pub fn draw_success_curves(png: &Path, title: &str, curves: &[Curve]) -> Result<
 mod tests {
     use super::*;
 
+    fn scratch(test: &str) -> PathBuf {
+        let dir = std::env::temp_dir().join(format!("runfiles-{test}-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).expect("dir");
+        dir
+    }
+
+    fn is_png(path: &Path) -> bool {
+        std::fs::read(path).is_ok_and(|b| b.get(1..4) == Some(b"PNG".as_slice()))
+    }
+
     #[test]
     fn a_curve_is_drawn_from_the_csv() {
-        let dir = std::env::temp_dir().join(format!("plot-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).expect("dir");
-        let csv = dir.join("metrics.csv");
+        let dir = scratch("plot");
+        let csv = dir.join(crate::METRICS_FILE);
         let mut text = String::from("elapsed_s,transitions,mean_return,success_rate\n");
         text.push_str("1,0,NaN,NaN\n");
         for i in 1..50 {
@@ -222,19 +238,33 @@ mod tests {
             ));
         }
         std::fs::write(&csv, text).expect("csv");
-        let png = dir.join("learning_curve.png");
+        let png = dir.join(crate::LEARNING_CURVE_FILE);
         draw_learning_curve(&csv, &png).expect("draw");
-        let bytes = std::fs::read(&png).expect("png");
-        assert_eq!(&bytes[1..4], b"PNG");
-        assert_eq!(
-            columns(
-                &std::fs::read_to_string(&csv).expect("csv"),
-                "transitions",
-                "mean_return"
-            )
-            .len(),
-            49
-        );
+        assert!(is_png(&png));
+        let curve = Curve::from_metrics("ours", &csv).expect("curve");
+        assert_eq!(curve.points.len(), 49);
+        assert_eq!(curve.points[0], (100.0, 2.0));
+
+        let figure = dir.join("figure4-sweep.png");
+        let flat = Curve {
+            name: "Only Prior (eval)".to_owned(),
+            points: vec![(0.0, 30.0), (4900.0, 30.0)],
+        };
+        draw_success_curves(&figure, "Sweeping", &[curve, Curve::empty("Only RL"), flat])
+            .expect("figure");
+        assert!(is_png(&figure));
+        std::fs::remove_dir_all(&dir).ok();
+    }
+
+    #[test]
+    fn a_curve_without_its_metrics_is_an_error_naming_the_file() {
+        let dir = scratch("plot-missing");
+        let csv = dir.join(crate::METRICS_FILE);
+        let png = dir.join(crate::LEARNING_CURVE_FILE);
+        let err = draw_learning_curve(&csv, &png).expect_err("no metrics");
+        assert!(matches!(err, PlotError::Metrics { .. }), "{err}");
+        assert!(err.to_string().contains("metrics.csv"), "{err}");
+        assert!(Curve::from_metrics("ours", &csv).is_err());
         std::fs::remove_dir_all(&dir).ok();
     }
 }

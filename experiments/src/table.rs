@@ -1,0 +1,209 @@
+//! Table 2 as `table2.json` and `table2.md`: one [`Row`] per evaluated
+//! policy, cells averaged over seeds, the paper's numbers beside them.
+
+use crate::{Args, TASKS};
+
+/// The paper's Table 2 (success %, same task and method order).
+const PAPER: [[u32; 4]; 4] = [
+    [100, 20, 22, 10],
+    [80, 50, 38, 20],
+    [60, 20, 18, 60],
+    [80, 0, 5, 10],
+];
+
+/// One evaluated policy.
+#[derive(Debug, Clone, serde::Serialize, serde::Deserialize)]
+pub(crate) struct Row {
+    pub(crate) task: String,
+    pub(crate) mode: String,
+    pub(crate) seed: u64,
+    /// The run's budget: samples asked for and evaluation episodes.
+    pub(crate) samples_budget: u64,
+    pub(crate) eval_budget: u64,
+    /// Transitions the learner received in training (0: not trained).
+    pub(crate) samples: u64,
+    /// Training wall time, seconds.
+    pub(crate) train_s: f64,
+    /// Evaluation attempts (every started episode, including those whose
+    /// grasp or detection failed: they count as failures).
+    pub(crate) eval_attempts: u64,
+    pub(crate) eval_successes: u64,
+    /// Percent of attempts that succeeded; None when the run failed.
+    pub(crate) success_pct: Option<f64>,
+    /// What went wrong, if anything.
+    pub(crate) error: Option<String>,
+}
+
+pub(crate) fn task_title(task: &str) -> &'static str {
+    match task {
+        "chair-tablecorner" => "Chair-tablecorner",
+        "chair-tablemiddle" => "Chair-tablemiddle",
+        "dustpan-standup" => "Dustpan Standup",
+        _ => "Sweeping",
+    }
+}
+
+pub(crate) fn mode_title(mode: &str) -> &'static str {
+    match mode {
+        "ours" => "Ours",
+        "only-rl" => "Only RL",
+        "only-prior" => "Only Prior",
+        _ => "Offline RL",
+    }
+}
+
+/// `table2.json`: the budget and every row.
+pub(crate) fn table2_json(args: &Args, rows: &[Row]) -> serde_json::Value {
+    serde_json::json!({
+        "experiment": "table2",
+        "samples_per_run": args.samples,
+        "seeds": args.seeds,
+        "eval_episodes": args.eval_episodes,
+        "max_minutes_per_run": args.max_minutes,
+        "rows": rows,
+    })
+}
+
+/// `table2.md`: success per task and method, the samples reached, the
+/// paper's table, the runs that failed and links to the figures.
+pub(crate) fn table2_md(args: &Args, tasks: &[String], modes: &[String], rows: &[Row]) -> String {
+    let mut md = String::new();
+    md.push_str("# Table 2 in the simulated playpen\n\n");
+    md.push_str(&format!(
+        "Written by `deploy/experiments table2 --samples {} --seeds {} --eval-episodes {} \
+         --max-minutes {}{}`. Success rate of the final policy over {} deterministic \
+         evaluation episodes per seed, each from the scene's initial state with the object \
+         moved near the opposite goal (sweeping: the bag dropped at a random point of the \
+         reset region; the dustpan lying where the scene puts it); every started episode \
+         counts, a failed grasp or a lost detection is a failure. Training used the \
+         `state` observation profile on this machine's CPU with at most {} samples per run \
+         (the Samples row gives what each run reached); Only Prior is evaluated without \
+         training. Cells: mean success over seeds (successes / attempts).\n\n",
+        args.samples,
+        args.seeds,
+        args.eval_episodes,
+        args.max_minutes,
+        if tasks.len() < TASKS.len() {
+            format!(" --tasks {}", tasks.join(","))
+        } else {
+            String::new()
+        },
+        args.eval_episodes,
+        args.samples,
+    ));
+    let per_task = |md: &mut String, cell_of: &dyn Fn(&str, &str) -> String| {
+        md.push_str("| |");
+        for m in modes {
+            md.push_str(&format!(" {} |", mode_title(m)));
+        }
+        md.push_str("\n|---|");
+        for _ in modes {
+            md.push_str("---:|");
+        }
+        md.push('\n');
+        for task in tasks {
+            md.push_str(&format!("| {} |", task_title(task)));
+            for mode in modes {
+                md.push_str(&format!(" {} |", cell_of(task, mode)));
+            }
+            md.push('\n');
+        }
+    };
+    let rows_of = |task: &str, mode: &str| -> Vec<&Row> {
+        rows.iter()
+            .filter(|r| r.task == task && r.mode == mode)
+            .collect()
+    };
+    per_task(&mut md, &|task, mode| cell(&rows_of(task, mode)));
+    md.push_str("\nSamples reached in training (mean over seeds; - : not trained):\n\n");
+    per_task(&mut md, &|task, mode| {
+        let trained: Vec<&Row> = rows_of(task, mode)
+            .into_iter()
+            .filter(|r| r.samples > 0)
+            .collect();
+        if trained.is_empty() {
+            return "-".to_owned();
+        }
+        let n = trained.len() as f64;
+        let mean = trained.iter().map(|r| r.samples as f64).sum::<f64>() / n;
+        let minutes = trained.iter().map(|r| r.train_s).sum::<f64>() / 60.0 / n;
+        format!("{mean:.0} ({minutes:.1} min)")
+    });
+    md.push_str("\nThe paper's Table 2 (real robots, hours of practice):\n\n| | Ours | Only RL | Only Prior | Offline RL |\n|---|---:|---:|---:|---:|\n");
+    for (task, paper) in TASKS.iter().zip(PAPER) {
+        md.push_str(&format!(
+            "| {} | {}% | {}% | {}% | {}% |\n",
+            task_title(task),
+            paper[0],
+            paper[1],
+            paper[2],
+            paper[3]
+        ));
+    }
+    let failures: Vec<&Row> = rows.iter().filter(|r| r.error.is_some()).collect();
+    if !failures.is_empty() {
+        md.push_str("\nRuns that failed:\n\n");
+        for r in failures {
+            md.push_str(&format!(
+                "- {} {} seed {}: {}\n",
+                r.task,
+                r.mode,
+                r.seed,
+                r.error.as_deref().unwrap_or("")
+            ));
+        }
+    }
+    md.push_str("\nFigures: ");
+    md.push_str(
+        &tasks
+            .iter()
+            .map(|t| format!("[{t}](figure4-{t}.png)"))
+            .collect::<Vec<_>>()
+            .join(", "),
+    );
+    md.push('\n');
+    md
+}
+
+fn cell(rows: &[&Row]) -> String {
+    let done: Vec<&&Row> = rows.iter().filter(|r| r.success_pct.is_some()).collect();
+    if done.is_empty() {
+        return if rows.is_empty() { "-" } else { "failed" }.to_owned();
+    }
+    let mean = done.iter().filter_map(|r| r.success_pct).sum::<f64>() / done.len() as f64;
+    let successes: u64 = done.iter().map(|r| r.eval_successes).sum();
+    let attempts: u64 = done.iter().map(|r| r.eval_attempts).sum();
+    format!("{mean:.0}% ({successes}/{attempts})")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn row(mode: &str, seed: u64, result: Option<(u64, u64)>) -> Row {
+        Row {
+            task: "sweep".to_owned(),
+            mode: mode.to_owned(),
+            seed,
+            samples_budget: 100,
+            eval_budget: 10,
+            samples: 100,
+            train_s: 60.0,
+            eval_attempts: result.map_or(0, |r| r.0),
+            eval_successes: result.map_or(0, |r| r.1),
+            success_pct: result.map(|(a, s)| 100.0 * s as f64 / a as f64),
+            error: result.is_none().then(|| "boom".to_owned()),
+        }
+    }
+
+    #[test]
+    fn a_cell_averages_seeds_and_says_when_runs_failed() {
+        let a = row("ours", 0, Some((10, 8)));
+        let b = row("ours", 1, Some((10, 6)));
+        assert_eq!(cell(&[&a, &b]), "70% (14/20)");
+        let failed = row("ours", 2, None);
+        assert_eq!(cell(&[&a, &failed]), "80% (8/10)");
+        assert_eq!(cell(&[&failed]), "failed");
+        assert_eq!(cell(&[]), "-");
+    }
+}

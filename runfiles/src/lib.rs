@@ -1,0 +1,62 @@
+//! What a run folder holds, without libtorch: the names of its files, the
+//! one `metrics.csv` reader, and the plots drawn from that file.
+//!
+//! - this file: the file names, as constants (and functions for the
+//!   per-robot summaries).
+//! - [`metrics`]: `metrics.csv` parsed by column name ([`metrics::Metrics`],
+//!   [`metrics::last_value`], [`metrics::series`]) with a typed
+//!   [`metrics::MetricsError`] naming the file, the line and the column.
+//! - [`plot`]: `learning_curve.png` and the paper's Figure 4.
+//!
+//! The learner writes `metrics.csv`, the policy and the checkpoint; the
+//! actors write their summaries; launch, experiments and the end-to-end
+//! tests read them.
+
+pub mod metrics;
+pub mod plot;
+
+/// The learner's metrics, one row per interval (`learner::metrics::MetricsCsv`).
+pub const METRICS_FILE: &str = "metrics.csv";
+/// The newest policy's weights (safetensors), for `actor --weights`.
+pub const POLICY_FILE: &str = "policy.safetensors";
+/// The newest policy's version and size, for people.
+pub const POLICY_JSON_FILE: &str = "policy.json";
+/// The learner's checkpoint (agent and replay), for `--resume`.
+pub const CHECKPOINT_FILE: &str = "checkpoint.bin";
+/// Mean return and success rate against samples, drawn from [`METRICS_FILE`].
+pub const LEARNING_CURVE_FILE: &str = "learning_curve.png";
+/// How an actor's training summary starts: `actor-<robot>.json`.
+pub const ACTOR_SUMMARY_PREFIX: &str = "actor-";
+/// How an actor's evaluation summary starts: `eval-<robot>.json`.
+pub const EVAL_SUMMARY_PREFIX: &str = "eval-";
+/// How either summary ends.
+pub const SUMMARY_SUFFIX: &str = ".json";
+
+/// `actor-<robot>.json`: the training counters of the actor driving `robot`.
+pub fn actor_summary_file(robot: &str) -> String {
+    format!("{ACTOR_SUMMARY_PREFIX}{robot}{SUMMARY_SUFFIX}")
+}
+
+/// `eval-<robot>.json`: the evaluation counters of the actor driving `robot`.
+pub fn eval_summary_file(robot: &str) -> String {
+    format!("{EVAL_SUMMARY_PREFIX}{robot}{SUMMARY_SUFFIX}")
+}
+
+/// Whether a file name is some robot's `eval-<robot>.json`.
+pub fn is_eval_summary_file(name: &str) -> bool {
+    name.starts_with(EVAL_SUMMARY_PREFIX) && name.ends_with(SUMMARY_SUFFIX)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_summaries_are_named_after_their_robot() {
+        assert_eq!(actor_summary_file("spot-1"), "actor-spot-1.json");
+        assert_eq!(eval_summary_file("spot-1"), "eval-spot-1.json");
+        assert!(is_eval_summary_file(&eval_summary_file("spot-2")));
+        assert!(!is_eval_summary_file(&actor_summary_file("spot-2")));
+        assert!(!is_eval_summary_file("eval-spot-1.log"));
+    }
+}
