@@ -3,11 +3,11 @@
 //! models; the remote backend against a slow fake server.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
-use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command as Process, Stdio};
+use std::process::Command as Process;
 use std::time::{Duration, Instant};
 
+use autopractice_tests::ServerProcess;
 use protocol::pb::reward as pb;
 use protocol::pb::reward::reward_service_client::RewardServiceClient;
 use reward_server::backend::{Image, Segmenter, TorchScriptBackend};
@@ -40,31 +40,24 @@ fn task_with(name: &str, replace: &[(&str, &str)]) -> PathBuf {
     path
 }
 
+/// A running reward server; `stop` sends SIGTERM and returns the exit
+/// status.
 struct Server {
-    child: Child,
+    process: ServerProcess,
     addr: String,
 }
 
 impl Server {
     fn start(config: &Path, extra: &[&str]) -> Self {
-        let mut child = Process::new(env!("CARGO_BIN_EXE_reward-server"))
+        let mut command = Process::new(env!("CARGO_BIN_EXE_reward-server"));
+        command
             .arg("--config")
             .arg(config)
             .args(["--listen", "127.0.0.1:0"])
-            .args(extra)
-            .stdout(Stdio::piped())
-            .spawn()
-            .unwrap();
-        let mut line = String::new();
-        BufReader::new(child.stdout.take().unwrap())
-            .read_line(&mut line)
-            .unwrap();
-        let addr = line
-            .trim()
-            .strip_prefix("reward-server: listening on ")
-            .unwrap_or_else(|| panic!("unexpected first line {line:?}"))
-            .to_owned();
-        Self { child, addr }
+            .args(extra);
+        let process = ServerProcess::start(command, "reward-server");
+        let addr = process.addr().to_owned();
+        Self { process, addr }
     }
 
     async fn client(&self) -> RewardServiceClient<tonic::transport::Channel> {
@@ -75,27 +68,8 @@ impl Server {
             .max_encoding_message_size(32 << 20)
     }
 
-    fn stop(mut self) -> std::process::ExitStatus {
-        // SAFETY: signalling our own child by its pid.
-        unsafe { libc::kill(self.child.id() as i32, libc::SIGTERM) };
-        let deadline = Instant::now() + Duration::from_secs(10);
-        loop {
-            if let Some(status) = self.child.try_wait().unwrap() {
-                return status;
-            }
-            assert!(
-                Instant::now() < deadline,
-                "the server did not stop on SIGTERM"
-            );
-            std::thread::sleep(Duration::from_millis(20));
-        }
-    }
-}
-
-impl Drop for Server {
-    fn drop(&mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
+    fn stop(self) -> std::process::ExitStatus {
+        self.process.stop(libc::SIGTERM)
     }
 }
 

@@ -1,11 +1,11 @@
 //! The `robot-bridge sim` process over real gRPC on loopback.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
-use std::io::{BufRead, BufReader};
 use std::path::PathBuf;
-use std::process::{Child, Command as Process, Stdio};
+use std::process::{Command as Process, Stdio};
 use std::time::{Duration, Instant};
 
+use autopractice_tests::ServerProcess;
 use protocol::camera::RgbdFrame;
 use protocol::pb::robot as pb;
 use protocol::pb::robot::robot_service_client::RobotServiceClient;
@@ -17,56 +17,28 @@ fn task(name: &str) -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(format!("../deploy/tasks/{name}.toml"))
 }
 
-/// A running bridge; stopped with SIGINT (and checked to exit 0) on drop.
+/// A running bridge; `stop` sends SIGINT and returns the exit status.
 struct Bridge {
-    child: Child,
+    process: ServerProcess,
     addr: String,
 }
 
 impl Bridge {
     fn start(task_name: &str, extra: &[&str]) -> Self {
-        let mut child = Process::new(env!("CARGO_BIN_EXE_robot-bridge"))
+        let mut command = Process::new(env!("CARGO_BIN_EXE_robot-bridge"));
+        command
             .args(["sim", "--config"])
             .arg(task(task_name))
             .args(["--listen", "127.0.0.1:0"])
             .args(extra)
-            .stdout(Stdio::piped())
-            .stderr(Stdio::inherit())
-            .spawn()
-            .unwrap();
-        let mut line = String::new();
-        BufReader::new(child.stdout.take().unwrap())
-            .read_line(&mut line)
-            .unwrap();
-        let addr = line
-            .trim()
-            .strip_prefix("robot-bridge: listening on ")
-            .unwrap_or_else(|| panic!("unexpected first line {line:?}"))
-            .to_owned();
-        Self { child, addr }
+            .stderr(Stdio::inherit());
+        let process = ServerProcess::start(command, "robot-bridge");
+        let addr = process.addr().to_owned();
+        Self { process, addr }
     }
 
-    fn stop(mut self) -> std::process::ExitStatus {
-        // SAFETY: signalling our own child by its pid.
-        unsafe { libc::kill(self.child.id() as i32, libc::SIGINT) };
-        let deadline = Instant::now() + Duration::from_secs(10);
-        loop {
-            if let Some(status) = self.child.try_wait().unwrap() {
-                return status;
-            }
-            assert!(
-                Instant::now() < deadline,
-                "the bridge did not stop on SIGINT"
-            );
-            std::thread::sleep(Duration::from_millis(20));
-        }
-    }
-}
-
-impl Drop for Bridge {
-    fn drop(&mut self) {
-        let _ = self.child.kill();
-        let _ = self.child.wait();
+    fn stop(self) -> std::process::ExitStatus {
+        self.process.stop(libc::SIGINT)
     }
 }
 

@@ -107,7 +107,6 @@ impl TaskFile {
         };
         let task: TaskInfo = read.section("task")?;
         task.validate(path)?;
-        let robots = Robots::new(read.section::<Vec<RobotEntry>>("robots")?, path)?;
         let transport: TransportConfig = read.section("transport")?;
         transport.validate(path)?;
         let observation: ObservationConfig = read.section("observation")?;
@@ -123,6 +122,9 @@ impl TaskFile {
         if table.contains_key("reward") {
             reward.validate(path)?;
         }
+        // Last: a file whose sections are wrong says so before it says
+        // that it names no robot.
+        let robots = Robots::new(read.section::<Vec<RobotEntry>>("robots")?, path)?;
         let file = Self {
             path: path.to_owned(),
             table,

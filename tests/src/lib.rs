@@ -62,3 +62,74 @@ pub fn scratch_dir(test: &str) -> PathBuf {
     std::fs::create_dir_all(&dir).unwrap_or_default();
     dir
 }
+
+/// A server started for a test: the binary prints `<name>: listening on
+/// ADDR` as its first stdout line (port 0 picks a free port). Stopped
+/// with a signal and its exit status returned; killed if dropped first.
+#[derive(Debug)]
+pub struct ServerProcess {
+    child: Child,
+    addr: String,
+    name: String,
+}
+
+/// How long a server has to stop after its signal.
+const STOP_TIMEOUT: Duration = Duration::from_secs(10);
+
+impl ServerProcess {
+    /// Spawns `command` (its stdout is taken for the address line) and
+    /// waits for `<name>: listening on ADDR`. A server that does not say
+    /// so fails the test.
+    #[allow(clippy::expect_used)] // a harness fails its test by panicking
+    pub fn start(mut command: std::process::Command, name: &str) -> Self {
+        let mut child = command
+            .stdout(std::process::Stdio::piped())
+            .spawn()
+            .unwrap_or_else(|e| panic!("cannot start {name}: {e}"));
+        let mut line = String::new();
+        let stdout = child.stdout.take().expect("stdout was piped");
+        std::io::BufRead::read_line(&mut std::io::BufReader::new(stdout), &mut line)
+            .unwrap_or_else(|e| panic!("{name}: cannot read its first line: {e}"));
+        let prefix = format!("{name}: listening on ");
+        let addr = line
+            .trim()
+            .strip_prefix(&prefix)
+            .unwrap_or_else(|| panic!("{name}: unexpected first line {line:?}"))
+            .to_owned();
+        Self {
+            child,
+            addr,
+            name: name.to_owned(),
+        }
+    }
+
+    /// The address it listens on, `host:port`.
+    pub fn addr(&self) -> &str {
+        &self.addr
+    }
+
+    /// Sends `sig` and waits for the exit; a server still running after
+    /// 10 s fails the test.
+    pub fn stop(mut self, sig: libc::c_int) -> ExitStatus {
+        signal(&self.child, sig);
+        let started = Instant::now();
+        loop {
+            if let Ok(Some(status)) = self.child.try_wait() {
+                return status;
+            }
+            assert!(
+                started.elapsed() < STOP_TIMEOUT,
+                "{} did not stop on signal {sig}",
+                self.name
+            );
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+}
+
+impl Drop for ServerProcess {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
