@@ -3,7 +3,9 @@
 //! - `colour`: the classical colour segmenter for the simulated playpen
 //!   (sees only pixels);
 //! - `torchscript`: a text-prompted detector and a box-prompted mask model
-//!   exported to TorchScript (EfficientSAM-style), run through tch;
+//!   exported to TorchScript (EfficientSAM-style), run through tch; only
+//!   with the crate's `torchscript` feature (on by default), which links
+//!   libtorch;
 //! - `remote`: forwards `Segment` to another reward server's gRPC endpoint
 //!   with a deadline (the paper ran segmentation on a remote A100).
 //!
@@ -20,8 +22,11 @@
 //!   prompt's threshold are given to the mask model.
 
 use std::collections::BTreeMap;
+#[cfg(feature = "torchscript")]
 use std::path::{Path, PathBuf};
-use std::sync::{Arc, Mutex};
+use std::sync::Arc;
+#[cfg(feature = "torchscript")]
+use std::sync::Mutex;
 use std::time::Duration;
 
 use crate::colour::{ColourModel, Detection, segment};
@@ -161,6 +166,7 @@ impl Segmenter for ColourBackend {
 }
 
 /// A TorchScript detector and mask model.
+#[cfg(feature = "torchscript")]
 #[derive(Debug)]
 pub struct TorchScriptBackend {
     detector_path: PathBuf,
@@ -169,6 +175,7 @@ pub struct TorchScriptBackend {
     timeout: Duration,
 }
 
+#[cfg(feature = "torchscript")]
 impl TorchScriptBackend {
     /// Loads both models (on the CPU).
     pub fn load(detector: &Path, masker: &Path, timeout: Duration) -> Result<Self, BackendError> {
@@ -187,6 +194,7 @@ impl TorchScriptBackend {
     }
 }
 
+#[cfg(feature = "torchscript")]
 fn run_torchscript(
     backend: &str,
     detector: &Mutex<tch::CModule>,
@@ -303,6 +311,7 @@ fn run_torchscript(
     Ok(detections)
 }
 
+#[cfg(feature = "torchscript")]
 #[tonic::async_trait]
 impl Segmenter for TorchScriptBackend {
     fn name(&self) -> String {

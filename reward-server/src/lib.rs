@@ -12,7 +12,8 @@
 //!   region and why.
 //!
 //! - [`backend`]: the colour, TorchScript and remote backends behind one
-//!   trait, each under a deadline;
+//!   trait, each under a deadline (TorchScript, and with it tch and
+//!   libtorch, only with the `torchscript` feature, on by default);
 //! - [`service`]: the gRPC `RewardService` (Evaluate, Segment,
 //!   GoalFromImage) and the bearer-token check; the protocol itself and
 //!   its client live in the `protocol` crate.

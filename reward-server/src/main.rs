@@ -15,7 +15,9 @@ use anyhow::Context;
 use clap::Parser;
 use protocol::channel::REWARD_MAX_MESSAGE_BYTES;
 use protocol::pb::reward::reward_service_server::RewardServiceServer;
-use reward_server::backend::{ColourBackend, RemoteBackend, Segmenter, TorchScriptBackend};
+#[cfg(feature = "torchscript")]
+use reward_server::backend::TorchScriptBackend;
+use reward_server::backend::{ColourBackend, RemoteBackend, Segmenter};
 use reward_server::config::{BackendKind, RewardConfig};
 use reward_server::service::{RewardServer, TokenCheck, task_name};
 
@@ -51,6 +53,7 @@ fn backend(cfg: &RewardConfig, token: Option<String>) -> anyhow::Result<Arc<dyn 
             cfg.min_area_px,
             timeout,
         )),
+        #[cfg(feature = "torchscript")]
         BackendKind::Torchscript => {
             let (Some(d), Some(m)) = (&cfg.detector_path, &cfg.mask_path) else {
                 anyhow::bail!(
@@ -59,6 +62,12 @@ fn backend(cfg: &RewardConfig, token: Option<String>) -> anyhow::Result<Arc<dyn 
             };
             Arc::new(TorchScriptBackend::load(d, m, timeout)?)
         }
+        #[cfg(not(feature = "torchscript"))]
+        BackendKind::Torchscript => anyhow::bail!(
+            "[reward] backend = \"torchscript\": this reward-server was built without the \
+             `torchscript` feature (libtorch); rebuild it with `--features torchscript` (on by \
+             default), or use backend = \"colour\" or \"remote\""
+        ),
         BackendKind::Remote => {
             let Some(addr) = &cfg.remote_addr else {
                 anyhow::bail!("[reward] backend = \"remote\" needs remote_addr");

@@ -10,6 +10,7 @@ use std::time::{Duration, Instant};
 
 use protocol::pb::reward as pb;
 use protocol::pb::reward::reward_service_client::RewardServiceClient;
+#[cfg(feature = "torchscript")]
 use reward_server::backend::{Image, Segmenter, TorchScriptBackend};
 use reward_server::rewards::{chair_reward, yaw_error};
 use robot_bridge::config::{BridgeConfig, StepMode};
@@ -524,6 +525,7 @@ async fn the_remote_backend_forwards_and_keeps_its_deadline() {
     assert!(front.stop().success());
 }
 
+#[cfg(feature = "torchscript")]
 const MODELS: &str = r#"
 import sys, torch
 
@@ -561,6 +563,7 @@ torch.jit.script(Masker()).save(out + "/masker.pt")
 torch.jit.script(BadDetector()).save(out + "/bad_detector.pt")
 "#;
 
+#[cfg(feature = "torchscript")]
 fn generate_models() -> PathBuf {
     let dir = scratch("models");
     std::fs::create_dir_all(&dir).unwrap();
@@ -580,6 +583,7 @@ fn generate_models() -> PathBuf {
     dir
 }
 
+#[cfg(feature = "torchscript")]
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
 async fn the_torchscript_backend_keeps_its_contract() {
     let dir = generate_models();
@@ -692,6 +696,33 @@ async fn the_torchscript_backend_keeps_its_contract() {
     assert_eq!(reply.reward, Some(0.0), "lying at the end: 0, {reply:?}");
     assert!(!reply.success);
     assert!(server.stop().success());
+}
+
+/// Built without the `torchscript` feature, a server asked for that backend
+/// refuses to start and says why.
+#[cfg(not(feature = "torchscript"))]
+#[test]
+fn without_the_feature_the_torchscript_backend_is_refused_at_start() {
+    let cfg = task_with(
+        "dustpan-standup",
+        &[(
+            "backend = \"colour\"",
+            "backend = \"torchscript\"\ndetector_path = \"detector.pt\"\nmask_path = \"masker.pt\"",
+        )],
+    );
+    let out = Process::new(env!("CARGO_BIN_EXE_reward-server"))
+        .arg("--config")
+        .arg(&cfg)
+        .args(["--listen", "127.0.0.1:0"])
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    assert!(out.stdout.is_empty(), "it must not listen");
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.contains("backend = \"torchscript\"") && err.contains("`torchscript` feature"),
+        "{err}"
+    );
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
