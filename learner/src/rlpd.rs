@@ -163,6 +163,14 @@ pub enum RlpdUpdateError {
         /// What libtorch said.
         source: FusedOpError,
     },
+    /// DrQ's random shift refused the batch's images (not `[B, C, H, W]`).
+    #[error("update {update}: the random shift of the batch's images: {source}")]
+    Shift {
+        /// Update counter.
+        update: u64,
+        /// What the shift said.
+        source: FusedOpError,
+    },
 }
 
 /// The TD target `r + discount * mask * (min_subset Q' - alpha * log pi(a'|s'))`;
@@ -385,21 +393,26 @@ impl Rlpd {
         self.policy.act(obs, deterministic)
     }
 
-    fn augment(&self, obs: &ObsBatch) -> ObsBatch {
+    fn augment(&self, obs: &ObsBatch) -> Result<ObsBatch, RlpdUpdateError> {
         if self.config.shift_pad == 0 || obs.images.is_empty() {
-            return ObsBatch {
+            return Ok(ObsBatch {
                 vectors: obs.vectors.shallow_clone(),
                 images: obs.images.iter().map(Tensor::shallow_clone).collect(),
-            };
+            });
         }
-        ObsBatch {
+        let images = obs
+            .images
+            .iter()
+            .map(|i| random_shift(i, self.config.shift_pad))
+            .collect::<Result<_, _>>()
+            .map_err(|source| RlpdUpdateError::Shift {
+                update: self.updates,
+                source,
+            })?;
+        Ok(ObsBatch {
             vectors: obs.vectors.shallow_clone(),
-            images: obs
-                .images
-                .iter()
-                .map(|i| random_shift(i, self.config.shift_pad))
-                .collect(),
-        }
+            images,
+        })
     }
 
     /// One RLPD update on `utd * batch_size` rows.
@@ -416,8 +429,8 @@ impl Rlpd {
         for step in 0..utd {
             let minibatch = batch.rows(step * b, b);
             let minibatch = Batch {
-                obs: self.augment(&minibatch.obs),
-                next_obs: self.augment(&minibatch.next_obs),
+                obs: self.augment(&minibatch.obs)?,
+                next_obs: self.augment(&minibatch.next_obs)?,
                 ..minibatch
             };
             critic_loss += self.critic_step(&minibatch)?;

@@ -5,7 +5,7 @@
 use tch::{Device, Kind, Tensor, nn};
 
 use super::{Dense, LayerNorm, Precision};
-use crate::fused;
+use crate::fused::{self, FusedOpError};
 
 /// One image source as the encoder sees it: channels (colour x stacked
 /// frames) and a square size.
@@ -198,24 +198,40 @@ impl ObsEncoder {
 
 /// DrQ's random shift: replicate-pad by `pad` pixels and crop back at a
 /// random offset per sample, i.e. an integer translation of up to `pad`
-/// pixels with edge pixels repeated.
-pub fn random_shift(images: &Tensor, pad: i64) -> Tensor {
-    let b = images.size()[0];
+/// pixels with edge pixels repeated. The images are the sampled batch's,
+/// not the networks': anything but `[B, C, H, W]` is refused, not a panic.
+pub fn random_shift(images: &Tensor, pad: i64) -> Result<Tensor, FusedOpError> {
+    let b = image_batch(images)?;
     let shifts = Tensor::randint_low(-pad, pad + 1, [b, 2], (Kind::Int64, images.device()));
     shift_by(images, &shifts)
 }
 
 /// `images` moved by `shifts` (`[B, 2]`, `(dx, dy)` per sample), edges
 /// repeated: row copies on the CPU ([`fused::shift_images`]), libtorch's
-/// nearest grid sampler elsewhere.
-pub fn shift_by(images: &Tensor, shifts: &Tensor) -> Tensor {
-    let shifted = if images.device() == Device::Cpu {
-        fused::shift_images(images, shifts)
-    } else {
-        Ok(grid_shift(images, shifts))
-    };
-    // The shapes are the batch's own: a refusal is a bug, as for tch's ops.
-    shifted.unwrap_or_else(|e| panic!("random shift of {:?}: {e}", images.size()))
+/// nearest grid sampler elsewhere (the same shapes are refused on both).
+pub fn shift_by(images: &Tensor, shifts: &Tensor) -> Result<Tensor, FusedOpError> {
+    if images.device() == Device::Cpu {
+        return fused::shift_images(images, shifts);
+    }
+    let b = image_batch(images)?;
+    if shifts.size() != [b, 2] {
+        return Err(FusedOpError {
+            op: "shift_images",
+            message: format!("shifts must be [{b}, 2], got {:?}", shifts.size()),
+        });
+    }
+    Ok(grid_shift(images, shifts))
+}
+
+/// The batch size of `images`, which must be `[B, C, H, W]`.
+fn image_batch(images: &Tensor) -> Result<i64, FusedOpError> {
+    match images.size()[..] {
+        [b, _, _, _] => Ok(b),
+        _ => Err(FusedOpError {
+            op: "shift_images",
+            message: format!("images must be [B, C, H, W], got {:?}", images.size()),
+        }),
+    }
 }
 
 /// [`shift_by`] with the grid sampler (any device).
@@ -251,7 +267,7 @@ mod tests {
             .view([1, 1, 1, 32])
             .expand([16, 3, 32, 32], false)
             .contiguous();
-        let shifted = random_shift(&ramp, 4);
+        let shifted = random_shift(&ramp, 4).unwrap();
         assert_eq!(shifted.size(), vec![16, 3, 32, 32]);
         let mut seen_nonzero = false;
         for i in 0..16 {
@@ -309,7 +325,7 @@ mod tests {
                 .flat_map(|dx| (-4..=4).flat_map(move |dy| [dx, dy]))
                 .collect();
             let shifts = Tensor::from_slice(&pairs).view([81, 2]);
-            let fast = shift_by(&images, &shifts);
+            let fast = shift_by(&images, &shifts).unwrap();
             let grid = grid_shift(&images, &shifts);
             assert_eq!(fast.kind(), kind);
             assert!(fast.equal(&grid), "{kind:?}: the two shifts differ");
@@ -317,9 +333,21 @@ mod tests {
     }
 
     #[test]
+    fn a_batch_that_is_not_images_is_refused_not_a_panic() {
+        let flat = Tensor::zeros([4, 32], (Kind::Uint8, Device::Cpu));
+        let err = random_shift(&flat, 4).unwrap_err();
+        assert_eq!(err.op, "shift_images");
+        assert!(err.message.contains("[B, C, H, W]"), "{err}");
+        let images = Tensor::zeros([4, 3, 8, 8], (Kind::Uint8, Device::Cpu));
+        let shifts = Tensor::zeros([3, 2], (Kind::Int64, Device::Cpu));
+        let err = shift_by(&images, &shifts).unwrap_err();
+        assert!(err.message.contains("[4, 2]"), "{err}");
+    }
+
+    #[test]
     fn uint8_images_stay_uint8_and_encoders_produce_the_latent() {
         let images = Tensor::ones([2, 9, 64, 64], (Kind::Uint8, Device::Cpu)) * 200;
-        let shifted = random_shift(&images, 4);
+        let shifted = random_shift(&images, 4).unwrap();
         assert_eq!(shifted.kind(), Kind::Uint8);
         let vs = nn::VarStore::new(Device::Cpu);
         let spec = EncoderSpec {

@@ -71,7 +71,7 @@ impl EnsembleLayerNorm {
                 1e-5,
             ),
         };
-        // The shapes are this ensemble's own: a refusal is a bug, as for tch's ops.
+        // Invariant: x is this member's dense output [E', B, features]; panic as tch's ops do.
         fused.unwrap_or_else(|e| panic!("critic layer norm of {:?}: {e}", x.size()))
     }
 }

@@ -108,7 +108,7 @@ impl LayerNorm {
     /// `relu(forward(x))` in one fused pass ([`crate::fused`]).
     pub fn forward_relu(&self, x: &Tensor) -> Tensor {
         crate::fused::layer_norm_affine_relu(x, &self.gamma, &self.beta, 1e-5)
-            // The shapes are this layer's own: a refusal is a bug, as for tch's ops.
+            // Invariant: x is the dense layer's output [.., features]; panic as tch's ops do.
             .unwrap_or_else(|e| panic!("layer norm of {:?}: {e}", x.size()))
     }
 }
