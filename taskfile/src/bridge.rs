@@ -13,6 +13,13 @@ use shm_schemas::config::{ConfigError, invalid, load_validated};
 pub const PEN_X_M: f64 = 6.0;
 /// The playpen's floor along y, metres.
 pub const PEN_Y_M: f64 = 5.0;
+/// Half extents of a robot's footprint (Spot, 1.1 x 0.5 m), body x and y,
+/// metres: what the world collides, and what the actor's planner and
+/// safety layer keep clear of the railings.
+pub const ROBOT_HALF_M: [f64; 2] = [0.55, 0.25];
+/// From the chair's centre back to its backrest, where the hand grips it
+/// and where the reward server places the backrest's points, metres.
+pub const CHAIR_BACK_OFFSET_M: f64 = 0.22;
 
 /// Which objects the playpen holds.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Default)]

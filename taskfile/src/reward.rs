@@ -9,7 +9,7 @@ use std::path::Path;
 use serde::Deserialize;
 use shm_schemas::config::{ConfigError, invalid, load_validated};
 
-use crate::bridge::{PEN_X_M, PEN_Y_M};
+use crate::bridge::{CHAIR_BACK_OFFSET_M, PEN_X_M, PEN_Y_M};
 
 /// Which task's reward and success criterion.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Default)]
@@ -136,7 +136,7 @@ impl Default for RewardConfig {
             handle_height_threshold_m: 0.25,
             target: None,
             chair_back_min_height_m: 0.58,
-            chair_back_offset_m: 0.22,
+            chair_back_offset_m: CHAIR_BACK_OFFSET_M,
             listen: "127.0.0.1:50062".to_owned(),
             backend: BackendKind::Colour,
             backend_timeout_ms: 2000,

@@ -5,6 +5,7 @@
 use nalgebra::{Isometry2, Vector2};
 use parry2d::shape::Cuboid;
 use protocol::Pose2;
+use taskfile::bridge::{PEN_X_M, PEN_Y_M, ROBOT_HALF_M};
 
 use crate::config::ActorConfig;
 use crate::planning::{CollisionMap, Obstacle};
@@ -35,11 +36,7 @@ pub fn free_pose_facing(
 /// footprint and the safety margin: the map the chair prior, navigation
 /// and the safety layer share.
 pub fn collision_map(cfg: &ActorConfig) -> CollisionMap {
-    let map = CollisionMap::pen(
-        Vector2::new(6.0, 5.0),
-        Vector2::new(0.55, 0.25),
-        cfg.safety_margin_m as f32,
-    );
+    let map = pen_map(cfg.safety_margin_m);
     match cfg.table {
         Some([x, y, hx, hy]) => map.with_obstacle(Obstacle {
             obstacle_in_world: Isometry2::translation(x as f32, y as f32),
@@ -49,12 +46,22 @@ pub fn collision_map(cfg: &ActorConfig) -> CollisionMap {
     }
 }
 
+/// The pen's railings alone, for the robot's footprint with `margin_m`.
+pub fn pen_map(margin_m: f64) -> CollisionMap {
+    CollisionMap::pen(
+        Vector2::new(PEN_X_M as f32, PEN_Y_M as f32),
+        Vector2::new(ROBOT_HALF_M[0] as f32, ROBOT_HALF_M[1] as f32),
+        margin_m as f32,
+    )
+}
+
 /// Whether the footprint at `pose` lies inside the pen with the map's
 /// margin (the map's railings only bound it from outside).
 pub fn inside_pen(map: &CollisionMap, pose: Pose2) -> bool {
     let m = f64::from(map.margin_m);
     let (w, h) = (f64::from(map.size_m.x), f64::from(map.size_m.y));
-    [(0.55, 0.25), (0.55, -0.25), (-0.55, 0.25), (-0.55, -0.25)]
+    let [hx, hy] = ROBOT_HALF_M;
+    [(hx, hy), (hx, -hy), (-hx, hy), (-hx, -hy)]
         .iter()
         .map(|(bx, by)| pose.apply(*bx, *by))
         .all(|[x, y]| (m..=w - m).contains(&x) && (m..=h - m).contains(&y))

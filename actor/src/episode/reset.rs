@@ -41,11 +41,7 @@ pub struct ResetLoop<'a> {
 
 impl ResetLoop<'_> {
     fn map(&mut self, bag: Option<(f64, f64)>) -> Result<CollisionMap, LoopError> {
-        let mut map = CollisionMap::pen(
-            Vector2::new(6.0, 5.0),
-            Vector2::new(0.55, 0.25),
-            self.cfg.safety_margin_m as f32,
-        );
+        let mut map = super::map::pen_map(self.cfg.safety_margin_m);
         for name in self.others.clone() {
             let pose = self.links.other_pose(&name)?;
             map = map.with_obstacle(Obstacle {

@@ -11,7 +11,7 @@ use super::{Pose2, World, wrap_angle};
 /// Half size of the chair's footprint, metres.
 pub const CHAIR_HALF_M: f64 = 0.25;
 /// The chair's backrest (its grasp) in the chair's frame, metres.
-pub const CHAIR_GRASP_LOCAL: [f64; 2] = [-0.22, 0.0];
+pub const CHAIR_GRASP_LOCAL: [f64; 2] = [-taskfile::bridge::CHAIR_BACK_OFFSET_M, 0.0];
 /// Stiffness of the hand-chair spring, N/m.
 pub const CHAIR_SPRING_N_PER_M: f64 = 800.0;
 /// Damping of the hand-chair spring, N s/m.

@@ -22,9 +22,7 @@ use crate::config::{SceneKind, TablePlacement};
 
 /// The pen's size (the task file's facts, cross-checked there against
 /// `[reward] pen`).
-pub use taskfile::bridge::{PEN_X_M, PEN_Y_M};
-/// Half length and half width of a robot's footprint, metres.
-pub const ROBOT_HALF_M: [f64; 2] = [0.55, 0.25];
+pub use taskfile::bridge::{PEN_X_M, PEN_Y_M, ROBOT_HALF_M};
 /// Half size of the table's footprint (the top and its base), metres.
 pub const TABLE_HALF_M: [f64; 2] = [0.7, 0.4];
 /// Half size of the paper bag, metres.

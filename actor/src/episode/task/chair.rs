@@ -5,6 +5,7 @@
 use protocol::Pose2;
 use protocol::pb::reward::ObjectState;
 use rand::rngs::StdRng;
+use taskfile::bridge::CHAIR_BACK_OFFSET_M;
 
 use super::{Approach, Hold, Prior, StepView, Task, skip_wrist_draw};
 use crate::chair_prior::{BaseLimits, ChairPrior};
@@ -53,8 +54,8 @@ impl Task for Chair {
     fn approach(&self, object: &ObjectState, _goal: &ObjectState, _body: Pose2) -> Vec<Approach> {
         // Facing the chair's forward direction, hand at the backrest.
         let o = Pose2::new(object.x, object.y, object.yaw);
-        let back = o.apply(-0.22, 0.0);
-        let stand = o.apply(-0.22 - HAND_NEUTRAL_X, 0.0);
+        let back = o.apply(-CHAIR_BACK_OFFSET_M, 0.0);
+        let stand = o.apply(-CHAIR_BACK_OFFSET_M - HAND_NEUTRAL_X, 0.0);
         vec![Approach {
             stand: Pose2::new(stand[0], stand[1], object.yaw),
             grip: [back[0], back[1], 0.85],
@@ -86,7 +87,7 @@ impl Task for Chair {
         rng: &mut StdRng,
     ) -> Box<dyn Prior> {
         let g = Pose2::new(goal.x, goal.y, goal.yaw);
-        let target = g.apply(-(HAND_NEUTRAL_X + 0.22), 0.0);
+        let target = g.apply(-(HAND_NEUTRAL_X + CHAIR_BACK_OFFSET_M), 0.0);
         let map = rig.prior_map();
         let start = Pose2::iso(start);
         let settings = RrtSettings::default();
@@ -147,7 +148,7 @@ impl Task for Chair {
 /// free pose within 30 degrees of straight behind it, or None when the
 /// table or a railing is in the way (the chair itself is an obstacle).
 pub fn chair_grasp_pose(map: &CollisionMap, chair: Pose2) -> Option<Pose2> {
-    let back = chair.apply(-0.22, 0.0);
+    let back = chair.apply(-CHAIR_BACK_OFFSET_M, 0.0);
     let map = with_object(map.clone(), (chair.x, chair.y), 0.3);
     free_pose_facing(&map, (back[0], back[1]), chair.yaw, HAND_NEUTRAL_X, 30.0)
 }
