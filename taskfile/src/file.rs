@@ -12,8 +12,9 @@ use shm_schemas::config::{ConfigError, TransportConfig};
 use shm_schemas::observation::ObservationConfig;
 use shm_schemas::robots::{RobotEntry, Robots, RobotsError, TaskInfo};
 
-use crate::bridge::{BridgeConfig, PEN_X_M, PEN_Y_M, SceneKind};
-use crate::reward::{RewardConfig, RewardTask};
+use crate::bridge::{BridgeConfig, PEN_X_M, PEN_Y_M};
+use crate::family::TaskFamily;
+use crate::reward::RewardConfig;
 
 /// Every section a task file may hold, in the order the files write them.
 pub const SECTIONS: [&str; 8] = [
@@ -207,29 +208,22 @@ impl TaskFile {
             why,
         };
         let name = &self.task.name;
-        let family = [
-            ("chair", RewardTask::Chair, SceneKind::Chair),
-            ("dustpan", RewardTask::Dustpan, SceneKind::Dustpan),
-            ("sweep", RewardTask::Sweep, SceneKind::Sweep),
-        ]
-        .into_iter()
-        .find(|(prefix, _, _)| name.starts_with(prefix));
-        if let Some((prefix, task, scene)) = family {
-            if self.has("reward") && self.reward.task != task {
+        if let Some(family) = TaskFamily::of_task(name) {
+            if self.has("reward") && self.reward.task != family.reward() {
                 return Err(disagree(
                     format!("[task] name = {name:?}"),
                     format!("[reward] task = {:?}", self.reward.task),
                     "a task named after one family is scored by that family's reward",
                 ));
             }
-            if self.has("bridge") && self.bridge.scene != scene {
+            if self.has("bridge") && self.bridge.scene != family.scene() {
                 return Err(disagree(
                     format!("[task] name = {name:?}"),
                     format!("[bridge] scene = {:?}", self.bridge.scene.name()),
                     "the playpen builds the task's own scene",
                 ));
             }
-            if prefix == "sweep"
+            if family == TaskFamily::Sweep
                 && let (Some(goal), Some(target)) = (self.task.goals.first(), self.reward.target)
                 && (0..3).any(|i| (goal[i] - target[i]).abs() > SAME_M)
             {

@@ -6,6 +6,8 @@
 //! servers that own them.
 //!
 //! - [`file`]: [`TaskFile`] and its cross-checks; start here;
+//! - [`family`]: [`TaskFamily`], the one map from a task's name to its
+//!   reward and scene;
 //! - [`bridge`]: `[bridge]` (scene, clock, limits, cameras, noise knobs),
 //!   served by `robot-bridge`, whose control step and speed limits the
 //!   actor scales its actions by;
@@ -20,7 +22,9 @@
 //! the key.
 
 pub mod bridge;
+pub mod family;
 pub mod file;
 pub mod reward;
 
+pub use family::TaskFamily;
 pub use file::{TaskFile, TaskFileError};

@@ -9,6 +9,7 @@ pub mod sweep;
 use protocol::pb::reward::ObjectState;
 use protocol::{Command, HandPose, Pose2};
 use rand::rngs::StdRng;
+use taskfile::TaskFamily;
 
 use super::action::ActionSpace;
 use super::links::LoopError;
@@ -17,15 +18,11 @@ use crate::config::ActorConfig;
 
 /// The task of a `[task] name` (`chair-*`, `dustpan-*`, `sweep*`).
 pub fn task_for(name: &str) -> Option<Box<dyn Task>> {
-    if name.starts_with("chair") {
-        Some(Box::new(chair::Chair))
-    } else if name.starts_with("dustpan") {
-        Some(Box::new(dustpan::Dustpan))
-    } else if name.starts_with("sweep") {
-        Some(Box::new(sweep::Sweep))
-    } else {
-        None
-    }
+    Some(match TaskFamily::of_task(name)? {
+        TaskFamily::Chair => Box::new(chair::Chair),
+        TaskFamily::Dustpan => Box::new(dustpan::Dustpan),
+        TaskFamily::Sweep => Box::new(sweep::Sweep),
+    })
 }
 
 /// One way to approach the object.
