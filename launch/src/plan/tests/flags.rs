@@ -1,0 +1,80 @@
+//! Each flag reaches the processes that take it, and only those.
+
+use super::*;
+
+#[test]
+fn samples_end_the_run_and_reach_no_process() {
+    let p = plan_of(&["--samples", "80"]);
+    assert_eq!(p.stop.samples, Some(80));
+    for s in &p.processes {
+        assert!(!line(&p, &s.name).contains(&"80".to_owned()), "{}", s.name);
+    }
+}
+
+#[test]
+fn the_seed_reaches_the_playpen_the_learner_and_the_actors() {
+    let p = plan_of(&["--seed", "42"]);
+    for name in ["robot-bridge", "learner", "actor-spot-1", "actor-spot-2"] {
+        assert_eq!(
+            value_of(&p, name, "--seed").as_deref(),
+            Some("42"),
+            "{name}"
+        );
+    }
+    assert_eq!(value_of(&p, "reward-server", "--seed"), None);
+    assert_eq!(line(&p, "robot-bridge")[5..], ["--seed", "42"]);
+}
+
+#[test]
+fn a_gpu_trains_the_learner_on_it_with_pixels_by_default() {
+    let p = plan_of(&["--gpu", "1"]);
+    let l = line(&p, "learner");
+    assert_eq!(value_of(&p, "learner", "--gpu").as_deref(), Some("1"));
+    assert!(!l.contains(&"--cpu".to_owned()), "{l:?}");
+    assert_eq!(p.profile, Profile::Pixels);
+    for name in ["learner", "actor-spot-1", "actor-spot-2"] {
+        assert_eq!(
+            value_of(&p, name, "--profile").as_deref(),
+            Some("pixels"),
+            "{name}"
+        );
+    }
+    for name in ["robot-bridge", "reward-server", "actor-spot-1"] {
+        assert_eq!(value_of(&p, name, "--gpu"), None, "{name}");
+        assert_eq!(
+            value_of(&p, name, "--profile").is_some(),
+            name.starts_with("actor")
+        );
+    }
+}
+
+#[test]
+fn an_explicit_profile_wins_over_the_device_default() {
+    let p = plan_of(&["--gpu", "0", "--profile", "state"]);
+    assert_eq!(p.profile, Profile::State);
+    assert_eq!(
+        value_of(&p, "learner", "--profile").as_deref(),
+        Some("state")
+    );
+    let p = plan_of(&["--profile", "pixels"]);
+    assert_eq!(
+        value_of(&p, "actor-spot-2", "--profile").as_deref(),
+        Some("pixels")
+    );
+    assert!(line(&p, "learner").contains(&"--cpu".to_owned()));
+}
+
+#[test]
+fn the_mode_reaches_the_actors_spelled_as_given() {
+    for mode in ["ours", "only-rl", "only-prior", "offline-rl"] {
+        let p = plan_of(&["--mode", mode]);
+        for name in ["actor-spot-1", "actor-spot-2"] {
+            assert_eq!(
+                value_of(&p, name, "--mode").as_deref(),
+                Some(mode),
+                "{name}"
+            );
+        }
+        assert_eq!(value_of(&p, "learner", "--mode"), None);
+    }
+}

@@ -1,0 +1,80 @@
+//! `run`: the host side of a launch. Resolves the task file, run id, run
+//! folder and binaries' folder, reads the task's robots, has the plan
+//! checked and built, says what it runs and hands the plan to the
+//! supervisor. The only place (with `main`) that speaks `anyhow`.
+
+use std::path::{Path, PathBuf};
+use std::sync::atomic::AtomicBool;
+use std::time::{SystemTime, UNIX_EPOCH};
+
+use anyhow::Context;
+use shm_schemas::robots::Robots;
+
+use crate::cli::Args;
+use crate::plan::{self, Facts};
+use crate::supervise;
+
+/// Runs `args` end to end; `Ok(true)` when every process stopped cleanly,
+/// `Ok(false)` when one failed or did not stop cleanly, `Err` when the run
+/// could not start (or supervision broke). Ends early once `shutdown` is
+/// set (Ctrl-C / SIGTERM).
+pub fn run(args: Args, shutdown: &AtomicBool) -> anyhow::Result<bool> {
+    let config = plan::task_file(&args.task);
+    if !config.is_file() {
+        anyhow::bail!(
+            "task {:?}: no task file {} (tasks live in deploy/tasks/)",
+            args.task,
+            config.display()
+        );
+    }
+    // Before the task file is read, as always (plan checks it again).
+    plan::check_duration(args.duration)?;
+    let robots = Robots::load(&config)?;
+    let task_name = config
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "task".to_owned());
+    let stamp = SystemTime::now()
+        .duration_since(UNIX_EPOCH)
+        .map(|d| d.as_secs())
+        .unwrap_or(0);
+    // The pid makes two launches of one task in the same second distinct
+    // (the run id names their shared memory).
+    let run_id = format!("{stamp}-{task_name}-{}", std::process::id());
+    let run_dir = args
+        .run_dir
+        .clone()
+        .unwrap_or_else(|| PathBuf::from("runs").join(format!("{stamp}-{task_name}")));
+    std::fs::create_dir_all(&run_dir)
+        .with_context(|| format!("creating run dir {}", run_dir.display()))?;
+    let bin_dir = match &args.bin_dir {
+        Some(dir) => dir.clone(),
+        None => std::env::current_exe()?
+            .parent()
+            .map(Path::to_owned)
+            .context("locating the binaries next to launch")?,
+    };
+
+    let config_arg = config.display().to_string();
+    let facts = Facts {
+        config: &config_arg,
+        robots: robots.entries(),
+        run_dir: &run_dir,
+        run_id: &run_id,
+        weights_found: args.weights.as_deref().is_some_and(Path::is_file),
+    };
+    let plan = plan::plan(&args, &facts)?;
+    if args.synthetic {
+        eprintln!(
+            "launch: {task_name}: --synthetic: {} actor(s) stream synthetic episodes (random \
+             vectors and rewards, no robot) through the real transport into the learner",
+            robots.entries().len()
+        );
+    }
+    eprintln!(
+        "launch: run {run_id}, folder {}, {} observations",
+        run_dir.display(),
+        plan.profile
+    );
+    Ok(supervise::supervise(&plan, &bin_dir, &run_dir, shutdown)?)
+}
