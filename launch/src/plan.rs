@@ -307,7 +307,7 @@ fn learner(args: &Args, facts: &Facts<'_>, profile: Profile) -> ProcessSpec {
             max_restarts: MAX_RESTARTS,
             resume: Some(Resume {
                 flag: "--resume",
-                when_exists: facts.run_dir.join("checkpoint.bin"),
+                when_exists: facts.run_dir.join(runfiles::CHECKPOINT_FILE),
             }),
         },
     }

@@ -10,44 +10,19 @@ use std::time::Duration;
 /// The learner's newest `transitions` count in DIR/metrics.csv (0 before
 /// the first row).
 pub fn transitions_so_far(run_dir: &Path) -> u64 {
-    let Ok(text) = std::fs::read_to_string(run_dir.join("metrics.csv")) else {
-        return 0;
-    };
-    let mut lines = text.lines();
-    let column = lines
-        .next()
-        .and_then(|h| h.split(',').position(|n| n == "transitions"));
-    match (column, lines.last()) {
-        (Some(c), Some(last)) => last
-            .split(',')
-            .nth(c)
-            .and_then(|v| v.parse().ok())
-            .unwrap_or(0),
-        _ => 0,
-    }
+    runfiles::metrics::last_value(&run_dir.join(runfiles::METRICS_FILE), "transitions")
+        .map_or(0, |v| v as u64)
 }
 
 /// One status line from the learner's newest metrics row.
 pub fn print_progress(run_dir: &Path, elapsed: Duration) {
-    let Ok(text) = std::fs::read_to_string(run_dir.join("metrics.csv")) else {
+    // Before the learner's first row there is nothing to show; a damaged
+    // file shows nothing rather than a guess.
+    let Ok(metrics) = runfiles::metrics::Metrics::read(&run_dir.join(runfiles::METRICS_FILE))
+    else {
         return;
     };
-    let mut lines = text.lines();
-    let Some(header) = lines.next() else {
-        return;
-    };
-    let Some(last) = lines.last() else {
-        return;
-    };
-    let names: Vec<&str> = header.split(',').collect();
-    let values: Vec<&str> = last.split(',').collect();
-    let get = |name: &str| {
-        names
-            .iter()
-            .position(|n| *n == name)
-            .and_then(|i| values.get(i).copied())
-            .unwrap_or("-")
-    };
+    let get = |name: &str| metrics.last(name).map_or_else(|_| "-".to_owned(), shown);
     eprint!(
         "\r[{:>6.0}s] samples {:>8}  episodes {:>6}  updates {:>7}  {:>5} upd/s  utd {:>5}  return {:>8}  success {:>6}  lost {}   ",
         elapsed.as_secs_f64(),
@@ -61,6 +36,16 @@ pub fn print_progress(run_dir: &Path, elapsed: Duration) {
         get("lost"),
     );
     let _ = std::io::stderr().flush();
+}
+
+/// A metrics value as the progress line shows it: counts whole, rates and
+/// returns to three decimals.
+fn shown(v: f64) -> String {
+    if v.fract() == 0.0 && v.abs() < 1e15 {
+        format!("{v:.0}")
+    } else {
+        format!("{v:.3}")
+    }
 }
 
 #[cfg(test)]

@@ -4,11 +4,9 @@
 //! supervisor. The only place (with `main`) that speaks `anyhow`.
 
 use std::path::{Path, PathBuf};
-use std::sync::atomic::AtomicBool;
 use std::time::{SystemTime, UNIX_EPOCH};
 
 use anyhow::Context;
-use shm_schemas::robots::Robots;
 
 use crate::cli::Args;
 use crate::plan::{self, Facts};
@@ -18,7 +16,7 @@ use crate::supervise;
 /// `Ok(false)` when one failed or did not stop cleanly, `Err` when the run
 /// could not start (or supervision broke). Ends early once `shutdown` is
 /// set (Ctrl-C / SIGTERM).
-pub fn run(args: Args, shutdown: &AtomicBool) -> anyhow::Result<bool> {
+pub fn run(args: Args, shutdown: supervise::StopRequested) -> anyhow::Result<bool> {
     let config = plan::task_file(&args.task);
     if !config.is_file() {
         anyhow::bail!(
@@ -29,7 +27,8 @@ pub fn run(args: Args, shutdown: &AtomicBool) -> anyhow::Result<bool> {
     }
     // Before the task file is read, as always (plan checks it again).
     plan::check_duration(args.duration)?;
-    let robots = Robots::load(&config)?;
+    let file = taskfile::TaskFile::load(&config)?;
+    let robots = file.robots().clone();
     let task_name = config
         .file_stem()
         .map(|s| s.to_string_lossy().into_owned())

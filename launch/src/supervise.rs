@@ -9,7 +9,6 @@ use std::collections::HashMap;
 use std::io::BufRead;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
-use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
 use crate::plan::{Arg, Plan, ProcessSpec, Readiness};
@@ -79,11 +78,15 @@ struct Proc<'p> {
 }
 
 /// Starts, watches and stops the children of one run.
+/// Whether Ctrl-C / SIGTERM has asked the run to stop (in the binary,
+/// `shm_schemas::signal::termination_requested`; tests pass their own).
+pub type StopRequested = fn() -> bool;
+
 #[derive(Debug)]
 struct Supervisor<'a> {
     bin_dir: &'a Path,
     run_dir: &'a Path,
-    shutdown: &'a AtomicBool,
+    shutdown: StopRequested,
     /// Started processes; `procs[i]` runs `plan.processes[i]`.
     procs: Vec<Proc<'a>>,
     /// What each server announced, by process name.
@@ -96,7 +99,7 @@ pub fn supervise(
     plan: &Plan,
     bin_dir: &Path,
     run_dir: &Path,
-    shutdown: &AtomicBool,
+    shutdown: StopRequested,
 ) -> Result<bool, SuperviseError> {
     let mut s = Supervisor {
         bin_dir,
@@ -127,7 +130,7 @@ pub fn supervise(
 
 impl<'a> Supervisor<'a> {
     fn stopping(&self) -> bool {
-        self.shutdown.load(Ordering::SeqCst)
+        (self.shutdown)()
     }
 
     /// Starts `spec` and waits until it is ready; if it is not, stops what
@@ -217,7 +220,7 @@ impl<'a> Supervisor<'a> {
                     continue;
                 };
                 let max = p.spec.restart.max_restarts;
-                if p.restarts >= max || self.shutdown.load(Ordering::SeqCst) {
+                if p.restarts >= max || (self.shutdown)() {
                     failed = Some(format!(
                         "{} exited early ({status}) after {} restart(s); see {}",
                         p.spec.name,
