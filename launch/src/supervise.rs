@@ -7,6 +7,7 @@
 
 use std::collections::HashMap;
 use std::io::BufRead;
+use std::os::unix::process::CommandExt;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
@@ -250,9 +251,14 @@ impl<'a> Supervisor<'a> {
 
     /// Starts crashed process `i` again with its arguments (plus its resume
     /// flag once there is something to resume from); its log is appended to.
+    /// A server comes back on the address it announced, so every process
+    /// that was given that address reaches it again.
     fn restart(&mut self, i: usize) -> Result<(), SuperviseError> {
         let p = &self.procs[i];
         let mut args = p.args.clone();
+        if let Some(addr) = self.addresses.get(&p.spec.name) {
+            at_address(&mut args, addr);
+        }
         if let Some(resume) = &p.spec.restart.resume
             && resume.when_exists.is_file()
             && !args.iter().any(|a| a == resume.flag)
@@ -288,7 +294,10 @@ impl<'a> Supervisor<'a> {
             })?;
         let err = out.try_clone()?;
         let exe = self.bin_dir.join(spec.binary);
+        // A process group of its own: Ctrl-C in a terminal reaches launch
+        // alone, which then stops the children in order (actors first).
         let child = Command::new(&exe)
+            .process_group(0)
             .args(args)
             .envs(spec.env.iter().map(|(k, v)| (k, v)))
             .stdin(Stdio::null())
@@ -400,5 +409,39 @@ fn signal(child: &Child, sig: libc::c_int) {
         unsafe {
             libc::kill(pid, sig);
         }
+    }
+}
+
+/// Points a server's `--listen` at `addr` (its first start used port 0).
+fn at_address(args: &mut [String], addr: &str) {
+    if let Some(i) = args.iter().position(|a| a == "--listen")
+        && let Some(value) = args.get_mut(i + 1)
+    {
+        *value = addr.to_owned();
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_restarted_server_listens_where_it_did() {
+        let mut args: Vec<String> = [
+            "--config",
+            "t.toml",
+            "--listen",
+            "127.0.0.1:0",
+            "--seed",
+            "1",
+        ]
+        .map(String::from)
+        .to_vec();
+        at_address(&mut args, "127.0.0.1:41234");
+        assert_eq!(args[3], "127.0.0.1:41234");
+        assert_eq!(args[5], "1", "nothing else changes");
+        let mut no_listen: Vec<String> = vec!["--cpu".into()];
+        at_address(&mut no_listen, "127.0.0.1:41234");
+        assert_eq!(no_listen, ["--cpu"]);
     }
 }

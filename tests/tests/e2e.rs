@@ -5,6 +5,7 @@
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use std::io::{BufRead, BufReader};
+use std::os::unix::process::CommandExt;
 use std::process::{Child, ChildStdout, Command, Stdio};
 use std::sync::mpsc;
 use std::time::{Duration, Instant};
@@ -152,7 +153,10 @@ fn spawn_logged<S: AsRef<std::ffi::OsStr>>(
     log: &std::path::Path,
 ) -> Child {
     let log = std::fs::File::create(log).expect("log");
+    // A process group of its own, so a test can signal the group as a
+    // terminal's Ctrl-C does.
     Command::new(workspace_bin(bin))
+        .process_group(0)
         .args(args)
         .current_dir(repo_root())
         .stdin(Stdio::null())
@@ -362,6 +366,115 @@ fn with_small_learner(task: &str, dir: &std::path::Path) -> std::path::PathBuf {
     let path = dir.join(format!("{task}-e2e.toml"));
     std::fs::write(&path, text).expect("write task");
     path
+}
+
+/// The pid of a running `binary` whose command line names `arg`.
+fn pid_of(binary: &str, arg: &std::path::Path) -> Option<i32> {
+    let arg = arg.to_string_lossy();
+    std::fs::read_dir("/proc")
+        .ok()?
+        .flatten()
+        .find_map(|entry| {
+            let pid: i32 = entry.file_name().to_str()?.parse().ok()?;
+            let cmdline = std::fs::read(entry.path().join("cmdline")).ok()?;
+            let parts: Vec<String> = cmdline
+                .split(|b| *b == 0)
+                .map(|p| String::from_utf8_lossy(p).into_owned())
+                .collect();
+            let is_binary = parts
+                .first()
+                .is_some_and(|exe| exe.ends_with(&format!("/{binary}")));
+            (is_binary && parts.iter().any(|p| *p == arg)).then_some(pid)
+        })
+}
+
+/// The addresses a server's log says it listened on, in order.
+fn listened_on(log: &std::path::Path) -> Vec<String> {
+    std::fs::read_to_string(log)
+        .unwrap_or_default()
+        .lines()
+        .filter_map(|l| {
+            l.split_once("listening on ")
+                .map(|(_, a)| a.trim().to_owned())
+        })
+        .collect()
+}
+
+#[test]
+fn a_killed_reward_server_comes_back_on_its_address_and_the_run_goes_on() {
+    let dir = scratch_dir("e2e-restart-reward");
+    let task = sweep_with_small_learner(&dir);
+    let mut child = spawn_launch(&task, &dir, &["--duration", "90"]);
+    let log = dir.join("reward-server.log");
+    let transitions = |dir: &std::path::Path| {
+        runfiles::metrics::last_value(&dir.join(runfiles::METRICS_FILE), "transitions")
+            .map_or(0.0, |v| v)
+    };
+    let deadline = Instant::now() + Duration::from_secs(60);
+    while Instant::now() < deadline && transitions(&dir) < 20.0 {
+        std::thread::sleep(Duration::from_millis(250));
+    }
+    let before = transitions(&dir);
+    assert!(before >= 20.0, "the run produced {before} transitions");
+    let pid = pid_of("reward-server", &task).expect("the reward server runs");
+    // SAFETY: kill(2) on a process this test's launch started.
+    unsafe { libc::kill(pid, libc::SIGKILL) };
+    let deadline = Instant::now() + Duration::from_secs(30);
+    while Instant::now() < deadline && listened_on(&log).len() < 2 {
+        std::thread::sleep(Duration::from_millis(250));
+    }
+    let addresses = listened_on(&log);
+    assert_eq!(addresses.len(), 2, "restarted once: {addresses:?}");
+    assert_eq!(addresses[0], addresses[1], "on the address the actors know");
+    // Rewards again, so transitions again.
+    let deadline = Instant::now() + Duration::from_secs(45);
+    while Instant::now() < deadline && transitions(&dir) < before + 20.0 {
+        std::thread::sleep(Duration::from_millis(250));
+    }
+    let after = transitions(&dir);
+    signal(&child, libc::SIGINT);
+    let status = wait_with_timeout(&mut child, Duration::from_secs(90)).expect("launch stops");
+    let launch_log = std::fs::read_to_string(dir.join("launch.log")).unwrap_or_default();
+    assert!(
+        after >= before + 20.0,
+        "no practice after the restart: {before} -> {after}\n{launch_log}"
+    );
+    assert!(status.success(), "launch exited {status}:\n{launch_log}");
+}
+
+#[test]
+fn ctrl_c_to_the_whole_process_group_is_a_clean_stop_in_order() {
+    let dir = scratch_dir("e2e-group-sigint");
+    let task = sweep_with_small_learner(&dir);
+    let mut child = spawn_launch(&task, &dir, &["--duration", "90"]);
+    let deadline = Instant::now() + Duration::from_secs(60);
+    while Instant::now() < deadline
+        && runfiles::metrics::last_value(&dir.join(runfiles::METRICS_FILE), "transitions")
+            .map_or(0.0, |v| v)
+            < 10.0
+    {
+        std::thread::sleep(Duration::from_millis(250));
+    }
+    // What a terminal does on Ctrl-C: SIGINT to launch's process group.
+    let group = libc::pid_t::try_from(child.id()).expect("pid");
+    // SAFETY: kill(2) on the process group of a child this test started.
+    unsafe { libc::kill(-group, libc::SIGINT) };
+    let status = wait_with_timeout(&mut child, Duration::from_secs(90)).expect("launch stops");
+    let launch_log = std::fs::read_to_string(dir.join("launch.log")).unwrap_or_default();
+    assert!(status.success(), "launch exited {status}:\n{launch_log}");
+    assert!(!launch_log.contains("exited early"), "{launch_log}");
+    let stopped: Vec<usize> = ["actor-spot-1", "learner", "robot-bridge"]
+        .iter()
+        .map(|name| {
+            launch_log
+                .find(&format!("{name} stopped cleanly"))
+                .unwrap_or_else(|| panic!("{name} did not stop cleanly:\n{launch_log}"))
+        })
+        .collect();
+    assert!(
+        stopped.windows(2).all(|w| w[0] < w[1]),
+        "actors first, servers last:\n{launch_log}"
+    );
 }
 
 #[test]
