@@ -8,8 +8,8 @@ use std::path::Path;
 
 use actor::config::ActorConfig;
 use actor::episode::{chair_grasp_pose, collision_map};
-use actor::robots::TaskInfo;
 use protocol::Pose2;
+use taskfile::TaskFile;
 
 #[test]
 fn the_robot_can_hold_the_chair_at_every_goal() {
@@ -17,8 +17,9 @@ fn the_robot_can_hold_the_chair_at_every_goal() {
         let file = Path::new(env!("CARGO_MANIFEST_DIR"))
             .join("../deploy/tasks")
             .join(format!("{task}.toml"));
-        let cfg = ActorConfig::load(&file).expect("actor section");
-        let info = TaskInfo::load(&file).expect("task section");
+        let file = TaskFile::load(&file).expect("task file");
+        let cfg = ActorConfig::from_task(&file).expect("actor section");
+        let info = file.task();
         let map = collision_map(&cfg);
         assert!(
             info.goals.len() >= 2,

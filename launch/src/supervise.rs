@@ -1,7 +1,7 @@
 //! Runs a [`Plan`]: starts its processes in order, each waited for until it
 //! is ready; while the run lasts, restarts a crashed one with a doubling
 //! back-off (at most its policy's restarts) and shows the progress line;
-//! ends on Ctrl-C / SIGTERM (the `shutdown` flag), the duration, the sample
+//! ends on Ctrl-C / SIGTERM (the `shutdown` query), the duration, the sample
 //! budget or the evaluating actor's exit; then stops them in the plan's
 //! stop order. Every child's output goes to `RUN_DIR/<name>.log`.
 
@@ -78,11 +78,11 @@ struct Proc<'p> {
     restarts: u32,
 }
 
-/// Starts, watches and stops the children of one run.
 /// Whether Ctrl-C / SIGTERM has asked the run to stop (in the binary,
 /// `shm_schemas::signal::termination_requested`; tests pass their own).
 pub type StopRequested = fn() -> bool;
 
+/// Starts, watches and stops the children of one run.
 #[derive(Debug)]
 struct Supervisor<'a> {
     bin_dir: &'a Path,

@@ -13,10 +13,10 @@ use protocol::pb::reward::reward_service_client::RewardServiceClient;
 #[cfg(feature = "torchscript")]
 use reward_server::backend::{Image, Segmenter, TorchScriptBackend};
 use reward_server::rewards::{chair_reward, yaw_error};
-use robot_bridge::config::{BridgeConfig, StepMode};
+use robot_bridge::config::StepMode;
 use robot_bridge::render::{Camera, Culling, Lighting, RgbdFrame, render};
 use robot_bridge::world::{ObjectId, Pose2, World};
-use shm_schemas::robots::Robots;
+use taskfile::TaskFile;
 use tonic::Code;
 
 fn task(name: &str) -> PathBuf {
@@ -75,10 +75,10 @@ impl Server {
 }
 
 fn scene(name: &str) -> World {
-    let path = task(name);
-    let mut cfg = BridgeConfig::load(&path).unwrap();
+    let file = TaskFile::load(&task(name)).unwrap();
+    let mut cfg = file.bridge().unwrap().clone();
     cfg.mode = StepMode::Lockstep;
-    World::new(cfg, Robots::load(&path).unwrap().entries())
+    World::new(cfg, file.robots().entries())
 }
 
 fn shot(w: &World, overrides: &[(ObjectId, Pose2)], px: u32) -> RgbdFrame {
@@ -602,7 +602,8 @@ async fn the_torchscript_backend_keeps_its_contract() {
     assert_eq!(weak.len(), 1);
     assert!(weak[0].score < 0.2 && weak[0].mask.is_empty());
     // Through the estimate, the dustpan lying on the floor is low.
-    let cfg = reward_server::config::RewardConfig::load(&task("dustpan-standup")).unwrap();
+    let file = TaskFile::load(&task("dustpan-standup")).unwrap();
+    let cfg = file.reward().unwrap();
     let k = frame.camera.intrinsics;
     let view = reward_server::estimate::RgbdFrame {
         camera: "third_person",
@@ -618,7 +619,7 @@ async fn the_torchscript_backend_keeps_its_contract() {
         },
         camera_in_world: frame.camera.pose,
     };
-    let est = reward_server::estimate::estimate_with(&cfg, &[view], &[found]).unwrap();
+    let est = reward_server::estimate::estimate_with(cfg, &[view], &[found]).unwrap();
     let s = est.accepted.unwrap().state;
     assert!(s.height_m < cfg.handle_height_threshold_m, "{s:?}");
     // A detector that breaks the contract is named with the shapes.

@@ -12,21 +12,20 @@ use reward_server::rewards::yaw_error;
 use robot_bridge::config::{BridgeConfig, StepMode};
 use robot_bridge::render::{Camera, Culling, Lighting, RgbdFrame as Rendered, render};
 use robot_bridge::world::{ObjectId, Pose2, World};
-use shm_schemas::robots::Robots;
+use taskfile::TaskFile;
 
 fn task(name: &str) -> PathBuf {
     PathBuf::from(env!("CARGO_MANIFEST_DIR")).join(format!("../deploy/tasks/{name}.toml"))
 }
 
 fn world(name: &str, tweak: impl FnOnce(&mut BridgeConfig)) -> (World, RewardConfig) {
-    let path = task(name);
-    let mut cfg = BridgeConfig::load(&path).unwrap();
+    let file = TaskFile::load(&task(name)).unwrap();
+    let mut cfg = file.bridge().unwrap().clone();
     cfg.mode = StepMode::Lockstep;
     tweak(&mut cfg);
-    let robots = Robots::load(&path).unwrap();
     (
-        World::new(cfg, robots.entries()),
-        RewardConfig::load(&path).unwrap(),
+        World::new(cfg, file.robots().entries()),
+        file.reward().unwrap().clone(),
     )
 }
 

@@ -1,5 +1,5 @@
-//! The `[transport]` section of a task file, and the one helper every
-//! component uses to read its own section of a task file.
+//! The `[transport]` section of a task file, and how any section comes
+//! out of a parsed file ([`section_of`], which `taskfile::TaskFile` uses).
 
 use std::path::{Path, PathBuf};
 
@@ -43,32 +43,6 @@ pub enum ConfigError {
     },
 }
 
-/// Reads section `section` of the TOML file at `path` into `T`.
-///
-/// A missing section gives `T::default()`; keys the struct does not know
-/// are errors (every section struct says `deny_unknown_fields`).
-pub fn load_section<T: DeserializeOwned + Default>(
-    path: &Path,
-    section: &str,
-) -> Result<T, ConfigError> {
-    let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
-        path: path.to_owned(),
-        source,
-    })?;
-    parse_section(path, &text, section)
-}
-
-/// Reads section `section` of `path` and checks it with `validate`.
-pub fn load_validated<T: DeserializeOwned + Default>(
-    path: &Path,
-    section: &str,
-    validate: impl Fn(&T, &Path) -> Result<(), ConfigError>,
-) -> Result<T, ConfigError> {
-    let value: T = load_section(path, section)?;
-    validate(&value, path)?;
-    Ok(value)
-}
-
 /// The error for `key = value` of `[section]` in `path`, out of range.
 pub fn invalid(
     path: &Path,
@@ -86,22 +60,38 @@ pub fn invalid(
     }
 }
 
-/// Like [`load_section`] on text already read from `path`.
+/// Section `section` of a parsed task file (`path` names it in errors).
+///
+/// A missing section gives `T::default()`; keys the struct does not know
+/// are errors (every section struct says `deny_unknown_fields`).
+pub fn section_of<T: DeserializeOwned + Default>(
+    path: &Path,
+    table: &toml::Table,
+    section: &str,
+) -> Result<T, ConfigError> {
+    match table.get(section) {
+        None => Ok(T::default()),
+        Some(value) => T::deserialize(value.clone()).map_err(|e| ConfigError::Parse {
+            path: path.to_owned(),
+            section: section.to_owned(),
+            message: e.to_string(),
+        }),
+    }
+}
+
+/// Section `section` of task-file text read from `path` (the section
+/// types' own tests; binaries read whole files with `taskfile::TaskFile`).
 pub fn parse_section<T: DeserializeOwned + Default>(
     path: &Path,
     text: &str,
     section: &str,
 ) -> Result<T, ConfigError> {
-    let parse_error = |message: String| ConfigError::Parse {
+    let table: toml::Table = toml::from_str(text).map_err(|e| ConfigError::Parse {
         path: path.to_owned(),
         section: section.to_owned(),
-        message,
-    };
-    let table: toml::Table = toml::from_str(text).map_err(|e| parse_error(e.to_string()))?;
-    match table.get(section) {
-        None => Ok(T::default()),
-        Some(value) => T::deserialize(value.clone()).map_err(|e| parse_error(e.to_string())),
-    }
+        message: e.to_string(),
+    })?;
+    section_of(path, &table, section)
 }
 
 /// Sizes and timeouts of the shared-memory services. Every process of a
@@ -140,11 +130,6 @@ impl Default for TransportConfig {
 }
 
 impl TransportConfig {
-    /// Reads and validates the `[transport]` section of a task file.
-    pub fn load(path: &Path) -> Result<Self, ConfigError> {
-        load_validated(path, "transport", Self::validate)
-    }
-
     /// Checks ranges; `path` is only used to name the file in errors.
     pub fn validate(&self, path: &Path) -> Result<(), ConfigError> {
         let invalid =

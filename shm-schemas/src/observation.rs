@@ -5,7 +5,7 @@ use std::path::Path;
 
 use serde::Deserialize;
 
-use crate::config::{ConfigError, invalid, load_validated};
+use crate::config::{ConfigError, invalid};
 use crate::transition::{FrameLayout, FrameSource, FrameSourceDesc};
 use crate::{MAX_ACTION_DIM, MAX_FRAME_SOURCES, MAX_OBS_DIM};
 
@@ -72,11 +72,6 @@ impl Default for ObservationConfig {
 }
 
 impl ObservationConfig {
-    /// Reads and validates the `[observation]` section of a task file.
-    pub fn load(path: &Path) -> Result<Self, ConfigError> {
-        load_validated(path, "observation", Self::validate)
-    }
-
     /// Checks ranges and source names; `path` names the file in errors.
     pub fn validate(&self, path: &Path) -> Result<(), ConfigError> {
         let invalid =

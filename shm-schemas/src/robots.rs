@@ -4,7 +4,7 @@
 
 use std::path::Path;
 
-use crate::config::{ConfigError, invalid, load_section};
+use crate::config::{ConfigError, invalid};
 use serde::Deserialize;
 
 /// The `[task]` section: the task's name, episode length and the goals
@@ -34,13 +34,6 @@ impl Default for TaskInfo {
 }
 
 impl TaskInfo {
-    /// Reads and checks `[task]` of a task file.
-    pub fn load(path: &Path) -> Result<Self, ConfigError> {
-        let task: Self = load_section(path, "task")?;
-        task.validate(path)?;
-        Ok(task)
-    }
-
     /// Checks ranges; `path` names the file in errors.
     pub fn validate(&self, path: &Path) -> Result<(), ConfigError> {
         let task = self;
@@ -136,12 +129,6 @@ pub enum RobotsError {
 }
 
 impl Robots {
-    /// Reads `[[robots]]` of a task file.
-    pub fn load(path: &Path) -> Result<Self, RobotsError> {
-        let entries: Vec<RobotEntry> = load_section(path, "robots")?;
-        Self::new(entries, path)
-    }
-
     /// Checks a list of robots; `path` names the file in errors.
     pub fn new(entries: Vec<RobotEntry>, path: &Path) -> Result<Self, RobotsError> {
         let shown = path.display().to_string();

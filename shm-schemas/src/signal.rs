@@ -32,9 +32,7 @@ pub(crate) fn note_termination() {
 /// start-up (the ports and [`termination_requested`] also install them).
 pub fn install() {
     // The first query creates iceoryx2's handler, which registers both.
-    if iceoryx2_bb_posix::signal::SignalHandler::termination_requested() {
-        note_termination();
-    }
+    termination_requested();
 }
 
 /// How often [`terminated`]'s watcher looks at the flag.

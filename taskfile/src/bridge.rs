@@ -5,7 +5,7 @@
 use std::path::Path;
 
 use serde::Deserialize;
-use shm_schemas::config::{ConfigError, invalid, load_validated};
+use shm_schemas::config::{ConfigError, invalid};
 
 /// The playpen's floor along x, metres (the paper's 6 x 5 m pen; the
 /// simulated world builds its railings here and `[reward] pen` must lie
@@ -172,11 +172,6 @@ impl Default for BridgeConfig {
 pub const IMAGE_PX_RANGE: std::ops::RangeInclusive<u32> = 8..=512;
 
 impl BridgeConfig {
-    /// Reads and checks `[bridge]` of a task file.
-    pub fn load(path: &Path) -> Result<Self, ConfigError> {
-        load_validated(path, "bridge", Self::validate)
-    }
-
     /// Checks every field; `path` names the file in errors.
     pub fn validate(&self, path: &Path) -> Result<(), ConfigError> {
         let bad = |key, value: f64, reason| Err(invalid(path, "bridge", key, value, reason));

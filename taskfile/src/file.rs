@@ -8,7 +8,7 @@
 use std::path::{Path, PathBuf};
 
 use serde::de::DeserializeOwned;
-use shm_schemas::config::{ConfigError, TransportConfig};
+use shm_schemas::config::{ConfigError, TransportConfig, section_of};
 use shm_schemas::observation::ObservationConfig;
 use shm_schemas::robots::{RobotEntry, Robots, RobotsError, TaskInfo};
 
@@ -102,30 +102,26 @@ impl TaskFile {
                 known: SECTIONS.map(|s| format!("[{s}]")).join(", "),
             });
         }
-        let read = Reader {
-            path,
-            table: &table,
-        };
-        let task: TaskInfo = read.section("task")?;
+        let task: TaskInfo = section_of(path, &table, "task")?;
         task.validate(path)?;
-        let transport: TransportConfig = read.section("transport")?;
+        let transport: TransportConfig = section_of(path, &table, "transport")?;
         transport.validate(path)?;
-        let observation: ObservationConfig = read.section("observation")?;
+        let observation: ObservationConfig = section_of(path, &table, "observation")?;
         observation.validate(path)?;
         // A section the file leaves out is checked when a component asks
         // for it: a synthetic run needs no reward model, the reward server
         // does.
-        let bridge: BridgeConfig = read.section("bridge")?;
+        let bridge: BridgeConfig = section_of(path, &table, "bridge")?;
         if table.contains_key("bridge") {
             bridge.validate(path)?;
         }
-        let reward: RewardConfig = read.section("reward")?;
+        let reward: RewardConfig = section_of(path, &table, "reward")?;
         if table.contains_key("reward") {
             reward.validate(path)?;
         }
         // Last: a file whose sections are wrong says so before it says
         // that it names no robot.
-        let robots = Robots::new(read.section::<Vec<RobotEntry>>("robots")?, path)?;
+        let robots = Robots::new(section_of::<Vec<RobotEntry>>(path, &table, "robots")?, path)?;
         let file = Self {
             path: path.to_owned(),
             table,
@@ -173,14 +169,19 @@ impl TaskFile {
 
     /// `[bridge]`; its defaults, checked, where the file has none.
     pub fn bridge(&self) -> Result<&BridgeConfig, ConfigError> {
-        self.bridge.validate(&self.path)?;
+        // A section the file writes was checked when it was read.
+        if !self.has("bridge") {
+            self.bridge.validate(&self.path)?;
+        }
         Ok(&self.bridge)
     }
 
     /// `[reward]`; its defaults, checked, where the file has none (they
     /// name no colour model, so the colour backend refuses them).
     pub fn reward(&self) -> Result<&RewardConfig, ConfigError> {
-        self.reward.validate(&self.path)?;
+        if !self.has("reward") {
+            self.reward.validate(&self.path)?;
+        }
         Ok(&self.reward)
     }
 
@@ -191,11 +192,7 @@ impl TaskFile {
         name: &str,
         validate: impl Fn(&T, &Path) -> Result<(), ConfigError>,
     ) -> Result<T, ConfigError> {
-        let value: T = Reader {
-            path: &self.path,
-            table: &self.table,
-        }
-        .section(name)?;
+        let value: T = section_of(&self.path, &self.table, name)?;
         validate(&value, &self.path)?;
         Ok(value)
     }
@@ -247,25 +244,6 @@ impl TaskFile {
             ));
         }
         Ok(())
-    }
-}
-
-/// Sections out of the one parsed table.
-struct Reader<'a> {
-    path: &'a Path,
-    table: &'a toml::Table,
-}
-
-impl Reader<'_> {
-    fn section<T: DeserializeOwned + Default>(&self, name: &str) -> Result<T, ConfigError> {
-        match self.table.get(name) {
-            None => Ok(T::default()),
-            Some(value) => T::deserialize(value.clone()).map_err(|e| ConfigError::Parse {
-                path: self.path.to_owned(),
-                section: name.to_owned(),
-                message: e.to_string(),
-            }),
-        }
     }
 }
 

@@ -7,7 +7,7 @@ use std::collections::BTreeMap;
 use std::path::Path;
 
 use serde::Deserialize;
-use shm_schemas::config::{ConfigError, invalid, load_validated};
+use shm_schemas::config::{ConfigError, invalid};
 
 use crate::bridge::{CHAIR_BACK_OFFSET_M, PEN_X_M, PEN_Y_M};
 
@@ -149,11 +149,6 @@ impl Default for RewardConfig {
 }
 
 impl RewardConfig {
-    /// Reads and validates `[reward]` of a task file.
-    pub fn load(path: &Path) -> Result<Self, ConfigError> {
-        load_validated(path, "reward", Self::validate)
-    }
-
     /// Checks the section; `path` names the file in errors.
     pub fn validate(&self, path: &Path) -> Result<(), ConfigError> {
         let bad = |key, value: String, reason| Err(invalid(path, "reward", key, value, reason));

@@ -133,3 +133,35 @@ impl Drop for ServerProcess {
         let _ = self.child.wait();
     }
 }
+
+/// The pid of a running `binary` whose command line names `arg`.
+pub fn pid_of(binary: &str, arg: &std::path::Path) -> Option<i32> {
+    let arg = arg.to_string_lossy();
+    std::fs::read_dir("/proc")
+        .ok()?
+        .flatten()
+        .find_map(|entry| {
+            let pid: i32 = entry.file_name().to_str()?.parse().ok()?;
+            let cmdline = std::fs::read(entry.path().join("cmdline")).ok()?;
+            let parts: Vec<String> = cmdline
+                .split(|b| *b == 0)
+                .map(|p| String::from_utf8_lossy(p).into_owned())
+                .collect();
+            let is_binary = parts
+                .first()
+                .is_some_and(|exe| exe.ends_with(&format!("/{binary}")));
+            (is_binary && parts.iter().any(|p| *p == arg)).then_some(pid)
+        })
+}
+
+/// The addresses a server's log says it listened on, in order.
+pub fn listened_on(log: &std::path::Path) -> Vec<String> {
+    std::fs::read_to_string(log)
+        .unwrap_or_default()
+        .lines()
+        .filter_map(|l| {
+            l.split_once("listening on ")
+                .map(|(_, a)| a.trim().to_owned())
+        })
+        .collect()
+}

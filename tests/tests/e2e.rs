@@ -10,7 +10,9 @@ use std::process::{Child, ChildStdout, Command, Stdio};
 use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
-use autopractice_tests::{repo_root, scratch_dir, signal, wait_with_timeout, workspace_bin};
+use autopractice_tests::{
+    listened_on, pid_of, repo_root, scratch_dir, signal, wait_with_timeout, workspace_bin,
+};
 use shm_schemas::{RunId, Transport, TransportConfig};
 
 fn probe(args: &[&str]) -> (Child, mpsc::Receiver<String>) {
@@ -368,36 +370,18 @@ fn with_small_learner(task: &str, dir: &std::path::Path) -> std::path::PathBuf {
     path
 }
 
-/// The pid of a running `binary` whose command line names `arg`.
-fn pid_of(binary: &str, arg: &std::path::Path) -> Option<i32> {
-    let arg = arg.to_string_lossy();
-    std::fs::read_dir("/proc")
-        .ok()?
-        .flatten()
-        .find_map(|entry| {
-            let pid: i32 = entry.file_name().to_str()?.parse().ok()?;
-            let cmdline = std::fs::read(entry.path().join("cmdline")).ok()?;
-            let parts: Vec<String> = cmdline
-                .split(|b| *b == 0)
-                .map(|p| String::from_utf8_lossy(p).into_owned())
-                .collect();
-            let is_binary = parts
-                .first()
-                .is_some_and(|exe| exe.ends_with(&format!("/{binary}")));
-            (is_binary && parts.iter().any(|p| *p == arg)).then_some(pid)
-        })
-}
-
-/// The addresses a server's log says it listened on, in order.
-fn listened_on(log: &std::path::Path) -> Vec<String> {
-    std::fs::read_to_string(log)
-        .unwrap_or_default()
-        .lines()
-        .filter_map(|l| {
-            l.split_once("listening on ")
-                .map(|(_, a)| a.trim().to_owned())
-        })
-        .collect()
+/// The learner's `transitions` once it reaches `at_least`, or where it
+/// stands after `timeout` (0 before the learner's first row).
+fn transitions_reaching(dir: &std::path::Path, at_least: f64, timeout: Duration) -> f64 {
+    let now = || {
+        runfiles::metrics::last_value(&dir.join(runfiles::METRICS_FILE), "transitions")
+            .unwrap_or(0.0)
+    };
+    let deadline = Instant::now() + timeout;
+    while Instant::now() < deadline && now() < at_least {
+        std::thread::sleep(Duration::from_millis(250));
+    }
+    now()
 }
 
 #[test]
@@ -406,15 +390,7 @@ fn a_killed_reward_server_comes_back_on_its_address_and_the_run_goes_on() {
     let task = sweep_with_small_learner(&dir);
     let mut child = spawn_launch(&task, &dir, &["--duration", "90"]);
     let log = dir.join("reward-server.log");
-    let transitions = |dir: &std::path::Path| {
-        runfiles::metrics::last_value(&dir.join(runfiles::METRICS_FILE), "transitions")
-            .map_or(0.0, |v| v)
-    };
-    let deadline = Instant::now() + Duration::from_secs(60);
-    while Instant::now() < deadline && transitions(&dir) < 20.0 {
-        std::thread::sleep(Duration::from_millis(250));
-    }
-    let before = transitions(&dir);
+    let before = transitions_reaching(&dir, 20.0, Duration::from_secs(60));
     assert!(before >= 20.0, "the run produced {before} transitions");
     let pid = pid_of("reward-server", &task).expect("the reward server runs");
     // SAFETY: kill(2) on a process this test's launch started.
@@ -427,11 +403,7 @@ fn a_killed_reward_server_comes_back_on_its_address_and_the_run_goes_on() {
     assert_eq!(addresses.len(), 2, "restarted once: {addresses:?}");
     assert_eq!(addresses[0], addresses[1], "on the address the actors know");
     // Rewards again, so transitions again.
-    let deadline = Instant::now() + Duration::from_secs(45);
-    while Instant::now() < deadline && transitions(&dir) < before + 20.0 {
-        std::thread::sleep(Duration::from_millis(250));
-    }
-    let after = transitions(&dir);
+    let after = transitions_reaching(&dir, before + 20.0, Duration::from_secs(45));
     signal(&child, libc::SIGINT);
     let status = wait_with_timeout(&mut child, Duration::from_secs(90)).expect("launch stops");
     let launch_log = std::fs::read_to_string(dir.join("launch.log")).unwrap_or_default();
@@ -447,14 +419,7 @@ fn ctrl_c_to_the_whole_process_group_is_a_clean_stop_in_order() {
     let dir = scratch_dir("e2e-group-sigint");
     let task = sweep_with_small_learner(&dir);
     let mut child = spawn_launch(&task, &dir, &["--duration", "90"]);
-    let deadline = Instant::now() + Duration::from_secs(60);
-    while Instant::now() < deadline
-        && runfiles::metrics::last_value(&dir.join(runfiles::METRICS_FILE), "transitions")
-            .map_or(0.0, |v| v)
-            < 10.0
-    {
-        std::thread::sleep(Duration::from_millis(250));
-    }
+    transitions_reaching(&dir, 10.0, Duration::from_secs(60));
     // What a terminal does on Ctrl-C: SIGINT to launch's process group.
     let group = libc::pid_t::try_from(child.id()).expect("pid");
     // SAFETY: kill(2) on the process group of a child this test started.

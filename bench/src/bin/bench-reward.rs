@@ -14,13 +14,11 @@ use clap::Parser;
 use protocol::channel::REWARD_MAX_MESSAGE_BYTES;
 use protocol::pb::reward as pb;
 use reward_server::backend::ColourBackend;
-use reward_server::config::RewardConfig;
 use reward_server::estimate::{RgbdFrame as View, estimate};
 use reward_server::service::RewardServer;
-use robot_bridge::config::{BridgeConfig, StepMode};
+use robot_bridge::config::StepMode;
 use robot_bridge::render::{Camera, Culling, Lighting, render};
 use robot_bridge::world::World;
-use shm_schemas::robots::Robots;
 
 #[derive(Parser, Debug)]
 struct Args {
@@ -37,10 +35,11 @@ struct Args {
 
 fn main() -> anyhow::Result<()> {
     let args = Args::parse();
-    let mut bridge = BridgeConfig::load(&args.config)?;
+    let file = taskfile::TaskFile::load(&args.config)?;
+    let mut bridge = file.bridge()?.clone();
     bridge.mode = StepMode::Lockstep;
-    let world = World::new(bridge, Robots::load(&args.config)?.entries());
-    let reward = RewardConfig::load(&args.config)?;
+    let world = World::new(bridge, file.robots().entries());
+    let reward = file.reward()?.clone();
     let runtime = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
         .enable_all()
