@@ -122,6 +122,10 @@ pub struct ActorConfig {
     pub reset_home: [f64; 3],
     /// Seed of the actor's sampling (planner, policy, priors).
     pub seed: u64,
+    /// When the actor waits for the learner to hold the update-to-data
+    /// ratio: `auto` (before every transition in the playpen, between
+    /// episodes on real robots), `step`, `episode` or `never`.
+    pub wait_for_learner: crate::pace::WaitForLearner,
 }
 
 impl Default for ActorConfig {
@@ -145,6 +149,7 @@ impl Default for ActorConfig {
             reset_region: [1.0, 1.0, 2.5, 4.0],
             reset_home: [4.6, 0.8, std::f64::consts::PI],
             seed: 0,
+            wait_for_learner: crate::pace::WaitForLearner::Auto,
         }
     }
 }

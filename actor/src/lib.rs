@@ -10,13 +10,16 @@
 //! the world-to-body conversion of its waypoints, and [`chair_prior`] turns
 //! them into the policy's action space; [`safety`] clips every
 //! base command to keep the footprint's margin; [`control`] composes prior
-//! and policy (separate, sequential, residual) and runs the goal cycle.
+//! and policy (separate, sequential, residual) and runs the goal cycle;
+//! [`pace`] holds the update-to-data ratio on the actor's side (it waits
+//! for the learner).
 
 pub mod chair_prior;
 pub mod config;
 pub mod control;
 pub mod episode;
 pub mod handshake;
+pub mod pace;
 pub mod planning;
 pub mod policy;
 pub mod safety;

@@ -246,11 +246,20 @@ fn run(config: Config) -> anyhow::Result<()> {
                 None
             };
             tracing::info!("ready: publishing transitions; random actions until weights arrive");
+            let pacer = match config.actor.wait_for_learner.pacing(false) {
+                Some(pacing) => Some(actor::pace::Pacer::new(
+                    &transport,
+                    config.actor_id,
+                    pacing,
+                )?),
+                None => None,
+            };
             actor::synthetic::run_learn(
                 &transport,
                 &mut publisher,
                 cycle,
                 policy,
+                pacer,
                 &config.learn,
                 &mut summary,
             )?;
@@ -374,6 +383,24 @@ fn run_robot(config: Config) -> anyhow::Result<()> {
             } else {
                 None
             };
+            let pacer = match config
+                .actor
+                .wait_for_learner
+                .pacing(links.clock().is_some())
+            {
+                Some(pacing) if publisher.is_some() => {
+                    tracing::info!(
+                        ?pacing,
+                        "waiting for the learner to hold the update-to-data ratio"
+                    );
+                    Some(actor::pace::Pacer::new(
+                        &transport,
+                        config.actor_id,
+                        pacing,
+                    )?)
+                }
+                _ => None,
+            };
             let policy = if config.actor.mode.uses_policy(config.eval) {
                 Some(acting_policy(&config, &transport)?)
             } else {
@@ -397,6 +424,7 @@ fn run_robot(config: Config) -> anyhow::Result<()> {
                 goal_poses: config.task.goals.clone(),
                 transport: &transport,
                 publisher,
+                pacer,
                 cycle,
                 policy,
                 eval: config.eval,
@@ -412,7 +440,9 @@ fn run_robot(config: Config) -> anyhow::Result<()> {
                     })
                 },
             };
-            run.run(&mut summary)
+            let result = run.run(&mut summary);
+            run.close(&mut summary);
+            result
         }
         Role::Reset => {
             let channel = transport.cycle_channel(config.actor_id)?;

@@ -74,9 +74,36 @@ impl CollisionMap {
             .fold(f32::INFINITY, f32::min)
     }
 
-    /// Whether the footprint at `body_in_world` keeps the margin.
+    /// Whether the footprint at `body_in_world` keeps the margin: the
+    /// same answer as `clearance(..) >= margin_m`, with the exact distance
+    /// computed only for the obstacles whose bounding box comes within the
+    /// margin of the footprint's (the gap between two bounding boxes never
+    /// exceeds the gap between the shapes).
     pub fn is_free(&self, body_in_world: &Isometry2<f32>) -> bool {
-        self.clearance(body_in_world) >= self.margin_m
+        let body = self.footprint.aabb(body_in_world);
+        // Float slack: a box gap this close to the margin is decided exactly.
+        let sure = self.margin_m + 1e-3;
+        self.obstacles.iter().all(|o| {
+            let other = o.shape.aabb(&o.obstacle_in_world);
+            let gap = Vector2::new(
+                (other.mins.x - body.maxs.x)
+                    .max(body.mins.x - other.maxs.x)
+                    .max(0.0),
+                (other.mins.y - body.maxs.y)
+                    .max(body.mins.y - other.maxs.y)
+                    .max(0.0),
+            )
+            .norm();
+            gap >= sure
+                || query::distance(
+                    body_in_world,
+                    &self.footprint,
+                    &o.obstacle_in_world,
+                    &o.shape,
+                )
+                .unwrap_or(0.0)
+                    >= self.margin_m
+        })
     }
 
     /// Whether the straight SE(2) motion between two poses keeps the margin,
@@ -101,11 +128,26 @@ fn wrap(angle: f32) -> f32 {
     (angle + std::f32::consts::PI).rem_euclid(tau) - std::f32::consts::PI
 }
 
-/// SE(2) distance: metres plus `TURN_WEIGHT` metres per radian.
-fn se2_distance(a: &Isometry2<f32>, b: &Isometry2<f32>) -> f32 {
+/// A pose with its heading computed once (the search compares each node
+/// with every sample).
+#[derive(Debug, Clone, Copy)]
+struct Se2 {
+    t: Vector2<f32>,
+    heading: f32,
+}
+
+impl Se2 {
+    fn of(p: &Isometry2<f32>) -> Self {
+        Self {
+            t: p.translation.vector,
+            heading: p.rotation.angle(),
+        }
+    }
+}
+
+fn se2_between(a: &Se2, b: &Se2) -> f32 {
     const TURN_WEIGHT: f32 = 0.5;
-    (a.translation.vector - b.translation.vector).norm()
-        + TURN_WEIGHT * wrap(b.rotation.angle() - a.rotation.angle()).abs()
+    (a.t - b.t).norm() + TURN_WEIGHT * wrap(b.heading - a.heading).abs()
 }
 
 /// Settings of one RRT* search.
@@ -148,6 +190,7 @@ pub fn rrt_star<R: Rng>(
         return None;
     }
     let mut nodes = vec![start];
+    let mut keys = vec![Se2::of(&start)];
     let mut parent: Vec<usize> = vec![0];
     let mut cost: Vec<f32> = vec![0.0];
     let mut best_goal: Option<usize> = None;
@@ -163,12 +206,15 @@ pub fn rrt_star<R: Rng>(
                 rng.random_range(-std::f32::consts::PI..std::f32::consts::PI),
             )
         };
-        let nearest = (0..nodes.len())
-            .min_by(|&a, &b| {
-                se2_distance(&nodes[a], &sample).total_cmp(&se2_distance(&nodes[b], &sample))
-            })
-            .unwrap_or(0);
-        let d = se2_distance(&nodes[nearest], &sample);
+        // The first of the nearest nodes, each distance computed once.
+        let key = Se2::of(&sample);
+        let (mut nearest, mut d) = (0, se2_between(&keys[0], &key));
+        for (i, k) in keys.iter().enumerate().skip(1) {
+            let di = se2_between(k, &key);
+            if di.total_cmp(&d) == std::cmp::Ordering::Less {
+                (nearest, d) = (i, di);
+            }
+        }
         let new = if d > settings.step {
             interpolate(&nodes[nearest], &sample, settings.step / d)
         } else {
@@ -178,13 +224,17 @@ pub fn rrt_star<R: Rng>(
             continue;
         }
         // Choose the cheapest parent among the neighbours, then rewire them.
-        let neighbours: Vec<usize> = (0..nodes.len())
-            .filter(|&i| se2_distance(&nodes[i], &new) <= settings.radius)
+        let new_key = Se2::of(&new);
+        let neighbours: Vec<(usize, f32)> = keys
+            .iter()
+            .enumerate()
+            .map(|(i, k)| (i, se2_between(k, &new_key)))
+            .filter(|&(_, d)| d <= settings.radius)
             .collect();
         let mut best_parent = nearest;
-        let mut best_cost = cost[nearest] + se2_distance(&nodes[nearest], &new);
-        for &i in &neighbours {
-            let c = cost[i] + se2_distance(&nodes[i], &new);
+        let mut best_cost = cost[nearest] + se2_between(&keys[nearest], &new_key);
+        for &(i, d) in &neighbours {
+            let c = cost[i] + d;
             if c < best_cost && map.edge_is_free(&nodes[i], &new) {
                 best_parent = i;
                 best_cost = c;
@@ -192,16 +242,17 @@ pub fn rrt_star<R: Rng>(
         }
         let id = nodes.len();
         nodes.push(new);
+        keys.push(new_key);
         parent.push(best_parent);
         cost.push(best_cost);
-        for &i in &neighbours {
-            let c = best_cost + se2_distance(&new, &nodes[i]);
+        for &(i, _) in &neighbours {
+            let c = best_cost + se2_between(&new_key, &keys[i]);
             if c < cost[i] && map.edge_is_free(&new, &nodes[i]) {
                 parent[i] = id;
                 cost[i] = c;
             }
         }
-        if se2_distance(&new, &goal) <= settings.tolerance
+        if se2_between(&new_key, &Se2::of(&goal)) <= settings.tolerance
             && best_goal.is_none_or(|g| cost[id] < cost[g])
         {
             best_goal = Some(id);
@@ -248,6 +299,26 @@ mod tests {
                 shape: Cuboid::new(Vector2::new(0.6, 1.0)),
             },
         )
+    }
+
+    #[test]
+    fn the_quick_free_test_agrees_with_the_clearance() {
+        let map = pen_with_table();
+        let mut rng = StdRng::seed_from_u64(4);
+        let mut free = 0;
+        for _ in 0..20_000 {
+            let pose = Isometry2::new(
+                Vector2::new(rng.random_range(-0.5..6.5), rng.random_range(-0.5..5.5)),
+                rng.random_range(-3.2..3.2),
+            );
+            let exact = map.clearance(&pose) >= map.margin_m;
+            assert_eq!(map.is_free(&pose), exact, "{pose:?}");
+            free += usize::from(exact);
+        }
+        assert!(
+            free > 2_000 && free < 18_000,
+            "both answers are exercised: {free}"
+        );
     }
 
     #[test]

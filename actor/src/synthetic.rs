@@ -15,6 +15,7 @@ use shm_schemas::{
 };
 
 use crate::handshake::{ResetAnswer, ResetRequest, request_reset};
+use crate::pace::Pacer;
 use crate::policy::{ActingPolicy, WeightsCounters};
 
 /// Settings of the synthetic learning robot.
@@ -56,6 +57,11 @@ pub struct ActorSummary {
     pub waited: u64,
     /// Reset cycles requested (learn) or completed (reset).
     pub resets: u64,
+    /// Times it waited for the learner (the update-to-data ratio), and
+    /// for how long in all.
+    pub learner_waits: u64,
+    /// Seconds of those waits.
+    pub learner_wait_s: f64,
     /// Reset requests that timed out.
     pub reset_timeouts: u64,
     /// Newest weights version applied, weight updates applied and refused
@@ -68,12 +74,39 @@ pub struct ActorSummary {
 /// reports SIGINT/SIGTERM.
 /// With `policy`, actions come from the learner's newest weights (state
 /// observations only); without, or before any weights arrived, they are
-/// uniformly random.
+/// uniformly random. With `pacer`, it waits for the learner as the robot
+/// loop does (before each transition, or between episodes).
 pub fn run_learn(
     transport: &Transport,
     publisher: &mut TransitionPublisher,
     mut cycle: Option<CycleChannel>,
     mut policy: Option<ActingPolicy>,
+    mut pacer: Option<Pacer>,
+    settings: &SyntheticLearn,
+    summary: &mut ActorSummary,
+) -> Result<(), TransitionSendError> {
+    let result = learn_episodes(
+        transport,
+        publisher,
+        &mut cycle,
+        &mut policy,
+        pacer.as_mut(),
+        settings,
+        summary,
+    );
+    if let Some(p) = &pacer {
+        summary.learner_waits = p.waits;
+        summary.learner_wait_s = p.waited_s;
+    }
+    result
+}
+
+fn learn_episodes(
+    transport: &Transport,
+    publisher: &mut TransitionPublisher,
+    cycle: &mut Option<CycleChannel>,
+    policy: &mut Option<ActingPolicy>,
+    mut pacer: Option<&mut Pacer>,
     settings: &SyntheticLearn,
     summary: &mut ActorSummary,
 ) -> Result<(), TransitionSendError> {
@@ -91,6 +124,11 @@ pub fn run_learn(
         .collect();
     let mut episode = 0u64;
     'episodes: while settings.episodes.is_none_or(|n| episode < n) {
+        if let Some(p) = pacer.as_deref_mut()
+            && p.before_episode(transport, publisher.next_seq()).is_err()
+        {
+            break 'episodes;
+        }
         if let Some(p) = policy.as_mut() {
             p.refresh(&mut summary.weights);
         }
@@ -141,6 +179,11 @@ pub fn run_learn(
                 .set_vectors(&obs, &next, &action, &vec![0.0; action.len()])
                 .map_err(TransitionSendError::Invalid)?;
             frames.paint(episode, step);
+            if let Some(p) = pacer.as_deref_mut()
+                && p.before_send(transport, publisher.next_seq()).is_err()
+            {
+                break 'episodes;
+            }
             // The transition stays ours until it is delivered: retry on a
             // missing or busy learner until asked to stop.
             loop {
@@ -308,7 +351,8 @@ mod tests {
         assert_eq!(
             serde_json::to_string(&summary).expect("json"),
             "{\"robot\":\"spot-2\",\"role\":\"reset\",\"episodes\":0,\"sent\":0,\
-             \"dropped\":0,\"waited\":0,\"resets\":0,\"reset_timeouts\":1,\
+             \"dropped\":0,\"waited\":0,\"resets\":0,\"learner_waits\":0,\"learner_wait_s\":0.0,\
+             \"reset_timeouts\":1,\
              \"weights_version\":4,\"weights_applied\":3,\"weights_refused\":0}"
         );
     }

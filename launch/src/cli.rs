@@ -54,6 +54,30 @@ pub struct Args {
     /// Synthetic actors: no playpen and no reward server.
     #[arg(long)]
     pub synthetic: bool,
+    /// How the playpen keeps time (default: the task file's `[bridge]
+    /// mode`): fast (time moves when the robots need it, as fast as the
+    /// CPU allows) or realtime (a clock at `speedup` times the wall's).
+    #[arg(long, value_enum)]
+    pub clock: Option<Clock>,
+}
+
+/// How the playpen keeps time; the bridge's `--mode`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum Clock {
+    /// Time moves when a request needs it, as fast as the CPU allows.
+    Fast,
+    /// Real time times the task file's `speedup`.
+    Realtime,
+}
+
+impl Clock {
+    /// The spelling the bridge's `--mode` takes.
+    pub const fn as_str(self) -> &'static str {
+        match self {
+            Self::Fast => "fast",
+            Self::Realtime => "realtime",
+        }
+    }
 }
 
 /// Which controllers act (the paper's comparison); the actor's `--mode`.

@@ -57,6 +57,8 @@ pub struct Facts<'a> {
     pub run_id: &'a str,
     /// Whether `--weights` names an existing file.
     pub weights_found: bool,
+    /// CPU cores of this host.
+    pub cores: usize,
 }
 
 /// Every process of a run and how the run ends.
@@ -262,6 +264,9 @@ fn server(binary: &'static str, first: &[&str], args: &Args, facts: &Facts<'_>) 
     if let (Some(seed), "robot-bridge") = (args.seed, binary) {
         a.extend(text(["--seed", &seed.to_string()]));
     }
+    if let (Some(clock), "robot-bridge") = (args.clock, binary) {
+        a.extend(text(["--mode", clock.as_str()]));
+    }
     ProcessSpec {
         name: binary.to_owned(),
         binary,
@@ -288,6 +293,14 @@ fn learner(args: &Args, facts: &Facts<'_>, profile: Profile) -> ProcessSpec {
     match args.gpu {
         Some(n) => a.extend(text(["--gpu", &n.to_string()])),
         None => a.extend(text(["--cpu"])),
+    }
+    // Training on the CPU beside the playpen: the learner's threads leave a
+    // core to the bridge, the reward server and the actors, so neither side
+    // preempts the other (libtorch's threads wait for each other, and one
+    // preempted thread stalls the whole update).
+    if let (None, false) = (args.gpu, args.synthetic) {
+        let threads = facts.cores.saturating_sub(1).max(1);
+        a.extend(text(["--threads", &threads.to_string()]));
     }
     a.extend(text(["--profile", profile.as_str()]));
     if let Some(seed) = args.seed {

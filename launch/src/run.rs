@@ -61,6 +61,7 @@ pub fn run(args: Args, shutdown: supervise::StopRequested) -> anyhow::Result<boo
         run_dir: &run_dir,
         run_id: &run_id,
         weights_found: args.weights.as_deref().is_some_and(Path::is_file),
+        cores: std::thread::available_parallelism().map_or(1, |n| n.get()),
     };
     let plan = plan::plan(&args, &facts)?;
     if args.synthetic {

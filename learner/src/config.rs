@@ -55,6 +55,10 @@ pub struct LearnerConfig {
     pub seed: u64,
     /// Transitions received before the first update.
     pub warmup: u64,
+    /// Updates the learner may owe before the actors wait for it (the
+    /// rate limiter's error buffer; see `shm_schemas::progress`). About an
+    /// episode: the learner keeps working while the robots reset or walk.
+    pub insert_slack: u64,
     /// Updates between two published weight versions.
     pub publish_every: u64,
     /// Updates between two checkpoints (one is also written at shutdown).
@@ -85,6 +89,7 @@ impl Default for LearnerConfig {
             replay_capacity: 200_000,
             seed: 0,
             warmup: 256,
+            insert_slack: 16,
             publish_every: 10,
             checkpoint_every: 1000,
         }
@@ -171,6 +176,15 @@ impl LearnerConfig {
         }
         if self.checkpoint_every == 0 {
             return invalid("checkpoint_every", "0".to_owned(), "must be at least 1");
+        }
+        if !(1..=1_000_000).contains(&self.insert_slack) {
+            // 0 would stop both sides: the learner waits for an insert the
+            // actors may not make until it has updated.
+            return invalid(
+                "insert_slack",
+                self.insert_slack.to_string(),
+                "must be within 1..=1000000",
+            );
         }
         if self.publish_every == 0 {
             return invalid("publish_every", "0".to_owned(), "must be at least 1");

@@ -226,17 +226,37 @@ impl FrameStacker {
 
     /// Starts an episode with its first frame set and its goal frames.
     pub fn start(&mut self, initial: &[u8], goal: &[u8]) -> Result<(), FrameSizeError> {
-        check("goal frames", goal.len(), self.geometry.goal_bytes)?;
-        self.recent.clear();
-        self.push(initial)?;
-        self.goal = goal.to_vec();
-        Ok(())
+        self.start_parts(&[initial.to_vec()], &[goal.to_vec()])
     }
 
     /// Adds the newest frame set.
     pub fn push(&mut self, set: &[u8]) -> Result<(), FrameSizeError> {
+        self.push_owned(set.to_vec())
+    }
+
+    /// Adds the newest frame set, given as one buffer per source in
+    /// payload order (as the frames arrived); the stack keeps one copy.
+    pub fn push_parts(&mut self, parts: &[Vec<u8>]) -> Result<(), FrameSizeError> {
+        self.push_owned(parts.concat())
+    }
+
+    /// Starts an episode from parts (see [`FrameStacker::push_parts`]).
+    pub fn start_parts(
+        &mut self,
+        initial: &[Vec<u8>],
+        goal: &[Vec<u8>],
+    ) -> Result<(), FrameSizeError> {
+        let goal = goal.concat();
+        check("goal frames", goal.len(), self.geometry.goal_bytes)?;
+        self.recent.clear();
+        self.push_parts(initial)?;
+        self.goal = goal;
+        Ok(())
+    }
+
+    fn push_owned(&mut self, set: Vec<u8>) -> Result<(), FrameSizeError> {
         check("frame set", set.len(), self.geometry.step_bytes)?;
-        self.recent.push_back(set.to_vec());
+        self.recent.push_back(set);
         while self.recent.len() > self.frame_stack {
             self.recent.pop_front();
         }

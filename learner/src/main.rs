@@ -6,7 +6,6 @@ use std::time::{Duration, Instant};
 use anyhow::Context;
 use clap::Parser;
 use learner::metrics::MetricsCsv;
-use learner::replay::ReplaySpec;
 use learner::session::{MetricsRow, Session, SessionSpec};
 use shm_schemas::{ObservationConfig, RunId, Transport, TransportConfig};
 
@@ -41,6 +40,9 @@ struct Args {
     /// Override [learner] seed.
     #[arg(long)]
     seed: Option<u64>,
+    /// libtorch intra-op threads (default: every core).
+    #[arg(long)]
+    threads: Option<i32>,
 }
 
 /// Everything `run` needs, validated.
@@ -65,6 +67,12 @@ fn parse(args: Args) -> anyhow::Result<Config> {
             "--metrics-interval-s {}: must be a positive number of seconds",
             args.metrics_interval_s
         );
+    }
+    if let Some(n) = args.threads {
+        if !(1..=1024).contains(&n) {
+            anyhow::bail!("--threads {n}: must be within 1..=1024");
+        }
+        tch::set_num_threads(n);
     }
     let device = learner::device::select_device(args.gpu)?;
     let file = taskfile::TaskFile::load(&args.config)?;
@@ -102,9 +110,9 @@ fn main() -> std::process::ExitCode {
 /// Updates owed to the data past which the learner says it is behind.
 const BEHIND_WARNING_UPDATES: u64 = 500;
 
-/// Episodes are at least this long in every task (dustpan's horizon); it
-/// only sizes the frame rings.
-const SHORTEST_EPISODE: usize = 8;
+/// Owed updates the learner still runs when told to stop (more are left:
+/// a learner far behind stops promptly).
+const DRAIN_AT_STOP_UPDATES: u64 = 64;
 
 fn run(config: Config) -> anyhow::Result<()> {
     std::fs::create_dir_all(&config.run_dir)
@@ -112,24 +120,7 @@ fn run(config: Config) -> anyhow::Result<()> {
     tracing::info!(device = ?config.device, run_id = %config.run_id, "learner starting");
     let lc = &config.learner;
     let obs = &config.observation;
-    let spec = SessionSpec {
-        rlpd: lc.rlpd(),
-        vector_dim: obs.vector_dim as i64,
-        vector_latent: lc.vector_latent,
-        conv_channels: lc.conv_channels,
-        image_latent: lc.image_latent,
-        action_dim: obs.action_dim as i64,
-        replay: ReplaySpec {
-            capacity: lc.replay_capacity,
-            obs_dim: obs.vector_dim,
-            action_dim: obs.action_dim,
-            layout: obs.frame_layout(),
-            frame_stack: obs.frame_stack,
-            min_episode_len: SHORTEST_EPISODE,
-        },
-        warmup: lc.warmup,
-        seed: lc.seed,
-    };
+    let spec = SessionSpec::from_config(lc, obs);
     let checkpoint = config.run_dir.join(runfiles::CHECKPOINT_FILE);
     let mut session = if config.resume {
         if !checkpoint.is_file() {
@@ -183,26 +174,51 @@ fn run(config: Config) -> anyhow::Result<()> {
     let transport = Transport::new(config.run_id.clone(), "learner", config.transport.clone())?;
     let mut subscriber = transport.transition_subscriber(Some(obs.frame_layout()))?;
     let weights = transport.weights_publisher()?;
+    let pacer = transport.progress_publisher()?;
+    let mut progress = shm_schemas::LearnerProgress {
+        utd: config.learner.utd as u32,
+        warmup: config.learner.warmup,
+        slack: config.learner.insert_slack,
+        ..shm_schemas::LearnerProgress::default()
+    };
     let mut metrics = MetricsCsv::open(&config.run_dir)?;
     let mut published = publish(&weights, &session)?;
-    tracing::info!("ready: subscribed to transitions, publishing weights");
+    tell(&pacer, &mut progress, &session)?;
+    tracing::info!("ready: subscribed to transitions, publishing weights and progress");
 
     let mut last_row = Instant::now();
     let mut last_connect = Instant::now();
     let mut refusals = 0u64;
     let mut rows = 0u64;
     let mut last_behind_warning: Option<Instant> = None;
+    let mut receipts_full = false;
     while !shm_schemas::signal::termination_requested() {
+        let mut received = false;
         while let Some(t) = subscriber.receive()? {
-            if let Err(e) = session.ingest(t.header(), t.payload()) {
+            received = true;
+            let header = t.header();
+            if !progress.receipt(header.actor_id, header.publisher_seq) && !receipts_full {
+                receipts_full = true;
+                tracing::warn!(
+                    actor = header.actor_id,
+                    "more than {} actors: this one's transitions in flight are not seen by \
+                     the rate limiter",
+                    shm_schemas::progress::MAX_RECEIPTS
+                );
+            }
+            if let Err(e) = session.ingest(header, t.payload()) {
                 refusals += 1;
                 if refusals <= 10 || refusals.is_power_of_two() {
                     tracing::warn!(refusals, "replay refused a transition: {e}");
                 }
             }
         }
+        if received {
+            tell(&pacer, &mut progress, &session)?;
+        }
         match session.maybe_update()? {
             Some(_) => {
+                tell(&pacer, &mut progress, &session)?;
                 let updates = session.agent().updates();
                 if updates >= published + config.learner.publish_every {
                     published = publish(&weights, &session)?;
@@ -229,6 +245,7 @@ fn run(config: Config) -> anyhow::Result<()> {
         }
         if last_connect.elapsed() >= Duration::from_millis(100) {
             weights.update_connections();
+            pacer.update_connections();
             last_connect = Instant::now();
         }
         if last_row.elapsed() >= config.metrics_interval {
@@ -240,9 +257,20 @@ fn run(config: Config) -> anyhow::Result<()> {
             last_row = Instant::now();
         }
     }
-    // Take what the actors sent before they stopped.
+    // Take what the actors sent before they stopped, and run the updates
+    // it has earned (at most the limiter's slack, plus one episode where
+    // actors wait only between episodes): the run ends at the configured
+    // update-to-data ratio.
     while let Some(t) = subscriber.receive()? {
         let _ = session.ingest(t.header(), t.payload());
+    }
+    let owed = session.updates_owed();
+    if owed > 0 && owed <= DRAIN_AT_STOP_UPDATES {
+        while session.maybe_update()?.is_some() {}
+        tracing::info!(
+            updates = owed,
+            "ran the updates the last transitions earned"
+        );
     }
     publish(&weights, &session)?;
     save(&mut session, &checkpoint)?;
@@ -290,6 +318,18 @@ fn save(session: &mut Session, path: &std::path::Path) -> anyhow::Result<()> {
         "checkpoint written to {}",
         path.display()
     );
+    Ok(())
+}
+
+/// Tells the actors how far the learner is (the rate limiter's input).
+fn tell(
+    pacer: &shm_schemas::ProgressPublisher,
+    progress: &mut shm_schemas::LearnerProgress,
+    session: &Session,
+) -> anyhow::Result<()> {
+    progress.updates = session.agent().updates();
+    progress.inserts = session.transitions();
+    pacer.publish(progress)?;
     Ok(())
 }
 

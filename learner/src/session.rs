@@ -1,10 +1,12 @@
 //! One learner run: transitions in, RLPD updates at the enforced
 //! update-to-data ratio, and the interval metrics.
 //!
-//! The ratio is enforced against the data: after `warmup` transitions, one
-//! update (`utd` critic steps) is allowed per transition received, counted
-//! across every actor. The learner waits when it is ahead, and the achieved
-//! ratio (critic steps per transition) shows when it is behind.
+//! The ratio is a rate limiter on both sides ([`SampleToInsertRatio`]):
+//! after `warmup` transitions, one update (`utd` critic steps) is allowed
+//! per transition received, counted across every actor, and the learner
+//! waits when it is ahead; the actors, told the learner's progress, wait
+//! when it owes more than `insert_slack` updates. The achieved ratio is
+//! critic steps per transition received after the warm-up.
 
 use std::collections::{HashMap, VecDeque};
 use std::time::Instant;
@@ -14,7 +16,7 @@ use std::path::Path;
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
 use serde::{Deserialize, Serialize};
-use shm_schemas::{TransitionFlags, TransitionHeader};
+use shm_schemas::{SampleToInsertRatio, TransitionFlags, TransitionHeader};
 use tch::Device;
 
 use crate::checkpoint::{self, Blocks, CheckpointError};
@@ -24,6 +26,10 @@ use crate::rlpd::{Rlpd, RlpdConfig, RlpdUpdateError, UpdateInfo};
 
 /// Episodes over which return and success are averaged in a metrics row.
 const WINDOW: usize = 20;
+
+/// Episodes are at least this long in every task (dustpan's horizon); it
+/// only sizes the frame rings.
+const SHORTEST_EPISODE: usize = 8;
 
 /// Sizes of a session.
 #[derive(Debug, Clone)]
@@ -44,8 +50,39 @@ pub struct SessionSpec {
     pub replay: ReplaySpec,
     /// Transitions received before the first update.
     pub warmup: u64,
+    /// Updates owed before the actors wait.
+    pub insert_slack: u64,
     /// Seed.
     pub seed: u64,
+}
+
+impl SessionSpec {
+    /// The session a task's `[learner]` and `[observation]` describe (what
+    /// the learner binary runs).
+    pub fn from_config(
+        lc: &crate::config::LearnerConfig,
+        obs: &shm_schemas::ObservationConfig,
+    ) -> Self {
+        Self {
+            rlpd: lc.rlpd(),
+            vector_dim: obs.vector_dim as i64,
+            vector_latent: lc.vector_latent,
+            conv_channels: lc.conv_channels,
+            image_latent: lc.image_latent,
+            action_dim: obs.action_dim as i64,
+            replay: ReplaySpec {
+                capacity: lc.replay_capacity,
+                obs_dim: obs.vector_dim,
+                action_dim: obs.action_dim,
+                layout: obs.frame_layout(),
+                frame_stack: obs.frame_stack,
+                min_episode_len: SHORTEST_EPISODE,
+            },
+            warmup: lc.warmup,
+            insert_slack: lc.insert_slack,
+            seed: lc.seed,
+        }
+    }
 }
 
 /// One row of `metrics.csv`.
@@ -71,7 +108,7 @@ pub struct MetricsRow {
     pub temperature: f64,
     /// Updates per second over the interval.
     pub updates_per_s: f64,
-    /// Critic steps per transition received, so far.
+    /// Critic steps per transition received after the warm-up, so far.
     pub achieved_utd: f64,
     /// Mean policy staleness (updates since the acting weights) of the
     /// interval's transitions.
@@ -86,16 +123,18 @@ pub struct MetricsRow {
     pub online_buffer: usize,
     /// Transitions held in the prior-data buffer.
     pub prior_buffer: usize,
+    /// Fraction of the interval the learner spent in updates.
+    pub busy_fraction: f64,
 }
 
 impl MetricsRow {
     /// Header of `metrics.csv`.
-    pub const CSV_HEADER: &'static str = "elapsed_s,updates,transitions,episodes,mean_return,success_rate,critic_loss,actor_loss,temperature,updates_per_s,achieved_utd,mean_staleness,refused,rejected,lost,online_buffer,prior_buffer";
+    pub const CSV_HEADER: &'static str = "elapsed_s,updates,transitions,episodes,mean_return,success_rate,critic_loss,actor_loss,temperature,updates_per_s,achieved_utd,mean_staleness,refused,rejected,lost,online_buffer,prior_buffer,busy_fraction";
 
     /// The row as CSV.
     pub fn csv(&self) -> String {
         format!(
-            "{:.3},{},{},{},{:.4},{:.4},{:.5},{:.5},{:.5},{:.2},{:.3},{:.2},{},{},{},{},{}",
+            "{:.3},{},{},{},{:.4},{:.4},{:.5},{:.5},{:.5},{:.2},{:.4},{:.2},{},{},{},{},{},{:.4}",
             self.elapsed_s,
             self.updates,
             self.transitions,
@@ -112,7 +151,8 @@ impl MetricsRow {
             self.rejected,
             self.lost,
             self.online_buffer,
-            self.prior_buffer
+            self.prior_buffer,
+            self.busy_fraction
         )
     }
 }
@@ -135,6 +175,7 @@ pub struct Session {
     staleness_sum: f64,
     staleness_count: u64,
     last: UpdateInfo,
+    busy_s: f64,
     started: Instant,
     last_row_at: Instant,
     updates_at_last_row: u64,
@@ -176,6 +217,7 @@ impl Session {
             staleness_sum: 0.0,
             staleness_count: 0,
             last: UpdateInfo::default(),
+            busy_s: 0.0,
             started: now,
             last_row_at: now,
             updates_at_last_row: 0,
@@ -248,18 +290,38 @@ impl Session {
         Ok(())
     }
 
+    /// The rate limiter this session runs.
+    pub fn limiter(&self) -> SampleToInsertRatio {
+        SampleToInsertRatio {
+            min_size_to_sample: self.spec.warmup,
+            error_buffer: self.spec.insert_slack,
+        }
+    }
+
     /// Updates the data allows but not yet done (0 when the learner is at
     /// or ahead of the ratio).
     pub fn updates_owed(&self) -> u64 {
-        let allowed = self.transitions.saturating_sub(self.spec.warmup);
-        allowed.saturating_sub(self.agent.updates())
+        self.limiter().owed(self.transitions, self.agent.updates())
+    }
+
+    /// Critic steps per transition received after the warm-up (0 before).
+    pub fn achieved_utd(&self) -> f64 {
+        let data = self.transitions.saturating_sub(self.spec.warmup);
+        if data == 0 {
+            return 0.0;
+        }
+        (self.agent.updates() * self.agent.config().utd as u64) as f64 / data as f64
     }
 
     /// Runs one update if the ratio allows it; `Ok(None)` when it does not.
     pub fn maybe_update(&mut self) -> Result<Option<UpdateInfo>, RlpdUpdateError> {
-        if self.updates_owed() == 0 {
+        if !self
+            .limiter()
+            .may_sample(self.transitions, self.agent.updates())
+        {
             return Ok(None);
         }
+        let started = Instant::now();
         let c = self.agent.config();
         let n = (c.batch_size * c.utd) as usize;
         let utd = c.utd as usize;
@@ -270,6 +332,7 @@ impl Session {
         };
         let info = self.agent.update(&batch)?;
         self.last = info;
+        self.busy_s += started.elapsed().as_secs_f64();
         Ok(Some(info))
     }
 
@@ -302,11 +365,7 @@ impl Session {
             actor_loss: self.last.actor_loss,
             temperature: self.agent.temperature(),
             updates_per_s: (updates - self.updates_at_last_row) as f64 / dt,
-            achieved_utd: if self.transitions == 0 {
-                0.0
-            } else {
-                (updates * self.agent.config().utd as u64) as f64 / self.transitions as f64
-            },
+            achieved_utd: self.achieved_utd(),
             mean_staleness: if self.staleness_count == 0 {
                 0.0
             } else {
@@ -317,7 +376,9 @@ impl Session {
             lost: 0,
             online_buffer: self.online.len(),
             prior_buffer: self.prior.len(),
+            busy_fraction: (self.busy_s / dt).min(1.0),
         };
+        self.busy_s = 0.0;
         self.last_row_at = now;
         self.updates_at_last_row = updates;
         self.staleness_sum = 0.0;

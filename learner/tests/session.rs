@@ -46,6 +46,7 @@ fn session(warmup: u64) -> Session {
                 min_episode_len: 4,
             },
             warmup,
+            insert_slack: 1,
             seed: 0,
         },
         Device::Cpu,
@@ -147,11 +148,12 @@ fn updates_follow_the_data_not_the_clock() {
     }
     assert_eq!(s.updates_owed(), 3);
     while s.maybe_update().expect("update").is_some() {}
-    // Exactly one update per transition past the warm-up: 3 x utd 2 critic steps.
+    // Exactly one update per transition past the warm-up: 3 x utd 2 critic
+    // steps over the 3 transitions after the warm-up.
     assert_eq!(s.agent().updates(), 3);
     assert_eq!(s.updates_owed(), 0);
     let row = s.metrics_row();
-    assert!((row.achieved_utd - 6.0 / 13.0).abs() < 1e-9, "{row:?}");
+    assert!((row.achieved_utd - 2.0).abs() < 1e-9, "{row:?}");
 }
 
 #[test]

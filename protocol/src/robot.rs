@@ -201,6 +201,20 @@ impl Playpen {
         &mut self.world
     }
 
+    /// How the playpen's time advances (`SetTiming` changing nothing);
+    /// `None` when the bridge has no world service (a real robot's).
+    pub async fn timing(&mut self) -> Result<Option<pb::WorldTime>, BridgeError> {
+        let req = pb::TimingRequest {
+            mode: pb::TimeMode::TimeUnchanged as i32,
+            speedup: 0.0,
+        };
+        match self.world.set_timing(req).await {
+            Ok(r) => Ok(Some(r.into_inner())),
+            Err(s) if s.code() == tonic::Code::Unimplemented => Ok(None),
+            Err(s) => Err(s.into()),
+        }
+    }
+
     /// A goal image: the third-person camera with `object` drawn at `pose`.
     pub async fn goal_image(
         &mut self,

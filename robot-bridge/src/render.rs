@@ -196,14 +196,85 @@ struct Prim {
     colour: [f64; 3],
 }
 
-/// Whether to skip the per-box bounding-box test (the benchmark's naive
-/// baseline).
+/// Which boxes a ray is tested against. Every mode renders the same
+/// pixels (a box is skipped only where no ray can hit it); they differ in
+/// speed only.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Culling {
+    /// Only the boxes whose projected bounding box covers the pixel's
+    /// 16 x 16 tile, each tested against its world AABB first (the default).
+    Screen,
     /// Test each ray against each box's world AABB first.
     Aabb,
-    /// Cast every ray against every box.
+    /// Cast every ray against every box (the benchmark's naive baseline).
     None,
+}
+
+/// Side of the screen tiles of [`Culling::Screen`], pixels.
+const TILE: usize = 16;
+
+/// For each `TILE` x `TILE` tile of the image (row-major), the indices of
+/// the boxes that may be seen in it, in the boxes' order: a box whose
+/// bounding box lies in front of the camera covers the rectangle around its
+/// eight projected corners (which holds its whole projection, padded by a
+/// pixel against rounding); one reaching behind the camera covers every
+/// tile.
+fn tile_lists(camera: &Camera, prims: &[Prim]) -> (usize, Vec<Vec<u16>>) {
+    let n = camera.px as usize;
+    let tiles = n.div_ceil(TILE);
+    let mut lists = vec![Vec::new(); tiles * tiles];
+    let to_cam = camera.pose.inverse();
+    let k = camera.intrinsics;
+    for (i, p) in prims.iter().enumerate() {
+        let (lo, hi) = (p.aabb.mins, p.aabb.maxs);
+        let mut rect = [
+            f64::INFINITY,
+            f64::INFINITY,
+            f64::NEG_INFINITY,
+            f64::NEG_INFINITY,
+        ];
+        let mut behind = false;
+        for c in 0..8 {
+            let corner = Point3::new(
+                f64::from(if c & 1 == 0 { lo.x } else { hi.x }),
+                f64::from(if c & 2 == 0 { lo.y } else { hi.y }),
+                f64::from(if c & 4 == 0 { lo.z } else { hi.z }),
+            );
+            let q = to_cam * corner;
+            if q.z <= 1e-3 {
+                behind = true;
+                break;
+            }
+            let (u, v) = (k.fx * q.x / q.z + k.cx, k.fy * q.y / q.z + k.cy);
+            rect = [
+                rect[0].min(u),
+                rect[1].min(v),
+                rect[2].max(u),
+                rect[3].max(v),
+            ];
+        }
+        let (t0u, t0v, t1u, t1v) = if behind {
+            (0, 0, tiles - 1, tiles - 1)
+        } else {
+            let last = n as f64 - 1.0;
+            if rect[2] < -1.0 || rect[3] < -1.0 || rect[0] > last + 1.0 || rect[1] > last + 1.0 {
+                continue;
+            }
+            let tile = |x: f64| ((x.clamp(0.0, last) as usize) / TILE).min(tiles - 1);
+            (
+                tile(rect[0] - 1.0),
+                tile(rect[1] - 1.0),
+                tile(rect[2] + 1.0),
+                tile(rect[3] + 1.0),
+            )
+        };
+        for tv in t0v..=t1v {
+            for tu in t0u..=t1u {
+                lists[tv * tiles + tu].push(i as u16);
+            }
+        }
+    }
+    (tiles, lists)
 }
 
 /// Renders `boxes` through `camera`; `noise_seed` seeds the depth noise.
@@ -250,8 +321,14 @@ pub fn render(
     let noise = Normal::new(0.0, depth_noise_m.max(1e-12)).ok();
     let mut rng = ChaCha8Rng::seed_from_u64(noise_seed);
     let max_range = 30.0f32;
+    let all: Vec<u16> = (0..prims.len() as u16).collect();
+    let screen = (culling == Culling::Screen).then(|| tile_lists(camera, &prims));
     for v in 0..n {
         for u in 0..n {
+            let candidates = match &screen {
+                Some((tiles, lists)) => &lists[(v / TILE) * tiles + u / TILE],
+                None => &all,
+            };
             let dir_cam = Vector3::new(
                 (u as f64 + 0.5 - k.cx) / k.fx,
                 (v as f64 + 0.5 - k.cy) / k.fy,
@@ -262,8 +339,8 @@ pub fn render(
             let ray = Ray::new(Point3::from(origin).cast(), dir.cast());
             let mut best: Option<Hit> = None;
             let mut nearest = max_range;
-            for p in &prims {
-                if culling == Culling::Aabb && p.aabb.cast_local_ray(&ray, nearest, true).is_none()
+            for p in candidates.iter().map(|&i| &prims[usize::from(i)]) {
+                if culling != Culling::None && p.aabb.cast_local_ray(&ray, nearest, true).is_none()
                 {
                     continue;
                 }

@@ -1,10 +1,14 @@
 //! The gRPC services over one shared [`World`].
 //!
-//! In real-time mode a physics thread steps the world at `physics_hz`
-//! simulated steps per simulated second, `speedup` times faster than the
-//! wall clock; `Command` and `NavigateTo` wait (asynchronously) for the
-//! simulated time their motion needs. In lockstep mode nothing moves until
-//! `WorldService.Step`.
+//! In fast mode (the default) time waits for nobody: `Command` and
+//! `NavigateTo` step the world themselves, as fast as the CPU allows, until
+//! the simulated time their motion needs has passed, and the world stands
+//! still while no request needs time. In real-time mode a physics thread
+//! steps the world at `physics_hz` simulated steps per simulated second,
+//! `speedup` times faster than the wall clock, and the same requests wait
+//! (asynchronously) for it. In lockstep mode nothing moves until
+//! `WorldService.Step`. Every mode runs the same physics steps of the same
+//! length: only the wall time between them differs.
 //!
 //! Errors: an unknown robot, object or camera is NOT_FOUND; a NaN or
 //! out-of-range field, or a wrong image size, is INVALID_ARGUMENT naming
@@ -80,12 +84,12 @@ impl Sim {
         let mut last = self.timing();
         while !self.stop.load(Ordering::Relaxed) {
             let timing = self.timing();
-            if timing != last || timing.mode == StepMode::Lockstep {
+            if timing != last || timing.mode != StepMode::Realtime {
                 origin = Instant::now();
                 done = 0;
                 last = timing;
             }
-            if timing.mode == StepMode::Lockstep {
+            if timing.mode != StepMode::Realtime {
                 std::thread::sleep(Duration::from_millis(5));
                 continue;
             }
@@ -117,12 +121,47 @@ impl Sim {
         self.stop.store(true, Ordering::Relaxed);
     }
 
-    /// Waits until simulated time reaches `t_s` (real time), or returns at
-    /// once in lockstep mode.
-    async fn wait_until(&self, t_s: f64) {
+    /// Steps the world until simulated time reaches `t_s` (fast mode), at
+    /// most `CHUNK` steps under one lock so that other requests get their
+    /// turn; concurrent callers share the steps (each stops at its own
+    /// time). Also stops early once `done` says so (checked every chunk).
+    fn advance_to(&self, t_s: f64, done: impl Fn(&World) -> bool) {
+        const CHUNK: usize = 16;
+        loop {
+            let t = {
+                let mut w = self.world();
+                if w.time_s() >= t_s - 1e-9 || done(&w) {
+                    return;
+                }
+                for _ in 0..CHUNK {
+                    if w.time_s() >= t_s - 1e-9 {
+                        break;
+                    }
+                    w.step();
+                }
+                w.time_s()
+            };
+            self.time_tx.send_replace(t);
+        }
+    }
+
+    /// Waits until simulated time reaches `t_s`: in fast mode by stepping
+    /// the world there, in real time by waiting for the clock thread; in
+    /// lockstep mode it returns at once.
+    async fn wait_until(self: &Arc<Self>, t_s: f64) {
         let mut rx = self.time_tx.subscribe();
         loop {
-            if self.timing().mode == StepMode::Lockstep || *rx.borrow_and_update() >= t_s - 1e-9 {
+            match self.timing().mode {
+                StepMode::Lockstep => return,
+                StepMode::Fast => {
+                    let sim = self.clone();
+                    let _ =
+                        tokio::task::spawn_blocking(move || sim.advance_to(t_s, |_| false)).await;
+                    return;
+                }
+                StepMode::Realtime => {}
+            }
+            if *rx.borrow_and_update() >= t_s - 1e-9 {
                 return;
             }
             // The clock thread may have stopped: wake up now and then.
@@ -247,7 +286,7 @@ impl RenderJob {
                     self.lighting,
                     self.depth_noise_m,
                     self.seed.wrapping_add(k as u64 * 7919),
-                    Culling::Aabb,
+                    Culling::Screen,
                 )
             })
             .collect()
@@ -468,10 +507,20 @@ impl RobotService for Services {
         let deadline = self.sim.world().time_s() + req.timeout_s;
         let mut rx = self.sim.time_tx.subscribe();
         loop {
+            let mode = self.sim.timing().mode;
+            if mode == StepMode::Fast {
+                // Walk until the navigation ends (or its timeout, which the
+                // world enforces, is well past).
+                let sim = self.sim.clone();
+                let _ = tokio::task::spawn_blocking(move || {
+                    sim.advance_to(deadline + 1.0, |w| w.observe(i).nav != NavStatus::Running)
+                })
+                .await;
+            }
             {
                 let world = self.sim.world();
                 let obs = world.observe(i);
-                let realtime = self.sim.timing().mode == StepMode::Realtime;
+                let realtime = mode == StepMode::Realtime;
                 if obs.nav != NavStatus::Running || !realtime || world.time_s() > deadline + 1.0 {
                     return Ok(Response::new(pb::NavigateReply {
                         status: nav_out(obs.nav) as i32,
@@ -513,10 +562,18 @@ impl CameraService for Services {
 
 impl Services {
     fn time(&self) -> pb::WorldTime {
+        let timing = self.sim.timing();
         let world = self.sim.world();
         pb::WorldTime {
             sim_time_s: world.time_s(),
             steps: world.steps(),
+            mode: match timing.mode {
+                StepMode::Fast => pb::TimeMode::TimeFast,
+                StepMode::Realtime => pb::TimeMode::TimeRealtime,
+                StepMode::Lockstep => pb::TimeMode::TimeLockstep,
+            } as i32,
+            speedup: timing.speedup,
+            physics_hz: world.config().physics_hz,
         }
     }
 }
@@ -575,9 +632,10 @@ impl WorldService for Services {
         request: Request<pb::StepRequest>,
     ) -> Result<Response<pb::WorldTime>, Status> {
         let steps = request.into_inner().steps;
-        if self.sim.timing().mode != StepMode::Lockstep {
+        if self.sim.timing().mode == StepMode::Realtime {
             return Err(Status::failed_precondition(
-                "Step needs lockstep mode; call SetTiming(TIME_LOCKSTEP) first",
+                "Step needs lockstep or fast mode (the clock thread steps the world in real \
+                 time); call SetTiming(TIME_LOCKSTEP) or SetTiming(TIME_FAST) first",
             ));
         }
         if steps == 0 || steps > 100_000 {
@@ -605,6 +663,7 @@ impl WorldService for Services {
             Ok(pb::TimeMode::TimeUnchanged) => None,
             Ok(pb::TimeMode::TimeRealtime) => Some(StepMode::Realtime),
             Ok(pb::TimeMode::TimeLockstep) => Some(StepMode::Lockstep),
+            Ok(pb::TimeMode::TimeFast) => Some(StepMode::Fast),
             Err(_) => {
                 return Err(Status::invalid_argument(format!(
                     "mode = {}: not a TimeMode",

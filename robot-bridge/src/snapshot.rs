@@ -81,7 +81,7 @@ pub fn snapshot(world: &World, out: &Path) -> anyhow::Result<Vec<PathBuf>> {
             lighting,
             noise.depth_noise_m,
             world.seed(),
-            Culling::Aabb,
+            Culling::Screen,
         );
         if cam.name == "map" {
             write_png(out, cam.px, &frame.rgb)?;

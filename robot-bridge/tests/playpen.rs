@@ -523,29 +523,32 @@ fn lighting_changes_over_time_and_clutter_stays_outside_the_pen() {
 }
 
 #[test]
-fn the_culled_renderer_draws_what_the_naive_one_draws() {
-    let w = world(SceneKind::Sweep, TablePlacement::None, 2);
-    let boxes = w.draw_boxes(&[]);
-    for cam in [
-        Camera::third_person(64),
-        Camera::ego("front_left", 64, w.robot_pose(0), true),
+fn the_culled_renderers_draw_what_the_naive_one_draws() {
+    // Every scene, the fixed cameras and each robot's (which stand close
+    // to boxes, some reaching behind the camera), at sizes that are and
+    // are not multiples of the screen tiles.
+    for (scene, table, seed) in [
+        (SceneKind::Sweep, TablePlacement::None, 2),
+        (SceneKind::Chair, TablePlacement::Corner, 5),
+        (SceneKind::Chair, TablePlacement::Middle, 7),
+        (SceneKind::Dustpan, TablePlacement::None, 3),
     ] {
-        let a = render(
-            &cam,
-            &boxes,
-            Lighting::at(0.0, 0.0, 1.0),
-            0.0,
-            0,
-            Culling::Aabb,
-        );
-        let b = render(
-            &cam,
-            &boxes,
-            Lighting::at(0.0, 0.0, 1.0),
-            0.0,
-            0,
-            Culling::None,
-        );
-        assert_eq!(a, b);
+        let w = world(scene, table, seed);
+        let boxes = w.draw_boxes(&[]);
+        let mut cams = vec![
+            Camera::third_person(64),
+            Camera::third_person(100),
+            Camera::overhead(48),
+        ];
+        for i in 0..w.robot_names().len() {
+            cams.push(Camera::ego("front_left", 64, w.robot_pose(i), true));
+            cams.push(Camera::ego("front_right", 40, w.robot_pose(i), false));
+        }
+        for cam in cams {
+            let draw = |culling| render(&cam, &boxes, Lighting::at(0.0, 0.0, 1.0), 0.0, 0, culling);
+            let naive = draw(Culling::None);
+            assert_eq!(draw(Culling::Aabb), naive, "{scene:?} {}", cam.name);
+            assert_eq!(draw(Culling::Screen), naive, "{scene:?} {}", cam.name);
+        }
     }
 }

@@ -13,6 +13,9 @@
 //!   (every actor).
 //! - [`cycle`]: [`CycleMessage`] for goal-cycle coordination between the
 //!   learning robot and the resetting robot, over one [`CycleChannel`].
+//! - [`progress`]: [`LearnerProgress`], which the learner publishes and the
+//!   actors pace themselves by ([`SampleToInsertRatio`], the update-to-data
+//!   ratio as a limiter). Ports: [`ProgressPublisher`], [`ProgressSubscriber`].
 //!
 //! Start reading at [`Transport`], which opens every port for one run id.
 //!
@@ -50,6 +53,8 @@ pub mod cycle;
 mod cycle_port;
 pub mod logging;
 pub mod observation;
+pub mod progress;
+mod progress_port;
 pub mod robots;
 pub mod service;
 pub mod signal;
@@ -62,6 +67,8 @@ pub use config::{ConfigError, TransportConfig};
 pub use cycle::{CycleKind, CycleMessage};
 pub use cycle_port::{CycleChannel, CycleError};
 pub use observation::{ObservationConfig, ObservationProfile};
+pub use progress::{LearnerProgress, SampleToInsertRatio};
+pub use progress_port::{ProgressError, ProgressPublisher, ProgressSubscriber};
 pub use service::{RunId, RunIdError, ServiceKind, ServiceOpenError, Transport};
 pub use transition::{
     Controller, FrameLayout, FrameSource, FrameSourceDesc, LayoutMismatch, TransitionFlags,
@@ -77,7 +84,7 @@ pub use weights_port::{
 };
 
 /// Version of every message layout in this crate; bump on any change.
-pub const SCHEMA_VERSION: u32 = 2;
+pub const SCHEMA_VERSION: u32 = 3;
 
 /// Largest vector observation a transition carries.
 pub const MAX_OBS_DIM: usize = 48;

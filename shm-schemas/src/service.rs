@@ -12,7 +12,7 @@ use iceoryx2::service::builder::publish_subscribe::{
 };
 
 use crate::config::TransportConfig;
-use crate::{SCHEMA_VERSION, cycle_port, transition, transition_port, weights_port};
+use crate::{SCHEMA_VERSION, cycle_port, progress_port, transition, transition_port, weights_port};
 
 const SCHEMA_KEY: &str = "autopractice.schema_version";
 
@@ -80,6 +80,9 @@ pub enum ServiceKind {
     Cycle,
     /// Wake-ups of the learner when transitions arrive (an event service).
     TransitionsReady,
+    /// Learner -> actors: updates done and transitions received, which pace
+    /// the actors (the update-to-data ratio's limiter).
+    Progress,
 }
 
 impl ServiceKind {
@@ -90,6 +93,7 @@ impl ServiceKind {
             Self::Weights => "weights",
             Self::Cycle => "cycle",
             Self::TransitionsReady => "transitions-ready",
+            Self::Progress => "progress",
         }
     }
 
@@ -316,6 +320,18 @@ impl Transport {
     /// once when the learner has published before.
     pub fn weights_subscriber(&self) -> Result<weights_port::WeightsSubscriber, ServiceOpenError> {
         weights_port::WeightsSubscriber::open(self)
+    }
+
+    /// The learner's publisher of its progress.
+    pub fn progress_publisher(&self) -> Result<progress_port::ProgressPublisher, ServiceOpenError> {
+        progress_port::ProgressPublisher::open(self)
+    }
+
+    /// An actor's reader of the learner's progress.
+    pub fn progress_subscriber(
+        &self,
+    ) -> Result<progress_port::ProgressSubscriber, ServiceOpenError> {
+        progress_port::ProgressSubscriber::open(self)
     }
 
     /// The goal-cycle channel, speaking as actor `sender_id`.

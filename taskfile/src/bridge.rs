@@ -70,9 +70,16 @@ pub enum TablePlacement {
 #[cfg_attr(feature = "clap", derive(clap::ValueEnum))]
 #[serde(rename_all = "snake_case")]
 pub enum StepMode {
+    /// Time waits for nobody and for no wall clock: a `Command` or
+    /// `NavigateTo` steps the world (for every robot) until its motion has
+    /// run, as fast as the CPU allows, and returns; while no request needs
+    /// time, the world stands still (an actor waiting for the learner does
+    /// not see the world move). `Step` also works. The same motion, physics
+    /// and outcomes as `realtime`, produced faster.
+    #[default]
+    Fast,
     /// A physics thread steps the world in real time times `speedup`;
     /// `Command` and `NavigateTo` return once their motion has run.
-    #[default]
     Realtime,
     /// Time stands still until `WorldService.Step`; commands only set what
     /// the next steps execute. Same seed + same calls = same observations.
@@ -152,7 +159,7 @@ impl Default for BridgeConfig {
             scene: SceneKind::Chair,
             table: TablePlacement::None,
             listen: "127.0.0.1:50061".into(),
-            mode: StepMode::Realtime,
+            mode: StepMode::Fast,
             speedup: 1.0,
             physics_hz: 60.0,
             control_dt_s: 0.5,

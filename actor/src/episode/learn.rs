@@ -5,7 +5,7 @@
 //! robot. What happens within an episode is in `steps.rs`; what differs
 //! between tasks is asked of its [`Task`].
 
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 use learner::frames::FrameStacker;
 use learner::nets::encoder::ObsBatch;
@@ -21,7 +21,7 @@ use shm_schemas::{
 };
 
 use super::eval::success_rate;
-use super::links::{LoopError, bridge_err};
+use super::links::{FrameParts, LoopError, bridge_err};
 use super::map::{free_pose_facing, with_object};
 use super::observation::{body_of, hand_of};
 use super::rig::Rig;
@@ -29,6 +29,7 @@ use super::summary::Summary;
 use super::task::{Hold, Task};
 use crate::control::GoalCycle;
 use crate::handshake::{ResetAnswer, ResetRequest, request_reset};
+use crate::pace::Pacer;
 use crate::planning::{CollisionMap, Obstacle};
 use crate::policy::ActingPolicy;
 
@@ -49,6 +50,9 @@ pub struct LearnLoop<'a> {
     pub transport: &'a Transport,
     /// Where transitions go (none in eval).
     pub publisher: Option<TransitionPublisher>,
+    /// Waits for the learner to hold the update-to-data ratio (none in
+    /// eval, or with `wait_for_learner = "never"`).
+    pub pacer: Option<Pacer>,
     /// The reset handshake (sweeping with a resetting robot).
     pub cycle: Option<CycleChannel>,
     /// The policy.
@@ -147,6 +151,14 @@ impl LearnLoop<'_> {
             if !self.transport.wait(Duration::ZERO) {
                 break;
             }
+            if let (Some(pacer), Some(publisher)) = (self.pacer.as_mut(), self.publisher.as_ref()) {
+                let started = Instant::now();
+                let waited = pacer.before_episode(self.transport, publisher.next_seq());
+                self.rig.links.times.learner_wait += started.elapsed().as_secs_f64();
+                if waited.is_err() {
+                    break;
+                }
+            }
             if let Some(p) = self.policy.as_mut() {
                 p.refresh(&mut summary.weights);
             }
@@ -167,11 +179,20 @@ impl LearnLoop<'_> {
         if self.eval {
             summary.eval_success_rate = Some(success_rate(tally.successes, tally.attempts));
         }
+        Ok(())
+    }
+
+    /// Fills in the counters that are kept outside the summary while the
+    /// loop runs (also on the way out after a signal or an error).
+    pub fn close(&self, summary: &mut Summary) {
         if let Some(p) = &self.publisher {
             let stats = p.stats();
             summary.dropped = stats.dropped;
         }
-        Ok(())
+        if let Some(p) = &self.pacer {
+            summary.learner_waits = p.waits;
+        }
+        summary.stage_s = self.rig.links.times;
     }
 
     /// Counts an episode's end and does what follows it (a reset, a
@@ -205,8 +226,10 @@ impl LearnLoop<'_> {
                 summary.skipped += 1;
                 tally.skipped_in_a_row += 1;
                 // Give the world (and whoever looks at the log) a moment.
-                if !self.transport.wait(Duration::from_secs(1)) {
-                    return Ok(false);
+                match self.rig.links.pause(self.transport, 1.0) {
+                    Ok(()) => {}
+                    Err(LoopError::Stopped) => return Ok(false),
+                    Err(e) => return Err(e),
                 }
             }
         }
@@ -287,10 +310,9 @@ impl LearnLoop<'_> {
                 Hold::Failed(reason) => {
                     summary.grasp_failures += 1;
                     tracing::warn!(attempt, "grasp failed: {reason}");
-                    let backoff = Duration::from_millis(200 * u64::from(attempt));
-                    if !self.transport.wait(backoff) {
-                        return Err(LoopError::Stopped);
-                    }
+                    self.rig
+                        .links
+                        .pause(self.transport, 0.2 * f64::from(attempt))?;
                 }
             }
         }
@@ -380,14 +402,26 @@ impl LearnLoop<'_> {
 
     pub(super) fn send(
         &mut self,
-        (header, payload): &(TransitionHeader, Vec<u8>),
+        (header, payload): &(TransitionHeader, FrameParts),
         summary: &mut Summary,
     ) -> Result<(), LoopError> {
         let Some(publisher) = self.publisher.as_mut() else {
             return Ok(());
         };
+        if let Some(pacer) = self.pacer.as_mut() {
+            let started = Instant::now();
+            let waited = pacer.before_send(self.transport, publisher.next_seq());
+            self.rig.links.times.learner_wait += started.elapsed().as_secs_f64();
+            if waited.is_err() {
+                return Err(LoopError::Stopped);
+            }
+        }
         loop {
-            match publisher.send(header, &[payload.as_slice()]) {
+            let started = Instant::now();
+            let parts: Vec<&[u8]> = payload.iter().map(Vec::as_slice).collect();
+            let sent = publisher.send(header, &parts);
+            self.rig.links.times.transport += started.elapsed().as_secs_f64();
+            match sent {
                 Ok(_) => {
                     summary.sent += 1;
                     return Ok(());
@@ -410,7 +444,7 @@ impl LearnLoop<'_> {
     /// step goes out marked truncated; the failed step is not sent.
     pub(super) fn truncate(
         &mut self,
-        pending: Option<(TransitionHeader, Vec<u8>)>,
+        pending: Option<(TransitionHeader, FrameParts)>,
         summary: &mut Summary,
     ) -> Result<End, LoopError> {
         if let Some(mut p) = pending {
@@ -477,7 +511,7 @@ impl LearnLoop<'_> {
             cycle: summary.resets,
             object: self.last_object.map(|o| (o.x as f32, o.y as f32)),
             timeout: Duration::from_secs(240),
-            poll: Duration::from_millis(20),
+            poll: Duration::from_millis(1),
             waiting: &waiting,
         };
         summary.resets += 1;

@@ -3,7 +3,7 @@
 //! reward calls retried with back-off. The bridge's and the reward server's
 //! wire types stay here as far as possible.
 
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 use learner::frames::FrameGeometry;
 use protocol::pb::reward as rpb;
@@ -56,6 +56,50 @@ pub struct Seen {
     pub success: bool,
 }
 
+/// Seconds per stage, summed over the actor's run, written into its
+/// summary (`stage_s`): where the time of a sample goes.
+#[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize)]
+pub struct StageTimes {
+    /// Reading the robot's state from the bridge.
+    pub observe: f64,
+    /// Planning paths (RRT*) for auto-nav.
+    pub planning: f64,
+    /// Commands and navigation: the robot's motion (simulated physics in
+    /// the playpen).
+    pub motion: f64,
+    /// Camera frames from the bridge (rendered in the playpen).
+    pub render: f64,
+    /// The reward server (detection, segmentation, depth, reward).
+    pub reward: f64,
+    /// The policy's forward pass.
+    pub policy: f64,
+    /// Sending transitions to the learner.
+    pub transport: f64,
+    /// Waiting for the learner (the update-to-data ratio).
+    pub learner_wait: f64,
+}
+
+/// How the bridge's world keeps time (`None` in [`Links::clock`]: no world
+/// service, a real robot).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum PlaypenClock {
+    /// Time moves when a request needs it.
+    Fast {
+        /// Physics steps per simulated second.
+        physics_hz: f64,
+    },
+    /// Real time times `speedup`.
+    Realtime {
+        /// Simulated seconds per wall second.
+        speedup: f64,
+    },
+    /// Time moves only on `Step`.
+    Lockstep {
+        /// Physics steps per simulated second.
+        physics_hz: f64,
+    },
+}
+
 /// The connections of one actor: its robot, the fixed camera, the reward
 /// server, each named by address in every error.
 #[derive(Debug)]
@@ -71,6 +115,9 @@ pub struct Links {
     pub reward_addr: String,
     attempts: u32,
     backoff: Duration,
+    clock: Option<PlaypenClock>,
+    /// Where this actor's time went, by stage.
+    pub times: StageTimes,
 }
 
 /// A bridge failure at `addr`, or the stop when a signal cut the call short.
@@ -85,13 +132,18 @@ pub(crate) fn bridge_err(addr: &str, e: impl std::fmt::Display) -> LoopError {
     }
 }
 
-/// Appends an image's RGB bytes, which must have the layout's size.
-fn push_rgb(
-    set: &mut Vec<u8>,
-    image: &bpb::RgbdImage,
+/// Frames as they arrived, one buffer per source in payload order: each is
+/// written once, straight from the received message into the loaned
+/// shared-memory sample (no buffer in between).
+pub type FrameParts = Vec<Vec<u8>>;
+
+/// An image's RGB bytes, taken out of the message; they must have the
+/// layout's size.
+fn take_rgb(
+    image: &mut bpb::RgbdImage,
     source: &learner::frames::SourceSlice,
     addr: &str,
-) -> Result<(), LoopError> {
+) -> Result<Vec<u8>, LoopError> {
     let bytes = source.width * source.height * source.channels;
     if image.rgb.len() != bytes {
         return Err(bridge_err(
@@ -107,8 +159,7 @@ fn push_rgb(
             ),
         ));
     }
-    set.extend_from_slice(&image.rgb);
-    Ok(())
+    Ok(std::mem::take(&mut image.rgb))
 }
 
 impl Links {
@@ -134,7 +185,11 @@ impl Links {
                 .map(|e| e.connect_timeout(Duration::from_secs(2)).connect_lazy())
                 .map_err(|e| format!("reward = {:?}: {}", cfg.reward, e.source));
             match (robot, pen, reward) {
-                (Ok(robot), Ok(pen), Ok(channel)) => {
+                (Ok(robot), Ok(mut pen), Ok(channel)) => {
+                    let clock = rt
+                        .block_on(pen.timing())
+                        .map_err(|e| bridge_err(&cfg.bridge, e))?
+                        .map(clock_of);
                     return Ok(Self {
                         rt,
                         robot,
@@ -144,6 +199,8 @@ impl Links {
                         reward_addr: cfg.reward.clone(),
                         attempts: cfg.reward_attempts,
                         backoff: Duration::from_millis(cfg.reward_backoff_ms),
+                        clock,
+                        times: StageTimes::default(),
                     });
                 }
                 (Err(protocol::robot::BridgeError::Status(s)), _, _)
@@ -183,6 +240,35 @@ impl Links {
         self.rt.block_on(f)
     }
 
+    /// How the playpen keeps time; `None` on a real robot (no world
+    /// service).
+    pub fn clock(&self) -> Option<PlaypenClock> {
+        self.clock
+    }
+
+    /// Lets `seconds` of the robot's time pass (a pause to let things
+    /// settle): simulated time in the playpen's fast and lockstep modes
+    /// (no wall time), wall time scaled by the speedup in real time, wall
+    /// time on a real robot. `Err(Stopped)` when a signal arrived.
+    pub fn pause(&mut self, transport: &Transport, seconds: f64) -> Result<(), LoopError> {
+        let wall = match self.clock {
+            Some(PlaypenClock::Fast { physics_hz } | PlaypenClock::Lockstep { physics_hz }) => {
+                let steps = (seconds * physics_hz).round().clamp(1.0, 100_000.0) as u32;
+                let addr = self.bridge_addr.clone();
+                let step = self.pen.world().step(bpb::StepRequest { steps });
+                Self::call(&self.rt, &addr, step)?;
+                return Ok(());
+            }
+            Some(PlaypenClock::Realtime { speedup }) => seconds / speedup,
+            None => seconds,
+        };
+        if transport.wait(Duration::from_secs_f64(wall)) {
+            Ok(())
+        } else {
+            Err(LoopError::Stopped)
+        }
+    }
+
     /// Runs a bridge or reward call, giving up on it when SIGINT/SIGTERM
     /// arrives (a navigation may take a while).
     fn call<T, E: std::fmt::Display>(
@@ -207,7 +293,10 @@ impl Links {
 
     /// The robot's state.
     pub fn observe(&mut self) -> Result<bpb::Observation, LoopError> {
-        Self::call(&self.rt, &self.bridge_addr, self.robot.observe(false))
+        let started = Instant::now();
+        let obs = Self::call(&self.rt, &self.bridge_addr, self.robot.observe(false));
+        self.times.observe += started.elapsed().as_secs_f64();
+        obs
     }
 
     /// Another robot's body pose (to plan around it).
@@ -229,7 +318,10 @@ impl Links {
         rng: &mut StdRng,
     ) -> Result<bool, LoopError> {
         let start = Pose2::iso(body_of(&self.observe()?));
-        let waypoints: Vec<Pose2> = match rrt_star(map, start, Pose2::iso(goal), settings, rng) {
+        let started = Instant::now();
+        let path = rrt_star(map, start, Pose2::iso(goal), settings, rng);
+        self.times.planning += started.elapsed().as_secs_f64();
+        let waypoints: Vec<Pose2> = match path {
             Some(path) => path.iter().skip(1).map(Pose2::from_iso).collect(),
             None if map.is_free(&Pose2::iso(goal)) && !map.is_free(&start) => vec![goal],
             None => return Ok(false),
@@ -242,7 +334,10 @@ impl Links {
 
     /// One control step.
     pub fn command(&mut self, c: &Command) -> Result<bpb::CommandReply, LoopError> {
-        Self::call(&self.rt, &self.bridge_addr, self.robot.command(c))
+        let started = Instant::now();
+        let reply = Self::call(&self.rt, &self.bridge_addr, self.robot.command(c));
+        self.times.motion += started.elapsed().as_secs_f64();
+        reply
     }
 
     /// Walks through `waypoints`; returns the navigation's end state. A
@@ -260,8 +355,11 @@ impl Links {
             }
             other => other,
         };
+        let started = Instant::now();
         let nav = async { refused(self.robot.navigate_to(waypoints, timeout_s).await) };
-        Ok(Self::call(&self.rt, &self.bridge_addr, nav)?.status)
+        let status = Self::call(&self.rt, &self.bridge_addr, nav)?.status;
+        self.times.motion += started.elapsed().as_secs_f64();
+        Ok(status)
     }
 
     /// Grasps near a playpen point.
@@ -281,6 +379,13 @@ impl Links {
 
     /// The third-person frame, and with `ego` the robot's front cameras.
     fn frames(&mut self, ego: bool) -> Result<Vec<rpb::RgbdImage>, LoopError> {
+        let started = Instant::now();
+        let frames = self.frames_untimed(ego);
+        self.times.render += started.elapsed().as_secs_f64();
+        frames
+    }
+
+    fn frames_untimed(&mut self, ego: bool) -> Result<Vec<rpb::RgbdImage>, LoopError> {
         let addr = self.bridge_addr.clone();
         let third = self
             .rt
@@ -331,9 +436,16 @@ impl Links {
     /// One frame set of the pixel profile: every per-step source of
     /// `geometry`, rendered by the bridge at the layout's size, RGB, in
     /// payload order.
-    pub fn frame_set(&mut self, geometry: &FrameGeometry) -> Result<Vec<u8>, LoopError> {
+    pub fn frame_set(&mut self, geometry: &FrameGeometry) -> Result<FrameParts, LoopError> {
+        let started = Instant::now();
+        let set = self.frame_set_untimed(geometry);
+        self.times.render += started.elapsed().as_secs_f64();
+        set
+    }
+
+    fn frame_set_untimed(&mut self, geometry: &FrameGeometry) -> Result<FrameParts, LoopError> {
         let addr = self.bridge_addr.clone();
-        let mut set = Vec::with_capacity(geometry.step_bytes);
+        let mut set = Vec::with_capacity(geometry.step.len());
         let mut ego: Option<Vec<bpb::RgbdImage>> = None;
         for s in &geometry.step {
             let image = match s.source {
@@ -350,9 +462,12 @@ impl Links {
                     } else {
                         "front_right"
                     };
-                    ego.as_ref()
-                        .and_then(|imgs| imgs.iter().find(|i| i.camera.ends_with(name)))
-                        .cloned()
+                    let images = ego.as_mut().map(|imgs| {
+                        let k = imgs.iter().position(|i| i.camera.ends_with(name));
+                        k.map(|k| imgs.swap_remove(k))
+                    });
+                    images
+                        .flatten()
                         .ok_or_else(|| bridge_err(&addr, format!("no {name} camera image")))?
                 }
                 _ => self
@@ -360,7 +475,8 @@ impl Links {
                     .block_on(self.pen.third_person(s.width as u32))
                     .map_err(|e| bridge_err(&addr, e))?,
             };
-            push_rgb(&mut set, &image, s, &addr)?;
+            let mut image = image;
+            set.push(take_rgb(&mut image, s, &addr)?);
         }
         Ok(set)
     }
@@ -372,15 +488,15 @@ impl Links {
         geometry: &FrameGeometry,
         object: &str,
         pose: Pose2,
-    ) -> Result<Vec<u8>, LoopError> {
+    ) -> Result<FrameParts, LoopError> {
         let addr = self.bridge_addr.clone();
-        let mut set = Vec::with_capacity(geometry.goal_bytes);
+        let mut set = Vec::with_capacity(geometry.goal.len());
         for s in &geometry.goal {
-            let image = self
+            let mut image = self
                 .rt
                 .block_on(self.pen.goal_image(object, pose, s.width as u32))
                 .map_err(|e| bridge_err(&addr, e))?;
-            push_rgb(&mut set, &image, s, &addr)?;
+            set.push(take_rgb(&mut image, s, &addr)?);
         }
         Ok(set)
     }
@@ -426,7 +542,10 @@ impl Links {
                 goal,
                 last_step,
             };
-            match self.rt.block_on(self.reward.evaluate(request)) {
+            let started = Instant::now();
+            let reply = self.rt.block_on(self.reward.evaluate(request));
+            self.times.reward += started.elapsed().as_secs_f64();
+            match reply {
                 Ok(reply) => {
                     let r = reply.into_inner();
                     return Ok(Some(Seen {
@@ -491,5 +610,17 @@ impl Links {
                 addr: self.reward_addr.clone(),
                 message: "goal image: no goal in the reply".into(),
             })
+    }
+}
+
+fn clock_of(t: bpb::WorldTime) -> PlaypenClock {
+    match bpb::TimeMode::try_from(t.mode) {
+        Ok(bpb::TimeMode::TimeRealtime) => PlaypenClock::Realtime { speedup: t.speedup },
+        Ok(bpb::TimeMode::TimeLockstep) => PlaypenClock::Lockstep {
+            physics_hz: t.physics_hz,
+        },
+        _ => PlaypenClock::Fast {
+            physics_hz: t.physics_hz,
+        },
     }
 }

@@ -125,7 +125,7 @@ impl ResetLoop<'_> {
     pub fn run(&mut self, summary: &mut Summary) -> Result<(), LoopError> {
         let mut rng = StdRng::seed_from_u64(self.cfg.seed ^ 0x5e5e7);
         let mut last = None;
-        while self.transport.wait(Duration::from_millis(5)) {
+        while self.transport.wait(Duration::from_millis(1)) {
             let m = match self.channel.try_recv() {
                 Ok(Some(m)) => m,
                 Ok(None) => continue,
@@ -165,7 +165,9 @@ impl ResetLoop<'_> {
             )) {
                 tracing::warn!("{e}");
             }
+            summary.stage_s = self.links.times;
         }
+        summary.stage_s = self.links.times;
         Ok(())
     }
 }

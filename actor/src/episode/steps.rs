@@ -12,7 +12,7 @@ use shm_schemas::{Controller, TransitionFlags, TransitionHeader, TransitionSendE
 
 use super::action::command_of;
 use super::learn::{End, LearnLoop};
-use super::links::{LoopError, bridge_err};
+use super::links::{FrameParts, LoopError, bridge_err};
 use super::observation::{body_of, hand_of, observation};
 use super::summary::Summary;
 use super::task::{Prior, StepView};
@@ -31,7 +31,7 @@ struct Ongoing {
     safety: SafetyLayer,
     obs_now: Vec<f32>,
     frames: Option<Frames>,
-    pending: Option<(TransitionHeader, Vec<u8>)>,
+    pending: Option<(TransitionHeader, FrameParts)>,
     rewards: Vec<f64>,
     success: bool,
 }
@@ -41,7 +41,7 @@ struct Frames {
     geometry: FrameGeometry,
     stacker: FrameStacker,
     /// The first frame set and the goal frames, for the first transition.
-    first: Vec<u8>,
+    first: FrameParts,
 }
 
 /// What a step's action was made of.
@@ -154,10 +154,10 @@ impl LearnLoop<'_> {
         )?;
         let mut stacker = FrameStacker::new(&px.layout, px.frame_stack);
         stacker
-            .start(&initial, &goal_frames)
+            .start_parts(&initial, &goal_frames)
             .map_err(|e| bridge_err(&self.rig.links.bridge_addr, e))?;
         let mut first = initial;
-        first.extend_from_slice(&goal_frames);
+        first.extend(goal_frames);
         Ok(Some(Frames {
             geometry,
             stacker,
@@ -201,7 +201,9 @@ impl LearnLoop<'_> {
         };
         let prior_action = run.prior.act(&now, rng);
         let stacker = run.frames.as_ref().map(|f| &f.stacker);
+        let started = std::time::Instant::now();
         let (policy_action, version) = self.policy_action(&run.obs_now, stacker, rng);
+        self.rig.links.times.policy += started.elapsed().as_secs_f64();
         let (action, controller) = match run.mode {
             None => (prior_action.clone(), Controller::Prior),
             Some(m) => compose(m, step, &prior_action, &policy_action),
@@ -340,7 +342,7 @@ impl LearnLoop<'_> {
         step: u32,
         stop_early: bool,
         end_now: bool,
-    ) -> Result<(TransitionFlags, Vec<u8>), LoopError> {
+    ) -> Result<(TransitionFlags, FrameParts), LoopError> {
         let mut flags = TransitionFlags::empty();
         if step == 0 {
             flags = flags | TransitionFlags::FIRST;
@@ -349,7 +351,7 @@ impl LearnLoop<'_> {
         if let Some(f) = run.frames.as_mut() {
             let next_frames = self.rig.links.frame_set(&f.geometry)?;
             f.stacker
-                .push(&next_frames)
+                .push_parts(&next_frames)
                 .map_err(|e| bridge_err(&self.rig.links.bridge_addr, e))?;
             if step == 0 {
                 payload = std::mem::take(&mut f.first);
@@ -360,7 +362,7 @@ impl LearnLoop<'_> {
                     flags = flags | TransitionFlags::GOAL_FRAMES;
                 }
             }
-            payload.extend_from_slice(&next_frames);
+            payload.extend(next_frames);
         }
         if run.prior_data {
             flags = flags | TransitionFlags::PRIOR_DATA;

@@ -4,6 +4,7 @@
 
 use serde::Serialize;
 
+use super::links::StageTimes;
 use crate::policy::WeightsCounters;
 
 /// Counters of one actor, written as JSON at exit.
@@ -47,6 +48,11 @@ pub struct Summary {
     /// stuck_after` episodes in a row and the playpen put the scene back
     /// (on real robots: a person).
     pub interventions: u64,
+    /// Times the actor waited for the learner (the update-to-data ratio).
+    pub learner_waits: u64,
+    /// Seconds spent per stage over the run (observe, motion, render,
+    /// reward, policy, transport, learner_wait).
+    pub stage_s: StageTimes,
 }
 
 #[cfg(test)]
@@ -71,7 +77,9 @@ mod tests {
              \"truncated_no_reward\":0,\"skipped\":0,\"sent\":0,\"dropped\":0,\
              \"safety_clips\":0,\"grasp_failures\":0,\"goal_switches\":0,\"resets\":0,\
              \"reset_failures\":0,\"weights_version\":7,\"weights_applied\":2,\
-             \"weights_refused\":1,\"eval_success_rate\":0.5,\"interventions\":0}"
+             \"weights_refused\":1,\"eval_success_rate\":0.5,\"interventions\":0,\
+             \"learner_waits\":0,\"stage_s\":{\"observe\":0.0,\"planning\":0.0,\"motion\":0.0,\
+             \"render\":0.0,\"reward\":0.0,\"policy\":0.0,\"transport\":0.0,\"learner_wait\":0.0}}"
         );
     }
 }

@@ -2,6 +2,12 @@
 //! CPU for the state configuration (batched ensemble against a loop of 10
 //! modules, fp32 and bf16) and for one 64x64 image source, with a table and
 //! JSON.
+//!
+//! `bench-learner --task FILE [--profile P]`: the learner a task file
+//! describes, exactly as the learner binary builds it (its `[learner]` and
+//! `[observation]`, replay sampling included), on a replay filled with
+//! random episodes: its standalone updates per second, the baseline of
+//! `deploy/bench practice`.
 
 use std::time::Instant;
 
@@ -31,6 +37,107 @@ struct Args {
     /// Rounds per pixel configuration (the median is reported).
     #[arg(long, default_value_t = 3)]
     pixel_rounds: usize,
+    /// Time the learner this task file describes instead.
+    #[arg(long)]
+    task: Option<std::path::PathBuf>,
+    /// With --task: the observation profile (default: the file's).
+    #[arg(long, value_enum)]
+    profile: Option<shm_schemas::observation::ObservationProfile>,
+    /// With --task: timed updates per round.
+    #[arg(long, default_value_t = 20)]
+    task_updates: usize,
+}
+
+/// The task's learner on random episodes: `--task`.
+fn task_learner(args: &Args, file: &std::path::Path) -> anyhow::Result<()> {
+    use learner::session::{Session, SessionSpec};
+    use rand::{Rng, SeedableRng};
+    use shm_schemas::{TransitionFlags, TransitionHeader};
+    let tf = taskfile::TaskFile::load(file)?;
+    let lc = learner::config::LearnerConfig::from_task(&tf)?;
+    let obs = tf.observation().clone().with_profile(args.profile);
+    let horizon = tf.task().horizon.max(1);
+    let mut session = Session::new(SessionSpec::from_config(&lc, &obs), Device::Cpu)?;
+    let layout = obs.frame_layout();
+    let geometry = learner::frames::FrameGeometry::new(&layout);
+    let mut rng = rand::rngs::StdRng::seed_from_u64(1);
+    let mut random = |n: usize| {
+        (0..n)
+            .map(|_| rng.random::<f32>() * 2.0 - 1.0)
+            .collect::<Vec<_>>()
+    };
+    let needed = lc.warmup as usize + (args.rounds + 1) * args.task_updates + 1;
+    for i in 0..needed {
+        let step = (i % horizon as usize) as u32;
+        let mut header = TransitionHeader {
+            episode: (i / horizon as usize) as u64,
+            step,
+            layout,
+            reward: random(1)[0],
+            ..TransitionHeader::default()
+        };
+        let mut payload = Vec::new();
+        if step == 0 {
+            header.flags = TransitionFlags::FIRST;
+            if !layout.sources().is_empty() {
+                header.flags = header.flags | TransitionFlags::INITIAL_FRAMES;
+                payload.resize(geometry.step_bytes, 127);
+                if geometry.goal_bytes > 0 {
+                    header.flags = header.flags | TransitionFlags::GOAL_FRAMES;
+                    payload.resize(geometry.step_bytes + geometry.goal_bytes, 64);
+                }
+            }
+        }
+        if step + 1 == horizon {
+            header.flags = header.flags | TransitionFlags::TRUNCATED;
+        }
+        payload.extend((0..geometry.step_bytes).map(|k| (k + i) as u8));
+        let (o, a) = (obs.vector_dim, obs.action_dim);
+        header
+            .set_vectors(&random(o), &random(o), &random(a), &random(a))
+            .map_err(|e| anyhow::anyhow!("{e}"))?;
+        session
+            .ingest(&header, &payload)
+            .map_err(|e| anyhow::anyhow!("{e}"))?;
+    }
+    let mut update = |n: usize| -> anyhow::Result<f64> {
+        let started = Instant::now();
+        for _ in 0..n {
+            anyhow::ensure!(session.maybe_update()?.is_some(), "no update was owed");
+        }
+        Ok(n as f64 / started.elapsed().as_secs_f64())
+    };
+    update(args.task_updates)?;
+    let mut rounds = Vec::new();
+    for _ in 0..args.rounds.max(1) {
+        rounds.push(update(args.task_updates)?);
+    }
+    let (ups, slowest, fastest) = spread(rounds);
+    println!(
+        "| task learner | profile | precision | threads | updates/s | rounds |\n|---|---|---|---:|---:|---:|"
+    );
+    println!(
+        "| {} | {:?} | {:?} | {} | {ups:.1} | {slowest:.1}..{fastest:.1} |",
+        file.display(),
+        obs.profile,
+        lc.precision,
+        tch::get_num_threads()
+    );
+    let json = serde_json::json!({
+        "benchmark": "learner-task",
+        "task": file.display().to_string(),
+        "profile": format!("{:?}", obs.profile).to_lowercase(),
+        "precision": format!("{:?}", lc.precision).to_lowercase(),
+        "threads": tch::get_num_threads(),
+        "updates_per_s": ups,
+        "slowest": slowest,
+        "fastest": fastest,
+    });
+    if let Some(dir) = args.out.parent() {
+        std::fs::create_dir_all(dir)?;
+    }
+    std::fs::write(&args.out, serde_json::to_string_pretty(&json)?)?;
+    Ok(())
 }
 
 #[derive(Debug, Clone, serde::Serialize)]
@@ -150,6 +257,9 @@ fn main() -> anyhow::Result<()> {
         args.threads
             .unwrap_or(std::thread::available_parallelism().map_or(1, |n| n.get()) as i32),
     );
+    if let Some(file) = &args.task {
+        return task_learner(&args, file);
+    }
     let state = EncoderSpec {
         vector_dim: 30,
         vector_latent: 64,

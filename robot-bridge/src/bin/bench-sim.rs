@@ -108,13 +108,30 @@ fn main() -> anyhow::Result<()> {
     json.insert("physics_steps_per_s".into(), rate.into());
     json.insert("physics_realtime_factor".into(), (rate / hz).into());
     for px in [64u32, 128, 256] {
-        let ours = render_ms(px, Culling::Aabb);
-        let naive = render_ms(px, Culling::None);
+        // Interleaved rounds (screen tiles, per-box AABB, naive), medians.
+        let mut times: [Vec<f64>; 3] = Default::default();
+        for _ in 0..3 {
+            for (k, culling) in [Culling::Screen, Culling::Aabb, Culling::None]
+                .into_iter()
+                .enumerate()
+            {
+                times[k].push(render_ms(px, culling));
+            }
+        }
+        let [ours, aabb, naive] = times.map(|mut t| {
+            t.sort_by(f64::total_cmp);
+            t[t.len() / 2]
+        });
+        println!(
+            "| render {px}x{px} RGB-D, ms | {ours:.2} | {aabb:.2} (per-box AABB) | {:.1}x |",
+            aabb / ours
+        );
         println!(
             "| render {px}x{px} RGB-D, ms | {ours:.2} | {naive:.2} (naive) | {:.1}x |",
             naive / ours
         );
         json.insert(format!("render_ms_{px}"), ours.into());
+        json.insert(format!("render_ms_{px}_aabb"), aabb.into());
         json.insert(format!("render_ms_{px}_naive"), naive.into());
     }
     if let Some(dir) = args.out.parent() {

@@ -60,6 +60,8 @@ fn the_sweep_task_runs_bridge_reward_learner_and_two_actors() {
             "--run-id",
             "7-sweep-1",
             "--cpu",
+            "--threads",
+            "1",
             "--profile",
             "state",
         ])

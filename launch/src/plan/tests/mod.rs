@@ -40,6 +40,7 @@ fn try_plan(extra: &[&str], weights_found: bool) -> Result<Plan, PlanError> {
         run_dir: Path::new("runs/r"),
         run_id: "7-sweep-1",
         weights_found,
+        cores: 2,
     };
     plan(&args(extra), &facts)
 }
@@ -85,3 +86,31 @@ fn value_of(p: &Plan, name: &str, flag: &str) -> Option<String> {
 mod flags;
 mod graph;
 mod refusals;
+
+#[test]
+fn the_cpu_learner_leaves_a_core_to_the_playpen() {
+    assert_eq!(
+        value_of(&plan_of(&[]), "learner", "--threads").as_deref(),
+        Some("1")
+    );
+    // On a GPU, or beside synthetic actors (no playpen), libtorch chooses.
+    assert_eq!(
+        value_of(&plan_of(&["--gpu", "0"]), "learner", "--threads"),
+        None
+    );
+    assert_eq!(
+        value_of(&plan_of(&["--synthetic"]), "learner", "--threads"),
+        None
+    );
+}
+
+#[test]
+fn the_clock_reaches_the_bridge_only() {
+    let p = plan_of(&["--clock", "realtime"]);
+    assert_eq!(
+        value_of(&p, "robot-bridge", "--mode").as_deref(),
+        Some("realtime")
+    );
+    assert_eq!(value_of(&plan_of(&[]), "robot-bridge", "--mode"), None);
+    assert_eq!(value_of(&p, "learner", "--mode"), None);
+}

@@ -1,0 +1,183 @@
+//! The actor's side of the update-to-data ratio: it waits for the learner
+//! when the learner owes more updates than the limiter allows
+//! (`shm_schemas::progress`).
+//!
+//! - In the playpen it waits before each transition goes out: the world's
+//!   clock (fast mode) does not move while it waits, so the ratio holds at
+//!   every step and nothing about the task changes.
+//! - On a real robot it never waits within an episode (a robot frozen in
+//!   the middle of a motion is neither safe nor the same task): it waits
+//!   between episodes until the learner owes nothing, and runs the next
+//!   episode through. The ratio then holds over the run to within one
+//!   episode.
+
+use std::time::{Duration, Instant};
+
+use serde::Deserialize;
+use shm_schemas::{LearnerProgress, ProgressSubscriber, Transport};
+
+/// When an actor waits for the learner (`[actor] wait_for_learner`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Default)]
+#[serde(rename_all = "snake_case")]
+pub enum WaitForLearner {
+    /// `step` in the simulated playpen (the bridge has a world service),
+    /// `episode` on real robots.
+    #[default]
+    Auto,
+    /// Before every transition.
+    Step,
+    /// Between episodes only.
+    Episode,
+    /// Never: the learner falls behind when it is slower (the achieved
+    /// ratio in `metrics.csv` says by how much).
+    Never,
+}
+
+/// Where an actor stands with the learner.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Pacing {
+    /// Wait before every transition.
+    Step,
+    /// Wait between episodes.
+    Episode,
+}
+
+impl WaitForLearner {
+    /// The pacing this setting gives, `playpen` saying whether the bridge
+    /// is the simulated playpen; `None`: never wait.
+    pub fn pacing(self, playpen: bool) -> Option<Pacing> {
+        match self {
+            Self::Auto if playpen => Some(Pacing::Step),
+            Self::Auto | Self::Episode => Some(Pacing::Episode),
+            Self::Step => Some(Pacing::Step),
+            Self::Never => None,
+        }
+    }
+}
+
+/// Why a wait ended without the learner's go-ahead.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Stopped;
+
+/// An actor's reader of the learner's progress, and its waits.
+#[derive(Debug)]
+pub struct Pacer {
+    progress: ProgressSubscriber,
+    actor_id: u32,
+    pacing: Pacing,
+    /// Times it waited.
+    pub waits: u64,
+    /// Seconds it waited, in all.
+    pub waited_s: f64,
+}
+
+/// How often a waiting actor looks at the learner's progress.
+const POLL: Duration = Duration::from_micros(500);
+/// A wait longer than this is logged (and again at every multiple).
+const SAY_AFTER: Duration = Duration::from_secs(30);
+
+impl Pacer {
+    /// Paces actor `actor_id` by the learner's progress on `transport`.
+    pub fn new(
+        transport: &Transport,
+        actor_id: u32,
+        pacing: Pacing,
+    ) -> Result<Self, shm_schemas::ServiceOpenError> {
+        Ok(Self {
+            progress: transport.progress_subscriber()?,
+            actor_id,
+            pacing,
+            waits: 0,
+            waited_s: 0.0,
+        })
+    }
+
+    /// How this actor is paced.
+    pub fn pacing(&self) -> Pacing {
+        self.pacing
+    }
+
+    /// Waits (step pacing) until the transition with sequence number
+    /// `next_seq` may go out.
+    pub fn before_send(&mut self, transport: &Transport, next_seq: u64) -> Result<(), Stopped> {
+        if self.pacing != Pacing::Step {
+            return Ok(());
+        }
+        let id = self.actor_id;
+        self.wait_for(transport, |p| p.may_insert(id, next_seq))
+    }
+
+    /// Waits (episode pacing) until the learner owes nothing, counting
+    /// this actor's transitions up to `next_seq`.
+    pub fn before_episode(&mut self, transport: &Transport, next_seq: u64) -> Result<(), Stopped> {
+        if self.pacing != Pacing::Episode {
+            return Ok(());
+        }
+        let id = self.actor_id;
+        self.wait_for(transport, |p| p.caught_up(id, next_seq))
+    }
+
+    fn wait_for(
+        &mut self,
+        transport: &Transport,
+        ready: impl Fn(&LearnerProgress) -> bool,
+    ) -> Result<(), Stopped> {
+        let started = Instant::now();
+        let mut said = Duration::ZERO;
+        loop {
+            let newest = match self.progress.latest() {
+                Ok(p) => p,
+                Err(e) => {
+                    // A broken progress port must not stall practice.
+                    tracing::warn!("{e}; going on without waiting for the learner");
+                    return Ok(());
+                }
+            };
+            if let Some(p) = newest
+                && ready(&p)
+            {
+                break;
+            }
+            let waited = started.elapsed();
+            if waited >= said + SAY_AFTER {
+                said = waited;
+                match newest {
+                    Some(p) => tracing::info!(
+                        waited_s = waited.as_secs(),
+                        updates = p.updates,
+                        inserts = p.inserts,
+                        owed = p.limiter().owed(p.inserts, p.updates),
+                        "waiting for the learner to catch up (update-to-data ratio)"
+                    ),
+                    None => tracing::warn!(
+                        waited_s = waited.as_secs(),
+                        "no progress from the learner yet; waiting for it"
+                    ),
+                }
+            }
+            if !transport.wait(POLL) {
+                return Err(Stopped);
+            }
+        }
+        let waited = started.elapsed();
+        if waited > POLL {
+            self.waits += 1;
+        }
+        self.waited_s += waited.as_secs_f64();
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn auto_waits_per_step_in_the_playpen_and_per_episode_on_robots() {
+        assert_eq!(WaitForLearner::Auto.pacing(true), Some(Pacing::Step));
+        assert_eq!(WaitForLearner::Auto.pacing(false), Some(Pacing::Episode));
+        assert_eq!(WaitForLearner::Step.pacing(false), Some(Pacing::Step));
+        assert_eq!(WaitForLearner::Episode.pacing(true), Some(Pacing::Episode));
+        assert_eq!(WaitForLearner::Never.pacing(true), None);
+    }
+}
