@@ -44,6 +44,29 @@ pub fn compose(
     }
 }
 
+/// The action a transition stores: the agent's own action in the MDP it
+/// learns, so that the critic's Q(s, a) and the actor's Q(s, pi(s)) speak
+/// of the same thing. The safety layer (and, for a residual agent, the
+/// prior it is added to) is part of that MDP's dynamics, not of the action.
+/// - A residual agent (`ours` with residual combination) acts with its
+///   residual: the policy's action when it took part, zero where the prior
+///   acted alone (prior + 0 is what ran).
+/// - Any other agent acts with the action that drove the step (the
+///   prior's or the policy's), clamped to [-1, 1] as the command reads it.
+pub fn learned_action(
+    residual_agent: bool,
+    controller: Controller,
+    action: &[f32],
+    policy_action: &[f32],
+) -> Vec<f32> {
+    let clamp = |a: &[f32]| a.iter().map(|x| x.clamp(-1.0, 1.0)).collect();
+    match (residual_agent, controller) {
+        (true, Controller::Residual) => clamp(policy_action),
+        (true, _) => vec![0.0; action.len()],
+        (false, _) => clamp(action),
+    }
+}
+
 /// The goal cycle: goals in turn, `trajectories_per_goal` episodes each.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct GoalCycle {
@@ -92,6 +115,26 @@ impl GoalCycle {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_residual_agent_learns_its_residual_and_others_what_drove_the_step() {
+        let (prior, policy) = ([0.8, -0.75], [0.5, 1.5]);
+        let (sum, c) = compose(PolicyMode::Residual, 3, &prior, &policy);
+        assert_eq!(sum, vec![1.0, 0.75]);
+        // The residual agent: its own output, clamped; zero where the prior
+        // acted alone.
+        assert_eq!(learned_action(true, c, &sum, &policy), vec![0.5, 1.0]);
+        assert_eq!(
+            learned_action(true, Controller::Prior, &prior, &policy),
+            vec![0.0, 0.0]
+        );
+        // Sequential: the prior's action in its steps, the policy's after.
+        let seq = PolicyMode::Sequential { prior_steps: 2 };
+        let (a, c) = compose(seq, 0, &prior, &policy);
+        assert_eq!(learned_action(false, c, &a, &policy), vec![0.8, -0.75]);
+        let (a, c) = compose(seq, 5, &prior, &policy);
+        assert_eq!(learned_action(false, c, &a, &policy), vec![0.5, 1.0]);
+    }
 
     #[test]
     fn sequential_hands_over_after_the_prior_steps() {

@@ -432,6 +432,16 @@ fn run_robot(config: Config) -> anyhow::Result<()> {
                 actor_id: config.actor_id,
                 others: config.others.clone(),
                 last_object: None,
+                records: match actor::episode::record::EpisodeLog::open(
+                    &config.run_dir,
+                    &config.robot,
+                ) {
+                    Ok(log) => Some(log),
+                    Err(e) => {
+                        tracing::warn!("episode records: {e}; going on without them");
+                        None
+                    }
+                },
                 pixels: {
                     let layout = config.observation.frame_layout();
                     (!layout.sources().is_empty()).then_some(actor::episode::PixelObservation {

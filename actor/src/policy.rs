@@ -48,6 +48,12 @@ impl ActingPolicy {
         if self.version.is_some_and(|v| update.version <= v) {
             return;
         }
+        // Version 0 is the learner's untrained network: acting with it is
+        // acting at random, and it would end "the prior alone until
+        // trained weights arrive" after one episode.
+        if update.version == 0 {
+            return;
+        }
         match self.policy.load_weights(&update.bytes) {
             Ok(()) => {
                 if self.version.is_none() {

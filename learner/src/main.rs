@@ -182,6 +182,7 @@ fn run(config: Config) -> anyhow::Result<()> {
         ..shm_schemas::LearnerProgress::default()
     };
     let mut metrics = MetricsCsv::open(&config.run_dir)?;
+    let mut episodes = MetricsCsv::open_episodes(&config.run_dir)?;
     let mut published = publish(&weights, &session)?;
     tell(&pacer, &mut progress, &session)?;
     tracing::info!("ready: subscribed to transitions, publishing weights and progress");
@@ -215,6 +216,9 @@ fn run(config: Config) -> anyhow::Result<()> {
         }
         if received {
             tell(&pacer, &mut progress, &session)?;
+            for e in session.take_finished() {
+                episodes.write_episode(&e)?;
+            }
         }
         match session.maybe_update()? {
             Some(_) => {
@@ -263,6 +267,9 @@ fn run(config: Config) -> anyhow::Result<()> {
     // update-to-data ratio.
     while let Some(t) = subscriber.receive()? {
         let _ = session.ingest(t.header(), t.payload());
+    }
+    for e in session.take_finished() {
+        episodes.write_episode(&e)?;
     }
     let owed = session.updates_owed();
     if owed > 0 && owed <= DRAIN_AT_STOP_UPDATES {

@@ -388,6 +388,25 @@ impl Rlpd {
         tch::manual_seed(seed as i64);
     }
 
+    /// The critics' mean Q of `actions` in `obs`, one value per row (no
+    /// gradients): what the critic expects of a step, to set against the
+    /// return that followed.
+    pub fn q_estimate(&self, obs: &ObsBatch, actions: &Tensor) -> Tensor {
+        tch::no_grad(|| {
+            let precision = self.config.precision;
+            let z = self.critic_encoder.forward(obs, precision);
+            self.critic
+                .forward(
+                    &Tensor::cat(&[z, actions.shallow_clone()], -1),
+                    None,
+                    precision,
+                )
+                .to_kind(tch::Kind::Float)
+                .mean_dim(0, false, tch::Kind::Float)
+                .view([-1])
+        })
+    }
+
     /// Actions for `obs`: sampled (training) or the tanh of the mean (eval).
     pub fn act(&self, obs: &ObsBatch, deterministic: bool) -> Tensor {
         self.policy.act(obs, deterministic)

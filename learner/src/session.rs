@@ -125,16 +125,20 @@ pub struct MetricsRow {
     pub prior_buffer: usize,
     /// Fraction of the interval the learner spent in updates.
     pub busy_fraction: f64,
+    /// Policy entropy estimate of the last update (-mean log pi).
+    pub entropy: f64,
+    /// Mean Q of the policy's actions in the last update's batch.
+    pub q_mean: f64,
 }
 
 impl MetricsRow {
     /// Header of `metrics.csv`.
-    pub const CSV_HEADER: &'static str = "elapsed_s,updates,transitions,episodes,mean_return,success_rate,critic_loss,actor_loss,temperature,updates_per_s,achieved_utd,mean_staleness,refused,rejected,lost,online_buffer,prior_buffer,busy_fraction";
+    pub const CSV_HEADER: &'static str = "elapsed_s,updates,transitions,episodes,mean_return,success_rate,critic_loss,actor_loss,temperature,updates_per_s,achieved_utd,mean_staleness,refused,rejected,lost,online_buffer,prior_buffer,busy_fraction,entropy,q_mean";
 
     /// The row as CSV.
     pub fn csv(&self) -> String {
         format!(
-            "{:.3},{},{},{},{:.4},{:.4},{:.5},{:.5},{:.5},{:.2},{:.4},{:.2},{},{},{},{},{},{:.4}",
+            "{:.3},{},{},{},{:.4},{:.4},{:.5},{:.5},{:.5},{:.2},{:.4},{:.2},{},{},{},{},{},{:.4},{:.4},{:.4}",
             self.elapsed_s,
             self.updates,
             self.transitions,
@@ -152,9 +156,71 @@ impl MetricsRow {
             self.lost,
             self.online_buffer,
             self.prior_buffer,
-            self.busy_fraction
+            self.busy_fraction,
+            self.entropy,
+            self.q_mean
         )
     }
+}
+
+/// One finished episode as the learner saw it: a row of `episodes.csv`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct EpisodeStat {
+    /// Transitions received when it ended.
+    pub transitions: u64,
+    /// Updates done when it ended.
+    pub updates: u64,
+    /// The actor that ran it.
+    pub actor: u32,
+    /// The actor's episode number.
+    pub episode: u64,
+    /// Its transitions.
+    pub steps: u32,
+    /// Sum of rewards.
+    pub return_: f64,
+    /// Discounted return from its first step (the discount of the update).
+    pub discounted_return: f64,
+    /// The critics' mean Q of its first step when it arrived (NaN for
+    /// image observations, which the learner does not re-encode here).
+    pub q_first: f64,
+    /// 1 when its last transition was terminal (no bootstrap), 0 when
+    /// truncated (the target bootstraps).
+    pub terminal: u8,
+    /// 1 when it succeeded.
+    pub success: u8,
+    /// From the prior-data buffer's source (1) or online (0).
+    pub prior_data: u8,
+}
+
+impl EpisodeStat {
+    /// Header of `episodes.csv`.
+    pub const CSV_HEADER: &'static str = "transitions,updates,actor,episode,steps,return,discounted_return,q_first,terminal,success,prior_data";
+
+    /// The row as CSV.
+    pub fn csv(&self) -> String {
+        format!(
+            "{},{},{},{},{},{:.4},{:.4},{:.4},{},{},{}",
+            self.transitions,
+            self.updates,
+            self.actor,
+            self.episode,
+            self.steps,
+            self.return_,
+            self.discounted_return,
+            self.q_first,
+            self.terminal,
+            self.success,
+            self.prior_data
+        )
+    }
+}
+
+/// An episode in progress, per actor.
+#[derive(Debug, Clone, Copy)]
+struct EpisodeSoFar {
+    steps: u32,
+    discounted: f64,
+    q_first: f64,
 }
 
 /// A learner run in progress.
@@ -170,6 +236,8 @@ pub struct Session {
     refused: u64,
     episodes: u64,
     returns_in_progress: HashMap<u32, f64>,
+    episodes_in_progress: HashMap<u32, EpisodeSoFar>,
+    finished: Vec<EpisodeStat>,
     recent_returns: VecDeque<f64>,
     recent_success: VecDeque<bool>,
     staleness_sum: f64,
@@ -212,6 +280,8 @@ impl Session {
             refused: 0,
             episodes: 0,
             returns_in_progress: HashMap::new(),
+            episodes_in_progress: HashMap::new(),
+            finished: Vec::new(),
             recent_returns: VecDeque::new(),
             recent_success: VecDeque::new(),
             staleness_sum: 0.0,
@@ -268,6 +338,11 @@ impl Session {
         self.transitions += 1;
         self.staleness_sum += self.agent.updates().saturating_sub(header.policy_version) as f64;
         self.staleness_count += 1;
+        let q_first = if header.flags.contains(TransitionFlags::FIRST) {
+            self.q_of(header)
+        } else {
+            f64::NAN
+        };
         let ret = self
             .returns_in_progress
             .entry(header.actor_id)
@@ -276,11 +351,43 @@ impl Session {
             *ret = 0.0;
         }
         *ret += f64::from(header.reward);
+        let so_far = self
+            .episodes_in_progress
+            .entry(header.actor_id)
+            .or_insert(EpisodeSoFar {
+                steps: 0,
+                discounted: 0.0,
+                q_first,
+            });
+        if header.flags.contains(TransitionFlags::FIRST) {
+            *so_far = EpisodeSoFar {
+                steps: 0,
+                discounted: 0.0,
+                q_first,
+            };
+        }
+        so_far.discounted +=
+            self.agent.config().discount.powi(so_far.steps as i32) * f64::from(header.reward);
+        so_far.steps += 1;
+        let so_far = *so_far;
         if header.flags.contains(TransitionFlags::TERMINAL)
             || header.flags.contains(TransitionFlags::TRUNCATED)
         {
             let finished = *ret;
             self.episodes += 1;
+            self.finished.push(EpisodeStat {
+                transitions: self.transitions,
+                updates: self.agent.updates(),
+                actor: header.actor_id,
+                episode: header.episode,
+                steps: so_far.steps,
+                return_: finished,
+                discounted_return: so_far.discounted,
+                q_first: so_far.q_first,
+                terminal: u8::from(header.flags.contains(TransitionFlags::TERMINAL)),
+                success: u8::from(header.flags.contains(TransitionFlags::SUCCESS)),
+                prior_data: u8::from(header.flags.contains(TransitionFlags::PRIOR_DATA)),
+            });
             push_window(&mut self.recent_returns, finished);
             push_window(
                 &mut self.recent_success,
@@ -296,6 +403,30 @@ impl Session {
             min_size_to_sample: self.spec.warmup,
             error_buffer: self.spec.insert_slack,
         }
+    }
+
+    /// The episodes finished since the last call (rows of `episodes.csv`).
+    pub fn take_finished(&mut self) -> Vec<EpisodeStat> {
+        std::mem::take(&mut self.finished)
+    }
+
+    /// The critics' estimate of a transition's first step (state
+    /// observations only; NaN with images or before any update).
+    fn q_of(&self, header: &TransitionHeader) -> f64 {
+        if !self.online.image_specs().is_empty() || self.agent.updates() == 0 {
+            return f64::NAN;
+        }
+        let obs = header.obs();
+        let action = header.action();
+        let batch = crate::nets::encoder::ObsBatch::vectors_only(
+            tch::Tensor::from_slice(obs)
+                .view([1, obs.len() as i64])
+                .to_device(self.device),
+        );
+        let a = tch::Tensor::from_slice(action)
+            .view([1, action.len() as i64])
+            .to_device(self.device);
+        self.agent.q_estimate(&batch, &a).double_value(&[0])
     }
 
     /// Updates the data allows but not yet done (0 when the learner is at
@@ -377,6 +508,16 @@ impl Session {
             online_buffer: self.online.len(),
             prior_buffer: self.prior.len(),
             busy_fraction: (self.busy_s / dt).min(1.0),
+            entropy: if updates == 0 {
+                f64::NAN
+            } else {
+                self.last.entropy
+            },
+            q_mean: if updates == 0 {
+                f64::NAN
+            } else {
+                self.last.q_mean
+            },
         };
         self.busy_s = 0.0;
         self.last_row_at = now;

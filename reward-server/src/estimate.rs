@@ -320,6 +320,7 @@ pub fn task_state(config: &RewardConfig, points: &[nalgebra::Point3<f64>]) -> Op
                 yaw_rad: normal.y.atan2(normal.x),
                 height_m: all.height_m,
                 points: all.points,
+                directed: true,
             })
         }
     }

@@ -60,6 +60,9 @@ pub struct ObjectState {
     pub height_m: f64,
     /// Points kept after trimming.
     pub points: usize,
+    /// Whether `yaw_rad` is a direction (the chair's forward, found from
+    /// its backrest and seat) rather than an axis known only up to pi.
+    pub directed: bool,
 }
 
 /// The state of the object whose points are `points`. Points farther from
@@ -107,6 +110,7 @@ pub fn object_state(points: &[Point3<f64>], keep: f64, top_quantile: f64) -> Opt
         yaw_rad: yaw,
         height_m: heights[top],
         points: kept.len(),
+        directed: false,
     })
 }
 

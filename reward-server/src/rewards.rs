@@ -30,6 +30,20 @@ pub fn yaw_error(from_rad: f64, to_rad: f64, symmetry: u32) -> f64 {
     d.min(period - d)
 }
 
+/// Of the two directions along an axis at `axis_rad`, the one nearer
+/// `previous_rad` (the axis itself without a previous estimate).
+pub fn direction_nearest(axis_rad: f64, previous_rad: Option<f64>) -> f64 {
+    let Some(previous) = previous_rad else {
+        return axis_rad;
+    };
+    let flipped = axis_rad + std::f64::consts::PI;
+    if yaw_error(flipped, previous, 1) < yaw_error(axis_rad, previous, 1) {
+        flipped
+    } else {
+        axis_rad
+    }
+}
+
 /// Dustpan reward of one step. `handle_height_m` is the detected height of
 /// the handle's centre at the last step (`None`: not detected).
 pub fn dustpan_reward(last_step: bool, handle_height_m: Option<f64>, threshold_m: f64) -> f64 {
@@ -113,6 +127,16 @@ mod tests {
         close(chair_reward(0.1, 0.2), 2.126_783_15);
         // far away and turned around: -3 + e^-3 + e^-30 + e^-pi + e^-10pi
         close(chair_reward(3.0, std::f64::consts::PI), -2.906_999_01);
+    }
+
+    #[test]
+    fn an_axis_takes_the_direction_nearer_the_previous_estimate() {
+        close(direction_nearest(0.2, Some(0.3)), 0.2);
+        close(
+            direction_nearest(0.2, Some(-2.8)),
+            0.2 + std::f64::consts::PI,
+        );
+        close(direction_nearest(3.0, None), 3.0);
     }
 
     #[test]

@@ -22,7 +22,9 @@ use crate::backend::{BackendError, Image, Segmenter};
 use crate::config::{RewardConfig, RewardTask};
 use crate::estimate::{Estimate, EstimateError, RgbdFrame, estimate_with};
 use crate::geometry::Intrinsics;
-use crate::rewards::{TargetRect, chair_reward, dustpan_reward, sweep_reward, yaw_error};
+use crate::rewards::{
+    TargetRect, chair_reward, direction_nearest, dustpan_reward, sweep_reward, yaw_error,
+};
 
 /// The task's name on the wire.
 pub fn task_name(task: RewardTask) -> &'static str {
@@ -276,7 +278,14 @@ impl RewardService for RewardServer {
             ..Default::default()
         };
         if let Some(a) = &est.accepted {
-            let s = a.state;
+            let mut s = a.state;
+            // A chair whose backrest was not seen has an axis, not a
+            // direction: of its two directions take the one nearer the
+            // previous estimate's, so the yaw (and the reward) does not
+            // flip by pi from one step to the next.
+            if self.config.task == RewardTask::Chair && !s.directed {
+                s.yaw_rad = direction_nearest(s.yaw_rad, req.previous.map(|p| p.yaw));
+            }
             let state = pb::ObjectState {
                 x: s.centroid.x,
                 y: s.centroid.y,

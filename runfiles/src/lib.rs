@@ -6,17 +6,27 @@
 //! - [`metrics`]: `metrics.csv` parsed by column name ([`metrics::Metrics`],
 //!   [`metrics::last_value`], [`metrics::series`]) with a typed
 //!   [`metrics::MetricsError`] naming the file, the line and the column.
-//! - [`plot`]: `learning_curve.png` and the paper's Figure 4.
+//! - [`plot`]: `learning_curve.png`, the paper's Figure 4 and any chart of
+//!   lines ([`plot::draw_lines`]).
+//! - [`record`]: one episode's record (`episodes-<robot>.jsonl`).
+//! - [`diagnose`]: a run's diagnosis, figures and a summary, from its
+//!   records, `episodes.csv` and `metrics.csv` (`deploy/diagnose RUN`).
 //!
 //! The learner writes `metrics.csv`, the policy and the checkpoint; the
 //! actors write their summaries; launch, experiments and the end-to-end
 //! tests read them.
 
+pub mod diagnose;
 pub mod metrics;
 pub mod plot;
+pub mod record;
 
 /// The learner's metrics, one row per interval (`learner::metrics::MetricsCsv`).
 pub const METRICS_FILE: &str = "metrics.csv";
+/// The learner's per-episode rows: `episodes.csv`.
+pub const EPISODES_FILE: &str = "episodes.csv";
+/// Where `diagnose` draws its figures: `RUN/diagnose/`.
+pub const DIAGNOSE_DIR: &str = "diagnose";
 /// The newest policy's weights (safetensors), for `actor --weights`.
 pub const POLICY_FILE: &str = "policy.safetensors";
 /// The newest policy's version and size, for people.
@@ -35,6 +45,12 @@ pub const SUMMARY_SUFFIX: &str = ".json";
 /// `actor-<robot>.json`: the training counters of the actor driving `robot`.
 pub fn actor_summary_file(robot: &str) -> String {
     format!("{ACTOR_SUMMARY_PREFIX}{robot}{SUMMARY_SUFFIX}")
+}
+
+/// `episodes-<robot>.jsonl`: one record per episode of the actor driving
+/// `robot` (controllers, distances to the goal, ends), for `diagnose`.
+pub fn episode_records_file(robot: &str) -> String {
+    format!("episodes-{robot}.jsonl")
 }
 
 /// `eval-<robot>.json`: the evaluation counters of the actor driving `robot`.

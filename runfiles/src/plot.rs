@@ -150,6 +150,34 @@ impl Curve {
 /// The paper's Figure 4 for one task: success rate against samples, one
 /// line per method.
 pub fn draw_success_curves(png: &Path, title: &str, curves: &[Curve]) -> Result<(), PlotError> {
+    draw_lines(
+        png,
+        &LineChart {
+            title,
+            x_desc: "samples (transitions)",
+            y_desc: "success rate, last 20 training episodes (%)",
+            y_range: Some((0.0, 100.0)),
+        },
+        curves,
+    )
+}
+
+/// A chart's words and its y range (`None`: fitted to the data).
+#[derive(Debug, Clone, Copy)]
+pub struct LineChart<'a> {
+    /// Caption.
+    pub title: &'a str,
+    /// The x axis.
+    pub x_desc: &'a str,
+    /// The y axis.
+    pub y_desc: &'a str,
+    /// The y axis's range.
+    pub y_range: Option<(f64, f64)>,
+}
+
+/// Draws `curves` as lines (a curve with one point as a dot), one colour
+/// and legend entry each, into `png`.
+pub fn draw_lines(png: &Path, words: &LineChart<'_>, curves: &[Curve]) -> Result<(), PlotError> {
     let err = |why: String| PlotError::Draw {
         path: png.to_owned(),
         why,
@@ -157,26 +185,39 @@ pub fn draw_success_curves(png: &Path, title: &str, curves: &[Curve]) -> Result<
     let labels = font_available();
     let root = BitMapBackend::new(png, (900, 500)).into_drawing_area();
     root.fill(&WHITE).map_err(|e| err(e.to_string()))?;
-    let x_max = curves
-        .iter()
-        .flat_map(|c| c.points.iter().map(|p| p.0))
-        .fold(1.0, f64::max);
+    let points = || curves.iter().flat_map(|c| c.points.iter());
+    let x_max = points().map(|p| p.0).fold(1.0, f64::max);
+    let (y_min, y_max) = words.y_range.unwrap_or_else(|| {
+        let (lo, hi) = points()
+            .map(|p| p.1)
+            .filter(|y| y.is_finite())
+            .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), y| {
+                (lo.min(y), hi.max(y))
+            });
+        if !lo.is_finite() {
+            (0.0, 1.0)
+        } else if hi - lo < 1e-9 {
+            (lo - 0.5, hi + 0.5)
+        } else {
+            (lo - 0.05 * (hi - lo), hi + 0.05 * (hi - lo))
+        }
+    });
     let mut builder = ChartBuilder::on(&root);
     builder.margin(15);
     if labels {
         builder
-            .caption(title, ("sans-serif", 22))
+            .caption(words.title, ("sans-serif", 22))
             .x_label_area_size(40)
             .y_label_area_size(55);
     }
     let mut chart = builder
-        .build_cartesian_2d(0.0..x_max, 0.0..100.0)
+        .build_cartesian_2d(0.0..x_max, y_min..y_max)
         .map_err(|e| err(e.to_string()))?;
     if labels {
         chart
             .configure_mesh()
-            .x_desc("samples (transitions)")
-            .y_desc("success rate, last 20 training episodes (%)")
+            .x_desc(words.x_desc)
+            .y_desc(words.y_desc)
             .label_style(("sans-serif", 13))
             .draw()
             .map_err(|e| err(e.to_string()))?;

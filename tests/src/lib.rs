@@ -1,8 +1,9 @@
 //! Helpers for the end-to-end tests: finding the workspace's release
 //! binaries, running them with a deadline, and signalling them.
 
+use std::os::unix::process::CommandExt;
 use std::path::{Path, PathBuf};
-use std::process::{Child, ExitStatus};
+use std::process::{Child, Command, ExitStatus, Stdio};
 use std::time::{Duration, Instant};
 
 /// The repository root.
@@ -164,4 +165,70 @@ pub fn listened_on(log: &std::path::Path) -> Vec<String> {
                 .map(|(_, a)| a.trim().to_owned())
         })
         .collect()
+}
+
+/// Starts workspace binary `bin` with `args` from the repository root, its
+/// output in `log`.
+#[allow(clippy::expect_used)] // a harness fails its test by panicking
+pub fn spawn_logged<S: AsRef<std::ffi::OsStr>>(
+    bin: &str,
+    args: impl IntoIterator<Item = S>,
+    log: &std::path::Path,
+) -> Child {
+    let log = std::fs::File::create(log).expect("log");
+    // A process group of its own, so a test can signal the group as a
+    // terminal's Ctrl-C does.
+    Command::new(workspace_bin(bin))
+        .process_group(0)
+        .args(args)
+        .current_dir(repo_root())
+        .stdin(Stdio::null())
+        .stdout(log.try_clone().expect("log"))
+        .stderr(log)
+        .spawn()
+        .expect("spawn")
+}
+
+/// Starts `launch TASK --run-dir DIR ARGS...` with its output in
+/// DIR/launch.log.
+#[allow(clippy::expect_used)] // a harness fails its test by panicking
+pub fn spawn_launch(task: &std::path::Path, dir: &std::path::Path, args: &[&str]) -> Child {
+    std::fs::create_dir_all(dir).expect("dir");
+    let bin_dir = workspace_bin("launch")
+        .parent()
+        .expect("bin dir")
+        .to_owned();
+    let mut all: Vec<std::ffi::OsString> = vec![
+        task.into(),
+        "--run-dir".into(),
+        dir.into(),
+        "--bin-dir".into(),
+        bin_dir.into(),
+    ];
+    all.extend(args.iter().map(Into::into));
+    spawn_logged("launch", all, &dir.join("launch.log"))
+}
+
+/// A JSON file, parsed (a test fails naming the file when it cannot be).
+#[allow(clippy::expect_used)] // a harness fails its test by panicking
+pub fn json(path: &std::path::Path) -> serde_json::Value {
+    let text =
+        std::fs::read_to_string(path).unwrap_or_else(|e| panic!("reading {}: {e}", path.display()));
+    serde_json::from_str(&text).expect("json")
+}
+
+/// Runs `launch TASK ARGS...` to its end; (exit status, launch's output).
+#[allow(clippy::expect_used)] // a harness fails its test by panicking
+pub fn launch_to_end(
+    dir: &std::path::Path,
+    task: &std::path::Path,
+    args: &[&str],
+) -> (std::process::ExitStatus, String) {
+    let log_path = dir.join("launch.log");
+    let mut child = spawn_launch(task, dir, args);
+    let status = wait_with_timeout(&mut child, Duration::from_secs(150)).expect("launch ends");
+    (
+        status,
+        std::fs::read_to_string(&log_path).unwrap_or_default(),
+    )
 }

@@ -5,13 +5,13 @@
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use std::io::{BufRead, BufReader};
-use std::os::unix::process::CommandExt;
 use std::process::{Child, ChildStdout, Command, Stdio};
 use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
 use autopractice_tests::{
-    listened_on, pid_of, repo_root, scratch_dir, signal, wait_with_timeout, workspace_bin,
+    json, launch_to_end, listened_on, pid_of, repo_root, scratch_dir, signal, spawn_launch,
+    spawn_logged, wait_with_timeout, workspace_bin,
 };
 use shm_schemas::{RunId, Transport, TransportConfig};
 
@@ -147,46 +147,6 @@ struct Run {
     dir: std::path::PathBuf,
 }
 
-/// Starts workspace binary `bin` with `args` from the repository root, its
-/// output in `log`.
-fn spawn_logged<S: AsRef<std::ffi::OsStr>>(
-    bin: &str,
-    args: impl IntoIterator<Item = S>,
-    log: &std::path::Path,
-) -> Child {
-    let log = std::fs::File::create(log).expect("log");
-    // A process group of its own, so a test can signal the group as a
-    // terminal's Ctrl-C does.
-    Command::new(workspace_bin(bin))
-        .process_group(0)
-        .args(args)
-        .current_dir(repo_root())
-        .stdin(Stdio::null())
-        .stdout(log.try_clone().expect("log"))
-        .stderr(log)
-        .spawn()
-        .expect("spawn")
-}
-
-/// Starts `launch TASK --run-dir DIR ARGS...` with its output in
-/// DIR/launch.log.
-fn spawn_launch(task: &std::path::Path, dir: &std::path::Path, args: &[&str]) -> Child {
-    std::fs::create_dir_all(dir).expect("dir");
-    let bin_dir = workspace_bin("launch")
-        .parent()
-        .expect("bin dir")
-        .to_owned();
-    let mut all: Vec<std::ffi::OsString> = vec![
-        task.into(),
-        "--run-dir".into(),
-        dir.into(),
-        "--bin-dir".into(),
-        bin_dir.into(),
-    ];
-    all.extend(args.iter().map(Into::into));
-    spawn_logged("launch", all, &dir.join("launch.log"))
-}
-
 fn launch(test: &str, extra: &[&str]) -> Run {
     let dir = scratch_dir(test);
     let mut args = vec!["--synthetic"];
@@ -197,12 +157,6 @@ fn launch(test: &str, extra: &[&str]) -> Run {
         &args,
     );
     Run { child, dir }
-}
-
-fn json(path: &std::path::Path) -> serde_json::Value {
-    let text =
-        std::fs::read_to_string(path).unwrap_or_else(|e| panic!("reading {}: {e}", path.display()));
-    serde_json::from_str(&text).expect("json")
 }
 
 /// A column of the last row of the learner's metrics.csv.
@@ -518,6 +472,55 @@ fn the_sweep_task_learns_end_to_end_in_the_playpen() {
         .unwrap_or_else(|e| panic!("{e}"))
         .rows();
     assert!(rows > 2, "metrics.csv has {rows} rows");
+    check_diagnosis(&dir, sweeper["episodes"].as_u64().expect("episodes"));
+}
+
+/// The run's episode records agree with the actor's counts, every episode
+/// that ran to its end is terminal for the learner (only one cut short
+/// bootstraps), and `diagnose` draws its figures.
+fn check_diagnosis(dir: &std::path::Path, episodes: u64) {
+    use runfiles::record::{EndReason, TdEnd};
+    let records =
+        runfiles::record::read_records(&dir.join(runfiles::episode_records_file("spot-1")))
+            .unwrap_or_else(|e| panic!("{e}"));
+    let ended = |r: &&runfiles::record::EpisodeRecord| {
+        matches!(
+            r.end,
+            Some(EndReason::Success | EndReason::TimeLimit | EndReason::EarlyStop)
+        )
+    };
+    assert_eq!(records.iter().filter(ended).count() as u64, episodes);
+    for r in records.iter().filter(ended) {
+        assert_eq!(r.td_end, Some(TdEnd::Terminal), "{r:?}");
+        assert_eq!(r.controllers.len(), r.rewards.len());
+        assert_eq!(r.distance_m.len(), r.rewards.len());
+    }
+    for r in records
+        .iter()
+        .filter(|r| r.end == Some(EndReason::LostDetection))
+    {
+        assert_ne!(r.td_end, Some(TdEnd::Terminal), "{r:?}");
+    }
+    let learner_episodes = runfiles::metrics::Metrics::read(&dir.join(runfiles::EPISODES_FILE))
+        .unwrap_or_else(|e| panic!("{e}"));
+    assert!(learner_episodes.rows() as u64 >= episodes.min(1));
+    let out = Command::new(workspace_bin("diagnose"))
+        .arg(dir)
+        .output()
+        .expect("diagnose runs");
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        out.status.success(),
+        "diagnose failed: {text}{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(text.contains("per 100 episodes"), "{text}");
+    for f in ["ends-spot-1.png", "distance-spot-1.png", "q_vs_return.png"] {
+        assert!(
+            dir.join(runfiles::DIAGNOSE_DIR).join(f).is_file(),
+            "diagnose drew no {f}:\n{text}"
+        );
+    }
 }
 
 #[test]
@@ -594,21 +597,6 @@ fn an_actor_against_a_stopped_reward_server_sends_no_transition() {
         summary["skipped"].as_u64().expect("skipped") >= 1,
         "{summary}"
     );
-}
-
-/// Runs `launch TASK ARGS...` to its end; (exit status, launch's output).
-fn launch_to_end(
-    dir: &std::path::Path,
-    task: &std::path::Path,
-    args: &[&str],
-) -> (std::process::ExitStatus, String) {
-    let log_path = dir.join("launch.log");
-    let mut child = spawn_launch(task, dir, args);
-    let status = wait_with_timeout(&mut child, Duration::from_secs(150)).expect("launch ends");
-    (
-        status,
-        std::fs::read_to_string(&log_path).unwrap_or_default(),
-    )
 }
 
 /// Trains with `launch TASK ARGS` into DIR/train, which must end by itself
@@ -853,53 +841,5 @@ fn a_slow_learner_holds_the_update_to_data_ratio_between_episodes() {
     assert!(
         waits <= episodes + 1,
         "{waits} waits in {episodes} episodes: an actor waited within an episode"
-    );
-}
-
-/// The prior alone evaluated for `episodes` episodes under `clock`; its
-/// successes and the wall time.
-fn prior_alone(test: &str, clock: &str, episodes: u32) -> (u64, Duration) {
-    let dir = scratch_dir(test);
-    let task = repo_root().join("deploy/tasks/chair-tablecorner.toml");
-    let episodes = episodes.to_string();
-    let started = Instant::now();
-    let args = [
-        "--mode",
-        "only-prior",
-        "--eval-episodes",
-        &episodes,
-        "--clock",
-        clock,
-        "--seed",
-        "3",
-    ];
-    let (status, log) = launch_to_end(&dir, &task, &args);
-    let wall = started.elapsed();
-    assert!(status.success(), "eval exited {status}:\n{log}");
-    let summary = json(&dir.join(runfiles::eval_summary_file("spot-1")));
-    let rate = summary["eval_success_rate"].as_f64().expect("rate");
-    (
-        (rate * summary["episodes"].as_f64().unwrap_or(0.0)).round() as u64,
-        wall,
-    )
-}
-
-#[test]
-fn fast_simulated_time_gives_the_outcomes_of_real_time_sooner() {
-    // The same seed and starts: the prior alone's successes in fast mode
-    // and in real time (times the task's speedup) agree within noise
-    // (two binomial standard deviations of the difference at p = 0.5), and
-    // fast mode takes less wall time.
-    let n = 12u32;
-    let (fast, fast_wall) = prior_alone("clock-fast", "fast", n);
-    let (real, real_wall) = prior_alone("clock-realtime", "realtime", n);
-    let noise = 2.0 * (0.25 * 2.0 / f64::from(n)).sqrt() * f64::from(n);
-    assert!(
-        (fast as f64 - real as f64).abs() <= noise.ceil(),
-        "the prior alone succeeded {fast}/{n} in fast mode and {real}/{n} in real time"
-    );
-    assert!(
-        fast_wall < real_wall,
-        "fast mode took {fast_wall:?}, real time {real_wall:?}"
     );
 }

@@ -69,6 +69,8 @@ pub struct LearnLoop<'a> {
     pub last_object: Option<rpb::ObjectState>,
     /// The pixel profile's frames (None: the state profile).
     pub pixels: Option<PixelObservation>,
+    /// Where each episode's record goes (`episodes-<robot>.jsonl`).
+    pub records: Option<super::record::EpisodeLog>,
 }
 
 /// The pixel profile on the acting side: which frames each transition

@@ -29,6 +29,7 @@ mod learn;
 pub mod links;
 pub mod map;
 pub mod observation;
+pub mod record;
 pub mod reset;
 pub mod rig;
 mod steps;

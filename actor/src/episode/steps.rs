@@ -14,10 +14,11 @@ use super::action::command_of;
 use super::learn::{End, LearnLoop};
 use super::links::{FrameParts, LoopError, bridge_err};
 use super::observation::{body_of, hand_of, observation};
+use super::record::{EndReason, EpisodeRecord, TdEnd, controller_name};
 use super::summary::Summary;
 use super::task::{Prior, StepView};
-use crate::config::EpisodeControl;
-use crate::control::{PolicyMode, compose};
+use crate::config::{Combine, EpisodeControl, RunMode};
+use crate::control::{PolicyMode, compose, learned_action};
 use crate::safety::{BaseCommand, SafetyLayer};
 
 /// An episode under way.
@@ -34,6 +35,9 @@ struct Ongoing {
     pending: Option<(TransitionHeader, FrameParts)>,
     rewards: Vec<f64>,
     success: bool,
+    record: EpisodeRecord,
+    /// How the learner treats the episode's end, once it has one.
+    td_end: TdEnd,
 }
 
 /// The pixel profile's frames of an episode.
@@ -51,6 +55,7 @@ struct Acted {
     last: bool,
     action: Vec<f32>,
     prior_action: Vec<f32>,
+    policy_action: Vec<f32>,
     controller: Controller,
     version: Option<u64>,
 }
@@ -77,23 +82,48 @@ impl LearnLoop<'_> {
         rng: &mut StdRng,
         summary: &mut Summary,
     ) -> Result<End, LoopError> {
+        let failures_before = summary.grasp_failures;
+        let mut record = EpisodeRecord {
+            episode,
+            goal: [goal.x, goal.y, goal.yaw],
+            ..EpisodeRecord::default()
+        };
         let Some(object) = self.prepare(goal, rng, summary)? else {
             tracing::warn!(
                 "episode {episode}: could not find or grasp the {} after {} attempts; next goal",
                 self.task.object(),
                 self.rig.cfg.grasp_attempts
             );
+            record.grasp_failures = summary.grasp_failures - failures_before;
+            self.write_record(record, EndReason::Skipped, TdEnd::None, false);
             return Ok(End::Skipped);
         };
-        let mut run = self.start(episode, object, goal, rng)?;
+        record.grasp_failures = summary.grasp_failures - failures_before;
+        let mut run = self.start(episode, object, goal, rng, record)?;
         for step in 0..self.horizon {
             match self.step(&mut run, goal, step, rng, summary)? {
                 After::Next => {}
                 After::Ended => break,
-                After::Cut => return self.truncate(run.pending.take(), summary),
+                After::Cut => {
+                    let sent = run.pending.is_some();
+                    let end = self.truncate(run.pending.take(), summary)?;
+                    let td = if sent { TdEnd::Bootstrap } else { TdEnd::None };
+                    self.write_record(run.record, EndReason::LostDetection, td, false);
+                    return Ok(end);
+                }
             }
         }
         self.finish(run, summary)
+    }
+
+    /// Writes an episode's record with how it ended.
+    fn write_record(&mut self, mut record: EpisodeRecord, end: EndReason, td: TdEnd, ok: bool) {
+        record.end = Some(end);
+        record.td_end = Some(td);
+        record.success = ok;
+        if let Some(log) = self.records.as_mut() {
+            log.write(&record);
+        }
     }
 
     fn start(
@@ -102,6 +132,7 @@ impl LearnLoop<'_> {
         object: rpb::ObjectState,
         goal: &rpb::ObjectState,
         rng: &mut StdRng,
+        record: EpisodeRecord,
     ) -> Result<Ongoing, LoopError> {
         let obs0 = self.rig.links.observe()?;
         let grip_z = hand_of(&obs0).z;
@@ -137,6 +168,8 @@ impl LearnLoop<'_> {
             pending: None,
             rewards: Vec::new(),
             success: false,
+            record,
+            td_end: TdEnd::None,
         })
     }
 
@@ -177,6 +210,14 @@ impl LearnLoop<'_> {
         let Some(scored) = self.score(run, goal, step, &acted)? else {
             return Ok(After::Cut);
         };
+        let s = &scored.state;
+        run.record.step(
+            controller_name(acted.controller),
+            &acted.policy_action,
+            [s.x, s.y, s.yaw],
+            scored.reward,
+        );
+        run.record.policy_version = acted.version.unwrap_or(0);
         self.record(run, goal, step, &acted, &scored, summary)
     }
 
@@ -226,11 +267,15 @@ impl LearnLoop<'_> {
         command.base_dy_m = f64::from(checked.command.delta_m.y).clamp(-lin, lin);
         command.base_dyaw_rad = f64::from(checked.command.delta_yaw_rad).clamp(-ang, ang);
         let released = command.gripper == Gripper::Open;
+        let cfg = &self.rig.cfg;
+        let residual_agent = cfg.mode == RunMode::Ours && cfg.combine == Combine::Residual;
+        let action = learned_action(residual_agent, controller, &action, &policy_action);
         Ok(Acted {
             command,
             last: released || step + 1 == self.horizon,
             action,
             prior_action,
+            policy_action,
             controller,
             version,
         })
@@ -311,7 +356,7 @@ impl LearnLoop<'_> {
             .stops_early(&self.rig.cfg, acted.last, scored.success);
         run.success |= scored.success;
         let end_now = stop_early || step + 1 == self.horizon;
-        let (flags, payload) = self.flags_and_frames(run, step, stop_early, end_now)?;
+        let (flags, payload) = self.flags_and_frames(run, step, end_now)?;
         let mut header = TransitionHeader {
             episode: run.episode,
             step,
@@ -340,7 +385,6 @@ impl LearnLoop<'_> {
         &mut self,
         run: &mut Ongoing,
         step: u32,
-        stop_early: bool,
         end_now: bool,
     ) -> Result<(TransitionFlags, FrameParts), LoopError> {
         let mut flags = TransitionFlags::empty();
@@ -368,13 +412,21 @@ impl LearnLoop<'_> {
             flags = flags | TransitionFlags::PRIOR_DATA;
         }
         if end_now {
-            let terminal = self.task.stop_is_terminal() && stop_early;
-            flags = flags
-                | if terminal {
-                    TransitionFlags::TERMINAL
-                } else {
-                    TransitionFlags::TRUNCATED
-                };
+            // An episode that ends here ends the task, and its last
+            // transition is terminal (no bootstrap):
+            // - at the horizon: the observation carries the step (t / H),
+            //   so nothing follows, and a target bootstrapped from a time
+            //   (H / H) the critic never sees as an input is extrapolation;
+            // - at an early stop (success, or the dustpan's release):
+            //   bootstrapping from the goal told the critic that the goal's
+            //   reward goes on for ever (chair: its estimate at the first
+            //   step ran 26 above the returns that followed).
+            // Only an episode cut short (no reward to be had: `truncate`)
+            // bootstraps.
+            if self.publisher.is_some() {
+                run.td_end = TdEnd::Terminal;
+            }
+            flags = flags | TransitionFlags::TERMINAL;
             if run.success {
                 flags = flags | TransitionFlags::SUCCESS;
             }
@@ -395,6 +447,14 @@ impl LearnLoop<'_> {
             success = ok,
             "episode done"
         );
+        let end = if ok {
+            EndReason::Success
+        } else if run.rewards.len() < self.horizon as usize {
+            EndReason::EarlyStop
+        } else {
+            EndReason::TimeLimit
+        };
+        self.write_record(run.record, end, run.td_end, ok);
         Ok(End::Done { success: ok })
     }
 }

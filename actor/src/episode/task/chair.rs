@@ -115,10 +115,6 @@ impl Task for Chair {
         cfg.early_stop && success
     }
 
-    fn stop_is_terminal(&self) -> bool {
-        false
-    }
-
     fn holds_object(&self) -> bool {
         true
     }

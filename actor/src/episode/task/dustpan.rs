@@ -172,10 +172,6 @@ impl Task for Dustpan {
         last
     }
 
-    fn stop_is_terminal(&self) -> bool {
-        true
-    }
-
     fn holds_object(&self) -> bool {
         true
     }

@@ -126,10 +126,6 @@ pub trait Task: std::fmt::Debug {
     /// Whether the episode stops after this step, before its horizon.
     fn stops_early(&self, cfg: &ActorConfig, last: bool, success: bool) -> bool;
 
-    /// Whether an early stop ends the task (terminal) rather than cuts the
-    /// episode short (truncated).
-    fn stop_is_terminal(&self) -> bool;
-
     /// Whether the robot holds the object during an episode, so lets go of
     /// it when an episode is cut short or skipped.
     fn holds_object(&self) -> bool;
@@ -232,8 +228,6 @@ mod tests {
         assert!(!dustpan.stops_early(&cfg, false, true));
         assert!(sweep.stops_early(&cfg, false, true));
         assert!(!sweep.stops_early(&cfg, true, false));
-        assert!(!chair.stop_is_terminal());
-        assert!(dustpan.stop_is_terminal() && sweep.stop_is_terminal());
     }
 
     #[test]

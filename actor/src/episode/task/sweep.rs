@@ -136,10 +136,6 @@ impl Task for Sweep {
         success
     }
 
-    fn stop_is_terminal(&self) -> bool {
-        true
-    }
-
     fn holds_object(&self) -> bool {
         false
     }

@@ -1,0 +1,449 @@
+//! A run's diagnosis: figures in `RUN/diagnose/` and a summary, from the
+//! actors' episode records (`episodes-<robot>.jsonl`), the learner's
+//! `episodes.csv` and `metrics.csv`. Whatever a run lacks (an evaluation
+//! has no learner files) is left out and said.
+//!
+//! Figures, per learning robot: `ends-<robot>.png` (success and each way an
+//! episode ended, % of a 20-episode window), `control-<robot>.png` (the
+//! share of steps the policy took part in, and how often its action
+//! saturated), `distance-<robot>.png` (the object's distance to the goal
+//! per step, first fifth of the episodes against the last). From the
+//! learner: `q_vs_return.png` (the critics' estimate at each episode's
+//! first step against the discounted return that followed),
+//! `entropy.png` (policy entropy and temperature) and `critic.png` (mean Q
+//! and critic loss) against samples.
+
+use std::path::{Path, PathBuf};
+
+use crate::metrics::Metrics;
+use crate::plot::{Curve, LineChart, PlotError, draw_lines};
+use crate::record::{EndReason, EpisodeRecord, RecordsError, read_records};
+
+/// Episodes per window of the rate figures.
+const WINDOW: usize = 20;
+
+/// Why a diagnosis could not be made.
+#[derive(Debug, thiserror::Error)]
+pub enum DiagnoseError {
+    /// The run folder has no episode records.
+    #[error(
+        "{dir} holds no episode records (episodes-<robot>.jsonl): not a run folder, or a run from before the records"
+    )]
+    NoRecords {
+        /// The folder.
+        dir: PathBuf,
+    },
+    /// A file could not be read or written.
+    #[error("{0}")]
+    Io(String),
+    /// The records are unreadable.
+    #[error(transparent)]
+    Records(#[from] RecordsError),
+    /// A figure could not be drawn.
+    #[error(transparent)]
+    Plot(#[from] PlotError),
+}
+
+/// What `diagnose` found.
+#[derive(Debug, Clone, Default)]
+pub struct Diagnosis {
+    /// The summary, a line each.
+    pub summary: Vec<String>,
+    /// The figures written.
+    pub figures: Vec<PathBuf>,
+}
+
+/// Per 100 episodes.
+fn per_100(n: usize, of: usize) -> f64 {
+    if of == 0 {
+        return f64::NAN;
+    }
+    100.0 * n as f64 / of as f64
+}
+
+/// Diagnoses the run in `dir`.
+pub fn diagnose(dir: &Path) -> Result<Diagnosis, DiagnoseError> {
+    let io = |what: &Path, e: std::io::Error| DiagnoseError::Io(format!("{}: {e}", what.display()));
+    let mut robots: Vec<(String, PathBuf)> = std::fs::read_dir(dir)
+        .map_err(|e| io(dir, e))?
+        .filter_map(Result::ok)
+        .filter_map(|e| {
+            let name = e.file_name().to_string_lossy().into_owned();
+            let robot = name
+                .strip_prefix("episodes-")?
+                .strip_suffix(".jsonl")?
+                .to_owned();
+            Some((robot, e.path()))
+        })
+        .collect();
+    robots.sort();
+    if robots.is_empty() {
+        return Err(DiagnoseError::NoRecords {
+            dir: dir.to_owned(),
+        });
+    }
+    let out = dir.join(crate::DIAGNOSE_DIR);
+    std::fs::create_dir_all(&out).map_err(|e| io(&out, e))?;
+    let mut d = Diagnosis::default();
+    for (robot, path) in &robots {
+        let records = read_records(path)?;
+        robot_figures(robot, &records, &out, &mut d)?;
+    }
+    learner_figures(dir, &out, &mut d)?;
+    Ok(d)
+}
+
+fn robot_figures(
+    robot: &str,
+    records: &[EpisodeRecord],
+    out: &Path,
+    d: &mut Diagnosis,
+) -> Result<(), DiagnoseError> {
+    let n = records.len();
+    let count = |r: EndReason| records.iter().filter(|e| e.end == Some(r)).count();
+    let failures: u64 = records.iter().map(|e| e.grasp_failures).sum();
+    d.summary.push(format!("{robot}: {n} episode records"));
+    for r in EndReason::ALL {
+        d.summary.push(format!(
+            "  {:>15}: {:>5} ({:.1} per 100 episodes)",
+            r.name(),
+            count(r),
+            per_100(count(r), n)
+        ));
+    }
+    d.summary.push(format!(
+        "  grasp failures: {failures} ({:.1} per 100 episodes)",
+        per_100(failures as usize, n)
+    ));
+    let stepped: Vec<&EpisodeRecord> = records.iter().filter(|e| !e.rewards.is_empty()).collect();
+    let steps: usize = stepped.iter().map(|e| e.controllers.len()).sum();
+    let policy_steps: usize = stepped
+        .iter()
+        .map(|e| e.controllers.iter().filter(|c| *c != "prior").count())
+        .sum();
+    let (sat, comps) = stepped.iter().fold((0u64, 0u64), |(s, c), e| {
+        (
+            s + u64::from(e.saturated),
+            c + u64::from(e.policy_components),
+        )
+    });
+    d.summary.push(format!(
+        "  steps: {steps}, the policy took part in {:.1} %, its action saturated in {:.1} % of components",
+        per_100(policy_steps, steps),
+        per_100(sat as usize, comps as usize)
+    ));
+    // Rates over windows of episodes.
+    let windows: Vec<&[EpisodeRecord]> = records.chunks(WINDOW).collect();
+    let x = |k: usize| ((k + 1) * WINDOW).min(n) as f64;
+    let rate = |pick: &dyn Fn(&EpisodeRecord) -> bool| -> Vec<(f64, f64)> {
+        windows
+            .iter()
+            .enumerate()
+            .map(|(k, w)| (x(k), per_100(w.iter().filter(|e| pick(e)).count(), w.len())))
+            .collect()
+    };
+    let mut ends = vec![Curve {
+        name: "success".into(),
+        points: rate(&|e| e.success),
+    }];
+    for r in EndReason::ALL
+        .into_iter()
+        .filter(|r| *r != EndReason::Success)
+    {
+        ends.push(Curve {
+            name: r.name().into(),
+            points: rate(&|e| e.end == Some(r)),
+        });
+    }
+    let png = out.join(format!("ends-{robot}.png"));
+    draw_lines(
+        &png,
+        &LineChart {
+            title: &format!("{robot}: how episodes ended ({WINDOW}-episode windows)"),
+            x_desc: "episodes",
+            y_desc: "% of the window",
+            y_range: Some((0.0, 100.0)),
+        },
+        &ends,
+    )?;
+    d.figures.push(png);
+    let share = |w: &[EpisodeRecord],
+                 num: &dyn Fn(&EpisodeRecord) -> u64,
+                 den: &dyn Fn(&EpisodeRecord) -> u64| {
+        per_100(
+            w.iter().map(num).sum::<u64>() as usize,
+            w.iter().map(den).sum::<u64>() as usize,
+        )
+    };
+    let control = vec![
+        Curve {
+            name: "steps the policy took part in".into(),
+            points: windows
+                .iter()
+                .enumerate()
+                .map(|(k, w)| {
+                    let v = share(
+                        w,
+                        &|e| e.controllers.iter().filter(|c| *c != "prior").count() as u64,
+                        &|e| e.controllers.len() as u64,
+                    );
+                    (x(k), v)
+                })
+                .filter(|p| p.1.is_finite())
+                .collect(),
+        },
+        Curve {
+            name: "policy action components saturated".into(),
+            points: windows
+                .iter()
+                .enumerate()
+                .map(|(k, w)| {
+                    let v = share(w, &|e| u64::from(e.saturated), &|e| {
+                        u64::from(e.policy_components)
+                    });
+                    (x(k), v)
+                })
+                .filter(|p| p.1.is_finite())
+                .collect(),
+        },
+    ];
+    let png = out.join(format!("control-{robot}.png"));
+    draw_lines(
+        &png,
+        &LineChart {
+            title: &format!("{robot}: who acted ({WINDOW}-episode windows)"),
+            x_desc: "episodes",
+            y_desc: "%",
+            y_range: Some((0.0, 100.0)),
+        },
+        &control,
+    )?;
+    d.figures.push(png);
+    // Distance to the goal by step: the first fifth against the last.
+    let fifth = stepped.len().div_ceil(5).max(1);
+    let mean_by_step = |eps: &[&EpisodeRecord]| -> Vec<(f64, f64)> {
+        let longest = eps.iter().map(|e| e.distance_m.len()).max().unwrap_or(0);
+        (0..longest)
+            .filter_map(|t| {
+                let v: Vec<f64> = eps
+                    .iter()
+                    .filter_map(|e| e.distance_m.get(t).copied())
+                    .collect();
+                (!v.is_empty()).then(|| ((t + 1) as f64, v.iter().sum::<f64>() / v.len() as f64))
+            })
+            .collect()
+    };
+    if !stepped.is_empty() {
+        let first = &stepped[..fifth.min(stepped.len())];
+        let last = &stepped[stepped.len().saturating_sub(fifth)..];
+        let png = out.join(format!("distance-{robot}.png"));
+        draw_lines(
+            &png,
+            &LineChart {
+                title: &format!("{robot}: the object's distance to its goal"),
+                x_desc: "step",
+                y_desc: "metres (mean over episodes)",
+                y_range: None,
+            },
+            &[
+                Curve {
+                    name: format!("first fifth ({} episodes)", first.len()),
+                    points: mean_by_step(first),
+                },
+                Curve {
+                    name: format!("last fifth ({} episodes)", last.len()),
+                    points: mean_by_step(last),
+                },
+            ],
+        )?;
+        d.figures.push(png);
+        let final_distance = |eps: &[&EpisodeRecord]| {
+            let v: Vec<f64> = eps
+                .iter()
+                .filter_map(|e| e.distance_m.last().copied())
+                .collect();
+            v.iter().sum::<f64>() / v.len().max(1) as f64
+        };
+        d.summary.push(format!(
+            "  final distance to the goal: first fifth {:.2} m, last fifth {:.2} m; success first fifth {:.0} %, last fifth {:.0} %",
+            final_distance(first),
+            final_distance(last),
+            per_100(first.iter().filter(|e| e.success).count(), first.len()),
+            per_100(last.iter().filter(|e| e.success).count(), last.len()),
+        ));
+    }
+    Ok(())
+}
+
+fn learner_figures(dir: &Path, out: &Path, d: &mut Diagnosis) -> Result<(), DiagnoseError> {
+    let episodes = dir.join(crate::EPISODES_FILE);
+    if let Ok(m) = Metrics::read(&episodes) {
+        let q = finite(&m, "transitions", "q_first");
+        let ret = finite(&m, "transitions", "discounted_return");
+        let png = out.join("q_vs_return.png");
+        draw_lines(
+            &png,
+            &LineChart {
+                title: "the critics' Q at each episode's first step, and the return that followed",
+                x_desc: "samples (transitions)",
+                y_desc: "discounted return",
+                y_range: None,
+            },
+            &[
+                Curve {
+                    name: "Q estimate (first step)".into(),
+                    points: q.clone(),
+                },
+                Curve {
+                    name: "realised discounted return".into(),
+                    points: ret.clone(),
+                },
+            ],
+        )?;
+        d.figures.push(png);
+        if let (Ok(qs), Ok(rs), Ok(terminal)) = (
+            m.series("q_first"),
+            m.series("discounted_return"),
+            m.series("terminal"),
+        ) {
+            let pairs: Vec<(f64, f64)> = qs
+                .iter()
+                .zip(rs)
+                .filter(|(q, _)| q.is_finite())
+                .map(|(q, r)| (*q, *r))
+                .collect();
+            let tail = &pairs[pairs.len() - pairs.len().div_ceil(5).min(pairs.len())..];
+            let bias = tail.iter().map(|(q, r)| q - r).sum::<f64>() / tail.len().max(1) as f64;
+            let terminal_share = per_100(
+                terminal.iter().filter(|t| **t > 0.5).count(),
+                terminal.len(),
+            );
+            d.summary.push(format!(
+                "learner: {} episodes; Q minus realised return over the last fifth: {bias:.2}; {terminal_share:.0} % ended terminal (no bootstrap)",
+                terminal.len()
+            ));
+        }
+    } else {
+        d.summary.push(format!(
+            "no {} (an evaluation, or a run from before it)",
+            crate::EPISODES_FILE
+        ));
+    }
+    let metrics = dir.join(crate::METRICS_FILE);
+    if let Ok(m) = Metrics::read(&metrics) {
+        for (file, title, cols) in [
+            (
+                "entropy.png",
+                "policy entropy and temperature",
+                ["entropy", "temperature"],
+            ),
+            (
+                "critic.png",
+                "mean Q of the policy's actions and critic loss",
+                ["q_mean", "critic_loss"],
+            ),
+        ] {
+            let curves: Vec<Curve> = cols
+                .iter()
+                .filter(|c| m.series(c).is_ok())
+                .map(|c| Curve {
+                    name: (*c).into(),
+                    points: finite(&m, "transitions", c),
+                })
+                .collect();
+            if curves.is_empty() {
+                continue;
+            }
+            let png = out.join(file);
+            draw_lines(
+                &png,
+                &LineChart {
+                    title,
+                    x_desc: "samples (transitions)",
+                    y_desc: "",
+                    y_range: None,
+                },
+                &curves,
+            )?;
+            d.figures.push(png);
+        }
+    }
+    Ok(())
+}
+
+/// `(x, y)` of the rows where both are finite; empty when a column is missing.
+fn finite(m: &Metrics, x: &str, y: &str) -> Vec<(f64, f64)> {
+    m.points(x, y).unwrap_or_default()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::record::TdEnd;
+
+    #[test]
+    fn a_run_folder_is_diagnosed_into_figures_and_a_summary() {
+        let dir = std::env::temp_dir().join(format!("runfiles-diagnose-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).expect("dir");
+        assert!(matches!(
+            diagnose(&dir),
+            Err(DiagnoseError::NoRecords { .. })
+        ));
+        let mut lines = String::new();
+        for k in 0..50u64 {
+            let mut r = EpisodeRecord {
+                episode: k,
+                goal: [1.0, 1.0, 0.0],
+                ..EpisodeRecord::default()
+            };
+            if k % 10 == 3 {
+                r.end = Some(EndReason::Skipped);
+                r.grasp_failures = 3;
+            } else {
+                for t in 0..8 {
+                    let c = if k < 10 { "prior" } else { "policy" };
+                    r.step(c, &[1.0, 0.2], [2.0 - 0.1 * t as f64, 1.0, 0.0], -1.0);
+                }
+                r.success = k % 2 == 0;
+                r.end = Some(if r.success {
+                    EndReason::Success
+                } else {
+                    EndReason::TimeLimit
+                });
+                r.td_end = Some(TdEnd::Terminal);
+            }
+            lines.push_str(&serde_json::to_string(&r).expect("json"));
+            lines.push('\n');
+        }
+        std::fs::write(dir.join(crate::episode_records_file("spot-1")), lines).expect("write");
+        std::fs::write(
+            dir.join(crate::EPISODES_FILE),
+            "transitions,updates,actor,episode,steps,return,discounted_return,q_first,terminal,success,prior_data\n\
+             16,0,1,0,16,-5,-4.5,NaN,1,0,0\n32,10,1,1,16,-4,-3.8,-3.0,1,1,0\n",
+        )
+        .expect("episodes.csv");
+        let d = diagnose(&dir).expect("diagnosis");
+        let text = d.summary.join("\n");
+        assert!(
+            text.contains("skipped:     5 (10.0 per 100 episodes)"),
+            "{text}"
+        );
+        assert!(text.contains("grasp failures: 15"), "{text}");
+        assert!(
+            text.contains("Q minus realised return over the last fifth: 0.80"),
+            "{text}"
+        );
+        for f in [
+            "ends-spot-1.png",
+            "control-spot-1.png",
+            "distance-spot-1.png",
+            "q_vs_return.png",
+        ] {
+            let png = dir.join(crate::DIAGNOSE_DIR).join(f);
+            assert!(d.figures.contains(&png), "{f} missing from {:?}", d.figures);
+            let bytes = std::fs::read(&png).expect("png");
+            assert_eq!(bytes.get(1..4), Some(b"PNG".as_slice()), "{f}");
+        }
+        std::fs::remove_dir_all(&dir).ok();
+    }
+}
