@@ -114,6 +114,10 @@ const BEHIND_WARNING_UPDATES: u64 = 500;
 /// a learner far behind stops promptly).
 const DRAIN_AT_STOP_UPDATES: u64 = 64;
 
+/// Wall time the learner spends on them at most (a slow learner, the pixel
+/// profile on a CPU at 0.2 updates/s, stops with some still owed).
+const DRAIN_AT_STOP_BUDGET: Duration = Duration::from_secs(3);
+
 fn run(config: Config) -> anyhow::Result<()> {
     std::fs::create_dir_all(&config.run_dir)
         .with_context(|| format!("creating run dir {}", config.run_dir.display()))?;
@@ -271,12 +275,28 @@ fn run(config: Config) -> anyhow::Result<()> {
     for e in session.take_finished() {
         episodes.write_episode(&e)?;
     }
+    // Within a budget of wall time: the supervisor kills a learner that
+    // does not stop within 15 s, and the checkpoint below must be written.
     let owed = session.updates_owed();
     if owed > 0 && owed <= DRAIN_AT_STOP_UPDATES {
-        while session.maybe_update()?.is_some() {}
+        let started = Instant::now();
+        let mut ran = 0u64;
+        // An update is started only when one more (as long as the last
+        // one) still fits the budget.
+        let mut last = Duration::ZERO;
+        while started.elapsed() + last < DRAIN_AT_STOP_BUDGET {
+            let t = Instant::now();
+            if session.maybe_update()?.is_none() {
+                break;
+            }
+            last = t.elapsed();
+            ran += 1;
+        }
         tracing::info!(
-            updates = owed,
-            "ran the updates the last transitions earned"
+            updates = ran,
+            owed,
+            "ran the updates the last transitions earned (within {} s)",
+            DRAIN_AT_STOP_BUDGET.as_secs()
         );
     }
     publish(&weights, &session)?;

@@ -115,6 +115,32 @@ fn robot_figures(
         "  grasp failures: {failures} ({:.1} per 100 episodes)",
         per_100(failures as usize, n)
     ));
+    // Why detections were lost, by the reason's words (numbers dropped).
+    let mut lost: std::collections::BTreeMap<String, usize> = Default::default();
+    for e in records
+        .iter()
+        .filter(|e| e.end == Some(EndReason::LostDetection))
+    {
+        if e.lost_because.is_empty() {
+            *lost.entry("nothing was detected".into()).or_default() += 1;
+        }
+        for why in &e.lost_because {
+            let words: String = why
+                .chars()
+                .map(|c| {
+                    if c.is_ascii_digit() || c == '.' || c == '-' {
+                        '#'
+                    } else {
+                        c
+                    }
+                })
+                .collect();
+            *lost.entry(words).or_default() += 1;
+        }
+    }
+    for (why, k) in &lost {
+        d.summary.push(format!("  lost detection: {k} x {why}"));
+    }
     let stepped: Vec<&EpisodeRecord> = records.iter().filter(|e| !e.rewards.is_empty()).collect();
     let steps: usize = stepped.iter().map(|e| e.controllers.len()).sum();
     let policy_steps: usize = stepped

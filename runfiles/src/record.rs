@@ -57,8 +57,10 @@ pub enum TdEnd {
     None,
 }
 
-/// One episode's record.
+/// One episode's record (a field a writer did not know reads as its
+/// default).
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
 pub struct EpisodeRecord {
     /// The actor's episode number (a skipped attempt keeps the number).
     pub episode: u64,
@@ -88,6 +90,9 @@ pub struct EpisodeRecord {
     pub td_end: Option<TdEnd>,
     /// Whether it counts as a success.
     pub success: bool,
+    /// A lost detection: why the reward server refused what it saw
+    /// (`camera: reason`; empty: it detected nothing at all).
+    pub lost_because: Vec<String>,
 }
 
 impl EpisodeRecord {

@@ -46,7 +46,7 @@ pub enum LoopError {
 }
 
 /// What the reward server made of one moment.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct Seen {
     /// The object's state, when a detection was accepted.
     pub state: Option<rpb::ObjectState>,
@@ -54,6 +54,9 @@ pub struct Seen {
     pub reward: Option<f64>,
     /// The step meets the task's success condition.
     pub success: bool,
+    /// Why each refused detection was refused (`camera: reason`); with no
+    /// state, why the object was not found (none: nothing was detected).
+    pub rejected: Vec<String>,
 }
 
 /// Seconds per stage, summed over the actor's run, written into its
@@ -548,10 +551,16 @@ impl Links {
             match reply {
                 Ok(reply) => {
                     let r = reply.into_inner();
+                    let rejected = r
+                        .rejected
+                        .iter()
+                        .map(|d| format!("{}: {}", d.camera, d.rejected_because))
+                        .collect();
                     return Ok(Some(Seen {
                         state: r.state,
                         reward: r.reward,
                         success: r.success,
+                        rejected,
                     }));
                 }
                 Err(s) if s.code() == tonic::Code::InvalidArgument => {

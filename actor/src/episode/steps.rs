@@ -285,7 +285,7 @@ impl LearnLoop<'_> {
     /// can be had for the step.
     fn score(
         &mut self,
-        run: &Ongoing,
+        run: &mut Ongoing,
         goal: &rpb::ObjectState,
         step: u32,
         acted: &Acted,
@@ -305,11 +305,17 @@ impl LearnLoop<'_> {
             return Ok(None);
         };
         let (Some(state), Some(reward)) = (seen.state, seen.reward) else {
+            let why = if seen.rejected.is_empty() {
+                "nothing was detected".to_owned()
+            } else {
+                format!("refused: {}", seen.rejected.join("; "))
+            };
             tracing::warn!(
-                "episode {} step {step}: the {} is not detected; no reward to give",
+                "episode {} step {step}: the {} is not detected ({why}); no reward to give",
                 run.episode,
                 self.task.object()
             );
+            run.record.lost_because = seen.rejected;
             return Ok(None);
         };
         tracing::debug!(

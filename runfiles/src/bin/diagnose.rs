@@ -11,11 +11,14 @@ fn main() -> ExitCode {
     };
     match runfiles::diagnose::diagnose(std::path::Path::new(run)) {
         Ok(d) => {
-            for line in &d.summary {
-                println!("{line}");
-            }
-            for f in &d.figures {
-                println!("wrote {}", f.display());
+            // A reader that stops early (`| head`) is no error.
+            use std::io::Write;
+            let mut out = std::io::stdout().lock();
+            let figures = d.figures.iter().map(|f| format!("wrote {}", f.display()));
+            for line in d.summary.iter().cloned().chain(figures) {
+                if writeln!(out, "{line}").is_err() {
+                    break;
+                }
             }
             ExitCode::SUCCESS
         }
