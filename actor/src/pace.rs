@@ -67,7 +67,7 @@ pub struct Pacer {
     pacing: Pacing,
     /// Times it waited.
     pub waits: u64,
-    /// Seconds it waited, in all.
+    /// Seconds it waited, in all (the actor's `learner_wait` stage).
     pub waited_s: f64,
 }
 
@@ -156,6 +156,7 @@ impl Pacer {
                 }
             }
             if !transport.wait(POLL) {
+                self.waited_s += started.elapsed().as_secs_f64();
                 return Err(Stopped);
             }
         }

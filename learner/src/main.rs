@@ -114,9 +114,10 @@ const BEHIND_WARNING_UPDATES: u64 = 500;
 /// a learner far behind stops promptly).
 const DRAIN_AT_STOP_UPDATES: u64 = 64;
 
-/// Wall time the learner spends on them at most (a slow learner, the pixel
-/// profile on a CPU at 0.2 updates/s, stops with some still owed).
-const DRAIN_AT_STOP_BUDGET: Duration = Duration::from_secs(3);
+/// Wall time the learner spends on them at most, well inside launch's 15 s
+/// stop limit with an update in flight and the checkpoint (a slow learner,
+/// the pixel profile on a CPU at 0.2 updates/s, stops with some still owed).
+const DRAIN_AT_STOP_BUDGET: Duration = Duration::from_secs(8);
 
 fn run(config: Config) -> anyhow::Result<()> {
     std::fs::create_dir_all(&config.run_dir)

@@ -53,6 +53,20 @@ pub struct Diagnosis {
     pub figures: Vec<PathBuf>,
 }
 
+impl Diagnosis {
+    /// Draws `curves` into `png` and lists it among the figures.
+    fn draw(
+        &mut self,
+        png: PathBuf,
+        chart: &LineChart<'_>,
+        curves: &[Curve],
+    ) -> Result<(), PlotError> {
+        draw_lines(&png, chart, curves)?;
+        self.figures.push(png);
+        Ok(())
+    }
+}
+
 /// Per 100 episodes.
 fn per_100(n: usize, of: usize) -> f64 {
     if of == 0 {
@@ -143,10 +157,7 @@ fn robot_figures(
     }
     let stepped: Vec<&EpisodeRecord> = records.iter().filter(|e| !e.rewards.is_empty()).collect();
     let steps: usize = stepped.iter().map(|e| e.controllers.len()).sum();
-    let policy_steps: usize = stepped
-        .iter()
-        .map(|e| e.controllers.iter().filter(|c| *c != "prior").count())
-        .sum();
+    let policy_steps: usize = stepped.iter().map(|e| e.policy_steps()).sum();
     let (sat, comps) = stepped.iter().fold((0u64, 0u64), |(s, c), e| {
         (
             s + u64::from(e.saturated),
@@ -181,9 +192,8 @@ fn robot_figures(
             points: rate(&|e| e.end == Some(r)),
         });
     }
-    let png = out.join(format!("ends-{robot}.png"));
-    draw_lines(
-        &png,
+    d.draw(
+        out.join(format!("ends-{robot}.png")),
         &LineChart {
             title: &format!("{robot}: how episodes ended ({WINDOW}-episode windows)"),
             x_desc: "episodes",
@@ -192,50 +202,37 @@ fn robot_figures(
         },
         &ends,
     )?;
-    d.figures.push(png);
-    let share = |w: &[EpisodeRecord],
-                 num: &dyn Fn(&EpisodeRecord) -> u64,
-                 den: &dyn Fn(&EpisodeRecord) -> u64| {
-        per_100(
-            w.iter().map(num).sum::<u64>() as usize,
-            w.iter().map(den).sum::<u64>() as usize,
-        )
+    // Per window: a count over a total, in %, where the total is not zero.
+    let share = |num: &dyn Fn(&EpisodeRecord) -> u64, den: &dyn Fn(&EpisodeRecord) -> u64| {
+        windows
+            .iter()
+            .enumerate()
+            .map(|(k, w)| {
+                let v = per_100(
+                    w.iter().map(num).sum::<u64>() as usize,
+                    w.iter().map(den).sum::<u64>() as usize,
+                );
+                (x(k), v)
+            })
+            .filter(|p| p.1.is_finite())
+            .collect()
     };
     let control = vec![
         Curve {
             name: "steps the policy took part in".into(),
-            points: windows
-                .iter()
-                .enumerate()
-                .map(|(k, w)| {
-                    let v = share(
-                        w,
-                        &|e| e.controllers.iter().filter(|c| *c != "prior").count() as u64,
-                        &|e| e.controllers.len() as u64,
-                    );
-                    (x(k), v)
-                })
-                .filter(|p| p.1.is_finite())
-                .collect(),
+            points: share(&|e| e.policy_steps() as u64, &|e| {
+                e.controllers.len() as u64
+            }),
         },
         Curve {
             name: "policy action components saturated".into(),
-            points: windows
-                .iter()
-                .enumerate()
-                .map(|(k, w)| {
-                    let v = share(w, &|e| u64::from(e.saturated), &|e| {
-                        u64::from(e.policy_components)
-                    });
-                    (x(k), v)
-                })
-                .filter(|p| p.1.is_finite())
-                .collect(),
+            points: share(&|e| u64::from(e.saturated), &|e| {
+                u64::from(e.policy_components)
+            }),
         },
     ];
-    let png = out.join(format!("control-{robot}.png"));
-    draw_lines(
-        &png,
+    d.draw(
+        out.join(format!("control-{robot}.png")),
         &LineChart {
             title: &format!("{robot}: who acted ({WINDOW}-episode windows)"),
             x_desc: "episodes",
@@ -244,7 +241,6 @@ fn robot_figures(
         },
         &control,
     )?;
-    d.figures.push(png);
     // Distance to the goal by step: the first fifth against the last.
     let fifth = stepped.len().div_ceil(5).max(1);
     let mean_by_step = |eps: &[&EpisodeRecord]| -> Vec<(f64, f64)> {
@@ -262,9 +258,8 @@ fn robot_figures(
     if !stepped.is_empty() {
         let first = &stepped[..fifth.min(stepped.len())];
         let last = &stepped[stepped.len().saturating_sub(fifth)..];
-        let png = out.join(format!("distance-{robot}.png"));
-        draw_lines(
-            &png,
+        d.draw(
+            out.join(format!("distance-{robot}.png")),
             &LineChart {
                 title: &format!("{robot}: the object's distance to its goal"),
                 x_desc: "step",
@@ -282,7 +277,6 @@ fn robot_figures(
                 },
             ],
         )?;
-        d.figures.push(png);
         let final_distance = |eps: &[&EpisodeRecord]| {
             let v: Vec<f64> = eps
                 .iter()
@@ -306,9 +300,8 @@ fn learner_figures(dir: &Path, out: &Path, d: &mut Diagnosis) -> Result<(), Diag
     if let Ok(m) = Metrics::read(&episodes) {
         let q = finite(&m, "transitions", "q_first");
         let ret = finite(&m, "transitions", "discounted_return");
-        let png = out.join("q_vs_return.png");
-        draw_lines(
-            &png,
+        d.draw(
+            out.join("q_vs_return.png"),
             &LineChart {
                 title: "the critics' Q at each episode's first step, and the return that followed",
                 x_desc: "samples (transitions)",
@@ -326,7 +319,6 @@ fn learner_figures(dir: &Path, out: &Path, d: &mut Diagnosis) -> Result<(), Diag
                 },
             ],
         )?;
-        d.figures.push(png);
         if let (Ok(qs), Ok(rs), Ok(terminal)) = (
             m.series("q_first"),
             m.series("discounted_return"),
@@ -380,9 +372,8 @@ fn learner_figures(dir: &Path, out: &Path, d: &mut Diagnosis) -> Result<(), Diag
             if curves.is_empty() {
                 continue;
             }
-            let png = out.join(file);
-            draw_lines(
-                &png,
+            d.draw(
+                out.join(file),
                 &LineChart {
                     title,
                     x_desc: "samples (transitions)",
@@ -391,7 +382,6 @@ fn learner_figures(dir: &Path, out: &Path, d: &mut Diagnosis) -> Result<(), Diag
                 },
                 &curves,
             )?;
-            d.figures.push(png);
         }
     }
     Ok(())

@@ -57,6 +57,9 @@ pub enum TdEnd {
     None,
 }
 
+/// The controller name of a step the prior took alone.
+pub const PRIOR: &str = "prior";
+
 /// One episode's record (a field a writer did not know reads as its
 /// default).
 #[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
@@ -96,6 +99,11 @@ pub struct EpisodeRecord {
 }
 
 impl EpisodeRecord {
+    /// Steps the policy took part in (alone or as a residual).
+    pub fn policy_steps(&self) -> usize {
+        self.controllers.iter().filter(|c| *c != PRIOR).count()
+    }
+
     /// Adds one step: who acted, the policy's action (its saturation is
     /// counted when the policy took part), the object's pose after the
     /// step and the reward.
@@ -107,7 +115,7 @@ impl EpisodeRecord {
         let d = (object[2] - gyaw).rem_euclid(std::f64::consts::TAU);
         self.yaw_error_rad.push(d.min(std::f64::consts::TAU - d));
         self.rewards.push(reward);
-        if controller != "prior" {
+        if controller != PRIOR {
             self.policy_components += policy_action.len() as u32;
             self.saturated += policy_action.iter().filter(|a| a.abs() >= 0.99).count() as u32;
         }

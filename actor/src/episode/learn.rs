@@ -153,13 +153,12 @@ impl LearnLoop<'_> {
             if !self.transport.wait(Duration::ZERO) {
                 break;
             }
-            if let (Some(pacer), Some(publisher)) = (self.pacer.as_mut(), self.publisher.as_ref()) {
-                let started = Instant::now();
-                let waited = pacer.before_episode(self.transport, publisher.next_seq());
-                self.rig.links.times.learner_wait += started.elapsed().as_secs_f64();
-                if waited.is_err() {
-                    break;
-                }
+            if let (Some(pacer), Some(publisher)) = (self.pacer.as_mut(), self.publisher.as_ref())
+                && pacer
+                    .before_episode(self.transport, publisher.next_seq())
+                    .is_err()
+            {
+                break;
             }
             if let Some(p) = self.policy.as_mut() {
                 p.refresh(&mut summary.weights);
@@ -191,10 +190,11 @@ impl LearnLoop<'_> {
             let stats = p.stats();
             summary.dropped = stats.dropped;
         }
+        summary.stage_s = self.rig.links.times;
         if let Some(p) = &self.pacer {
             summary.learner_waits = p.waits;
+            summary.stage_s.learner_wait = p.waited_s;
         }
-        summary.stage_s = self.rig.links.times;
     }
 
     /// Counts an episode's end and does what follows it (a reset, a
@@ -410,13 +410,12 @@ impl LearnLoop<'_> {
         let Some(publisher) = self.publisher.as_mut() else {
             return Ok(());
         };
-        if let Some(pacer) = self.pacer.as_mut() {
-            let started = Instant::now();
-            let waited = pacer.before_send(self.transport, publisher.next_seq());
-            self.rig.links.times.learner_wait += started.elapsed().as_secs_f64();
-            if waited.is_err() {
-                return Err(LoopError::Stopped);
-            }
+        if let Some(pacer) = self.pacer.as_mut()
+            && pacer
+                .before_send(self.transport, publisher.next_seq())
+                .is_err()
+        {
+            return Err(LoopError::Stopped);
         }
         loop {
             let started = Instant::now();

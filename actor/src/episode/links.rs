@@ -78,7 +78,8 @@ pub struct StageTimes {
     pub policy: f64,
     /// Sending transitions to the learner.
     pub transport: f64,
-    /// Waiting for the learner (the update-to-data ratio).
+    /// Waiting for the learner (the update-to-data ratio; the pacer's
+    /// count, filled in at the end).
     pub learner_wait: f64,
 }
 

@@ -12,7 +12,7 @@ use shm_schemas::Controller;
 /// The name a controller has in a record.
 pub fn controller_name(c: Controller) -> &'static str {
     match c {
-        Controller::Prior => "prior",
+        Controller::Prior => runfiles::record::PRIOR,
         Controller::Policy => "policy",
         Controller::Residual => "residual",
     }

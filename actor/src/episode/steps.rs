@@ -33,11 +33,9 @@ struct Ongoing {
     obs_now: Vec<f32>,
     frames: Option<Frames>,
     pending: Option<(TransitionHeader, FrameParts)>,
-    rewards: Vec<f64>,
     success: bool,
+    /// The episode's record; its rewards are the episode's.
     record: EpisodeRecord,
-    /// How the learner treats the episode's end, once it has one.
-    td_end: TdEnd,
 }
 
 /// The pixel profile's frames of an episode.
@@ -166,10 +164,8 @@ impl LearnLoop<'_> {
             obs_now,
             frames,
             pending: None,
-            rewards: Vec::new(),
             success: false,
             record,
-            td_end: TdEnd::None,
         })
     }
 
@@ -347,7 +343,6 @@ impl LearnLoop<'_> {
     ) -> Result<After, LoopError> {
         run.object = scored.state;
         self.last_object = Some(scored.state);
-        run.rewards.push(scored.reward);
         let after = self.rig.links.observe()?;
         let next = observation(
             body_of(&after),
@@ -429,9 +424,6 @@ impl LearnLoop<'_> {
             //   step ran 26 above the returns that followed).
             // Only an episode cut short (no reward to be had: `truncate`)
             // bootstraps.
-            if self.publisher.is_some() {
-                run.td_end = TdEnd::Terminal;
-            }
             flags = flags | TransitionFlags::TERMINAL;
             if run.success {
                 flags = flags | TransitionFlags::SUCCESS;
@@ -445,22 +437,28 @@ impl LearnLoop<'_> {
             self.send(&p, summary)?;
         }
         self.task.after_episode(&mut self.rig)?;
-        let ok = self.task.episode_success(&run.rewards, run.success);
+        let ok = self.task.episode_success(&run.record.rewards, run.success);
         tracing::info!(
             episode = run.episode,
-            steps = run.rewards.len(),
-            return_ = run.rewards.iter().sum::<f64>(),
+            steps = run.record.rewards.len(),
+            return_ = run.record.rewards.iter().sum::<f64>(),
             success = ok,
             "episode done"
         );
         let end = if ok {
             EndReason::Success
-        } else if run.rewards.len() < self.horizon as usize {
+        } else if run.record.rewards.len() < self.horizon as usize {
             EndReason::EarlyStop
         } else {
             EndReason::TimeLimit
         };
-        self.write_record(run.record, end, run.td_end, ok);
+        // Every episode that reaches its end is terminal for the learner.
+        let td = if self.publisher.is_some() {
+            TdEnd::Terminal
+        } else {
+            TdEnd::None
+        };
+        self.write_record(run.record, end, td, ok);
         Ok(End::Done { success: ok })
     }
 }

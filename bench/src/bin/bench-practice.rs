@@ -313,29 +313,6 @@ fn learner_utd(task: &str) -> anyhow::Result<i64> {
 /// An integer key of the task's `[learner]`, if the file sets it.
 fn learner_value(task: &str, key: &str) -> anyhow::Result<Option<i64>> {
     let file = taskfile::TaskFile::load(&task_file(task))?;
-    let section: std::collections::BTreeMap<String, toml_value::Value> =
-        file.component("learner", |_, _| Ok(()))?;
-    Ok(section.get(key).and_then(toml_value::Value::as_i64))
-}
-
-/// Just enough of a TOML value to read an integer key.
-mod toml_value {
-    /// A `[learner]` value: an integer, or anything else.
-    #[derive(Debug, serde::Deserialize)]
-    #[serde(untagged)]
-    pub enum Value {
-        /// An integer.
-        Int(i64),
-        /// Anything else.
-        Other(serde::de::IgnoredAny),
-    }
-
-    impl Value {
-        pub fn as_i64(&self) -> Option<i64> {
-            match self {
-                Self::Int(v) => Some(*v),
-                Self::Other(_) => None,
-            }
-        }
-    }
+    let section: toml::Table = file.component("learner", |_, _| Ok(()))?;
+    Ok(section.get(key).and_then(toml::Value::as_integer))
 }
