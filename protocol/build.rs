@@ -14,6 +14,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     tonic_prost_build::configure()
         .build_client(true)
         .build_server(true)
+        // Undecodable bytes are the caller's error (see src/codec.rs).
+        .codec_path("crate::codec::Checked")
         // The benchmark's baseline builds its messages from refcounted
         // bytes without copying the frames: the most favourable setting
         // for gRPC.

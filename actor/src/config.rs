@@ -83,6 +83,16 @@ pub struct ActorConfig {
     pub bridge: String,
     /// The reward server, `host:port`.
     pub reward: String,
+    /// The file holding the robot bridge's bearer token (none: it needs
+    /// none; launch writes one per run).
+    pub bridge_token_file: Option<std::path::PathBuf>,
+    /// The file holding the reward server's bearer token.
+    pub reward_token_file: Option<std::path::PathBuf>,
+    /// The CA certificate (PEM) that signed the robot bridge's TLS
+    /// certificate (none: plain HTTP/2, for loopback).
+    pub bridge_ca_file: Option<std::path::PathBuf>,
+    /// The CA certificate that signed the reward server's.
+    pub reward_ca_file: Option<std::path::PathBuf>,
     /// Which controllers act.
     pub mode: RunMode,
     /// How prior and policy share control in `ours`.
@@ -133,6 +143,10 @@ impl Default for ActorConfig {
         Self {
             bridge: "127.0.0.1:50061".into(),
             reward: "127.0.0.1:50062".into(),
+            bridge_token_file: None,
+            reward_token_file: None,
+            bridge_ca_file: None,
+            reward_ca_file: None,
             mode: RunMode::Ours,
             combine: Combine::Sequential,
             prior_steps: 8,

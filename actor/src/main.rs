@@ -12,7 +12,7 @@ use actor::synthetic::{ActorSummary, SyntheticLearn};
 use anyhow::Context;
 use clap::Parser;
 use shm_schemas::observation::ObservationProfile;
-use shm_schemas::{ObservationConfig, RunId, Transport, TransportConfig};
+use shm_schemas::{ObservationConfig, Redelivery, RunId, Transport, TransportConfig};
 
 /// One robot's actor process.
 #[derive(Debug, Parser)]
@@ -49,6 +49,22 @@ struct Args {
     /// The reward server (default: [actor] reward).
     #[arg(long)]
     reward: Option<String>,
+    /// File holding the robot bridge's bearer token (default: [actor]
+    /// bridge_token_file).
+    #[arg(long)]
+    bridge_token_file: Option<PathBuf>,
+    /// File holding the reward server's bearer token (default: [actor]
+    /// reward_token_file).
+    #[arg(long)]
+    reward_token_file: Option<PathBuf>,
+    /// CA certificate (PEM) of the robot bridge's TLS (default: [actor]
+    /// bridge_ca_file; none: plain HTTP/2).
+    #[arg(long)]
+    bridge_ca_file: Option<PathBuf>,
+    /// CA certificate of the reward server's TLS (default: [actor]
+    /// reward_ca_file).
+    #[arg(long)]
+    reward_ca_file: Option<PathBuf>,
     /// Steps per second (0: as fast as the learner takes them).
     #[arg(long, default_value_t = 200.0)]
     rate_hz: f64,
@@ -119,6 +135,18 @@ fn parse(args: Args) -> anyhow::Result<Config> {
     }
     if let Some(r) = args.reward {
         actor_cfg.reward = r;
+    }
+    if let Some(f) = args.bridge_token_file {
+        actor_cfg.bridge_token_file = Some(f);
+    }
+    if let Some(f) = args.reward_token_file {
+        actor_cfg.reward_token_file = Some(f);
+    }
+    if let Some(f) = args.bridge_ca_file {
+        actor_cfg.bridge_ca_file = Some(f);
+    }
+    if let Some(f) = args.reward_ca_file {
+        actor_cfg.reward_ca_file = Some(f);
     }
     if let Some(w) = &args.weights
         && !w.is_file()
@@ -423,6 +451,10 @@ fn run_robot(config: Config) -> anyhow::Result<()> {
                 action_dim: config.observation.action_dim,
                 goal_poses: config.task.goals.clone(),
                 transport: &transport,
+                redelivery: match &publisher {
+                    Some(_) => Some(Redelivery::new(&transport, config.actor_id)?),
+                    None => None,
+                },
                 publisher,
                 pacer,
                 cycle,

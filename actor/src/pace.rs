@@ -14,7 +14,9 @@
 use std::time::{Duration, Instant};
 
 use serde::Deserialize;
-use shm_schemas::{LearnerProgress, ProgressSubscriber, Transport};
+use shm_schemas::{
+    LearnerProgress, ProgressSubscriber, Redelivery, TransitionPublisher, Transport,
+};
 
 /// When an actor waits for the learner (`[actor] wait_for_learner`).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Deserialize, Default)]
@@ -97,34 +99,58 @@ impl Pacer {
         self.pacing
     }
 
-    /// Waits (step pacing) until the transition with sequence number
-    /// `next_seq` may go out.
-    pub fn before_send(&mut self, transport: &Transport, next_seq: u64) -> Result<(), Stopped> {
+    /// Waits (step pacing) until `publisher`'s next transition may go
+    /// out. While it waits, `redelivery` sends a restarted learner what it
+    /// lost (until then the learner counts those as in flight, and the
+    /// wait would never end).
+    pub fn before_send(
+        &mut self,
+        transport: &Transport,
+        publisher: &mut TransitionPublisher,
+        redelivery: Option<&mut Redelivery>,
+    ) -> Result<(), Stopped> {
         if self.pacing != Pacing::Step {
             return Ok(());
         }
-        let id = self.actor_id;
-        self.wait_for(transport, |p| p.may_insert(id, next_seq))
+        let (id, next_seq) = (self.actor_id, publisher.next_seq());
+        self.wait_for(transport, publisher, redelivery, |p| {
+            p.may_insert(id, next_seq)
+        })
     }
 
     /// Waits (episode pacing) until the learner owes nothing, counting
-    /// this actor's transitions up to `next_seq`.
-    pub fn before_episode(&mut self, transport: &Transport, next_seq: u64) -> Result<(), Stopped> {
+    /// `publisher`'s transitions sent so far (and sends a restarted
+    /// learner what it lost, as [`Pacer::before_send`] does).
+    pub fn before_episode(
+        &mut self,
+        transport: &Transport,
+        publisher: &mut TransitionPublisher,
+        redelivery: Option<&mut Redelivery>,
+    ) -> Result<(), Stopped> {
         if self.pacing != Pacing::Episode {
             return Ok(());
         }
-        let id = self.actor_id;
-        self.wait_for(transport, |p| p.caught_up(id, next_seq))
+        let (id, next_seq) = (self.actor_id, publisher.next_seq());
+        self.wait_for(transport, publisher, redelivery, |p| {
+            p.caught_up(id, next_seq)
+        })
     }
 
     fn wait_for(
         &mut self,
         transport: &Transport,
+        publisher: &mut TransitionPublisher,
+        mut redelivery: Option<&mut Redelivery>,
         ready: impl Fn(&LearnerProgress) -> bool,
     ) -> Result<(), Stopped> {
         let started = Instant::now();
         let mut said = Duration::ZERO;
         loop {
+            if let Some(r) = redelivery.as_deref_mut()
+                && let Err(e) = r.sync(publisher)
+            {
+                tracing::warn!("{e}; cannot send again what the learner lost");
+            }
             let newest = match self.progress.latest() {
                 Ok(p) => p,
                 Err(e) => {

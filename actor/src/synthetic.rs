@@ -10,7 +10,7 @@ use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
 use serde::Serialize;
 use shm_schemas::{
-    Controller, CycleChannel, CycleKind, CycleMessage, FrameLayout, TransitionFlags,
+    Controller, CycleChannel, CycleKind, CycleMessage, FrameLayout, Redelivery, TransitionFlags,
     TransitionHeader, TransitionPublisher, TransitionSendError, Transport,
 };
 
@@ -53,6 +53,11 @@ pub struct ActorSummary {
     pub sent: u64,
     /// Transitions the transport could not deliver (each retried).
     pub dropped: u64,
+    /// Transitions sent again to a learner that restarted.
+    pub resent: u64,
+    /// Transitions sent that the learner had not confirmed as durable when
+    /// this actor stopped (0 unless the learner was down at the end).
+    pub unconfirmed: u64,
     /// Sends that had to wait for the learner.
     pub waited: u64,
     /// Reset cycles requested (learn) or completed (reset).
@@ -123,9 +128,17 @@ fn learn_episodes(
         .map(|_| rng.random_range(-1.0..1.0))
         .collect();
     let mut episode = 0u64;
+    let mut redelivery = match Redelivery::new(transport, publisher.actor_id()) {
+        Ok(r) => Some(r),
+        Err(e) => {
+            tracing::warn!("{e}; a restarted learner will not get what it lost");
+            None
+        }
+    };
     'episodes: while settings.episodes.is_none_or(|n| episode < n) {
         if let Some(p) = pacer.as_deref_mut()
-            && p.before_episode(transport, publisher.next_seq()).is_err()
+            && p.before_episode(transport, publisher, redelivery.as_mut())
+                .is_err()
         {
             break 'episodes;
         }
@@ -179,16 +192,27 @@ fn learn_episodes(
                 .set_vectors(&obs, &next, &action, &vec![0.0; action.len()])
                 .map_err(TransitionSendError::Invalid)?;
             frames.paint(episode, step);
+            if let Some(r) = redelivery.as_mut() {
+                r.sync(publisher)?;
+            }
             if let Some(p) = pacer.as_deref_mut()
-                && p.before_send(transport, publisher.next_seq()).is_err()
+                && p.before_send(transport, publisher, redelivery.as_mut())
+                    .is_err()
             {
                 break 'episodes;
             }
             // The transition stays ours until it is delivered: retry on a
-            // missing or busy learner until asked to stop.
+            // missing or busy learner until asked to stop; then until the
+            // learner has made it durable.
             loop {
-                match publisher.send(&header, &frames.parts(flags)) {
-                    Ok(_) => break,
+                let parts = frames.parts(flags);
+                match publisher.send(&header, &parts) {
+                    Ok(seq) => {
+                        if let Some(r) = redelivery.as_mut() {
+                            r.hold(&header, seq, &parts);
+                        }
+                        break;
+                    }
                     Err(TransitionSendError::Invalid(e)) => {
                         return Err(TransitionSendError::Invalid(e));
                     }
@@ -197,6 +221,9 @@ fn learn_episodes(
                         tracing::warn!("{e}; retrying");
                         if !transport.wait(Duration::from_millis(100)) {
                             break 'episodes;
+                        }
+                        if let Some(r) = redelivery.as_mut() {
+                            r.sync(publisher)?;
                         }
                     }
                 }
@@ -236,12 +263,20 @@ fn learn_episodes(
             }
         }
     }
+    if let Some(r) = redelivery.as_mut() {
+        summary.unconfirmed = r.settle(publisher, SETTLE) as u64;
+        summary.resent = r.resent;
+    }
     let stats = publisher.stats();
     summary.sent = stats.sent;
     summary.dropped = stats.dropped;
     summary.waited = stats.waited;
     Ok(())
 }
+
+/// How long a stopping actor waits for the learner to make what it sent
+/// durable.
+pub const SETTLE: Duration = Duration::from_secs(5);
 
 /// Runs the resetting robot: answers every reset request after `reset_time`.
 pub fn run_reset(
@@ -351,7 +386,7 @@ mod tests {
         assert_eq!(
             serde_json::to_string(&summary).expect("json"),
             "{\"robot\":\"spot-2\",\"role\":\"reset\",\"episodes\":0,\"sent\":0,\
-             \"dropped\":0,\"waited\":0,\"resets\":0,\"learner_waits\":0,\"learner_wait_s\":0.0,\
+             \"dropped\":0,\"resent\":0,\"unconfirmed\":0,\"waited\":0,\"resets\":0,\"learner_waits\":0,\"learner_wait_s\":0.0,\
              \"reset_timeouts\":1,\
              \"weights_version\":4,\"weights_applied\":3,\"weights_refused\":0}"
         );

@@ -255,11 +255,26 @@ fn restart_only() -> RestartPolicy {
     }
 }
 
+/// The file holding `server`'s bearer token for the run in `run_dir`:
+/// launch writes a fresh token there before it starts anything, the
+/// server requires it and the actors send it.
+pub fn token_file(run_dir: &Path, server: &str) -> PathBuf {
+    run_dir.join("tokens").join(format!("{server}.token"))
+}
+
 /// The playpen (`robot-bridge sim`) or the reward server: both announce
-/// the port they listen on.
+/// the port they listen on, and both require the run's token.
 fn server(binary: &'static str, first: &[&str], args: &Args, facts: &Facts<'_>) -> ProcessSpec {
     let mut a: Vec<Arg> = first.iter().map(|s| Arg::Text((*s).to_owned())).collect();
-    a.extend(text(["--config", facts.config, "--listen", ANY_LOCAL_PORT]));
+    let token = token_file(facts.run_dir, binary).display().to_string();
+    a.extend(text([
+        "--config",
+        facts.config,
+        "--listen",
+        ANY_LOCAL_PORT,
+        "--token-file",
+        &token,
+    ]));
     // The reward server has no randomness of its own to seed.
     if let (Some(seed), "robot-bridge") = (args.seed, binary) {
         a.extend(text(["--seed", &seed.to_string()]));
@@ -318,9 +333,12 @@ fn learner(args: &Args, facts: &Facts<'_>, profile: Profile) -> ProcessSpec {
         },
         restart: RestartPolicy {
             max_restarts: MAX_RESTARTS,
+            // The journal exists from the learner's first moment (and
+            // the checkpoint only after a while): a learner that died at
+            // any point comes back with what it had.
             resume: Some(Resume {
                 flag: "--resume",
-                when_exists: facts.run_dir.join(runfiles::CHECKPOINT_FILE),
+                when_exists: facts.run_dir.join(runfiles::JOURNAL_FILE),
             }),
         },
     }
@@ -348,6 +366,14 @@ fn actor(entry: &RobotEntry, args: &Args, facts: &Facts<'_>, profile: Profile) -
         a.push(Arg::AddressOf("robot-bridge".to_owned()));
         a.push(Arg::Text("--reward".to_owned()));
         a.push(Arg::AddressOf("reward-server".to_owned()));
+        let bridge_token = token_file(facts.run_dir, "robot-bridge");
+        let reward_token = token_file(facts.run_dir, "reward-server");
+        a.extend(text([
+            "--bridge-token-file",
+            &bridge_token.display().to_string(),
+            "--reward-token-file",
+            &reward_token.display().to_string(),
+        ]));
         a.extend(text(["--mode", args.mode.as_str()]));
     }
     if let Some(seed) = args.seed {

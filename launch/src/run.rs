@@ -64,6 +64,11 @@ pub fn run(args: Args, shutdown: supervise::StopRequested) -> anyhow::Result<boo
         cores: std::thread::available_parallelism().map_or(1, |n| n.get()),
     };
     let plan = plan::plan(&args, &facts)?;
+    if !args.synthetic {
+        for server in ["robot-bridge", "reward-server"] {
+            write_token(&plan::token_file(&run_dir, server))?;
+        }
+    }
     if args.synthetic {
         eprintln!(
             "launch: {task_name}: --synthetic: {} actor(s) stream synthetic episodes (random \
@@ -77,4 +82,31 @@ pub fn run(args: Args, shutdown: supervise::StopRequested) -> anyhow::Result<boo
         plan.profile
     );
     Ok(supervise::supervise(&plan, &bin_dir, &run_dir, shutdown)?)
+}
+
+/// Writes a fresh random bearer token to `path`, readable by this user
+/// only (a token of an earlier launch of the same folder is replaced).
+fn write_token(path: &Path) -> anyhow::Result<()> {
+    use std::io::{Read, Write};
+    use std::os::unix::fs::{OpenOptionsExt, PermissionsExt};
+    if let Some(dir) = path.parent() {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+        std::fs::set_permissions(dir, std::fs::Permissions::from_mode(0o700))
+            .with_context(|| format!("making {} private", dir.display()))?;
+    }
+    let mut bytes = [0u8; 32];
+    std::fs::File::open("/dev/urandom")
+        .and_then(|mut f| f.read_exact(&mut bytes))
+        .context("reading /dev/urandom for the run's tokens")?;
+    let token: String = bytes.iter().map(|b| format!("{b:02x}")).collect();
+    let mut file = std::fs::OpenOptions::new()
+        .write(true)
+        .create(true)
+        .truncate(true)
+        .mode(0o600)
+        .open(path)
+        .with_context(|| format!("writing the token file {}", path.display()))?;
+    file.write_all(token.as_bytes())
+        .with_context(|| format!("writing the token file {}", path.display()))?;
+    Ok(())
 }

@@ -75,8 +75,16 @@ struct Proc<'p> {
     args: Vec<String>,
     child: Child,
     log: PathBuf,
+    /// Restarts since it last ran healthy for [`HEALTHY_AFTER`].
     restarts: u32,
+    /// When it was last started.
+    started: Instant,
 }
+
+/// A process that ran this long before it exited is not crash-looping:
+/// its restart count starts over (a 15-hour run survives more than three
+/// faults; a process that dies at once still gives up after three).
+pub const HEALTHY_AFTER: Duration = Duration::from_secs(10);
 
 /// Whether Ctrl-C / SIGTERM has asked the run to stop (in the binary,
 /// `shm_schemas::signal::termination_requested`; tests pass their own).
@@ -161,6 +169,7 @@ impl<'a> Supervisor<'a> {
             child,
             log: log.clone(),
             restarts: 0,
+            started: Instant::now(),
         });
         match spec.ready {
             Readiness::Started => {}
@@ -221,6 +230,9 @@ impl<'a> Supervisor<'a> {
                     continue;
                 };
                 let max = p.spec.restart.max_restarts;
+                if p.started.elapsed() >= HEALTHY_AFTER {
+                    p.restarts = 0;
+                }
                 if p.restarts >= max || (self.shutdown)() {
                     failed = Some(format!(
                         "{} exited early ({status}) after {} restart(s); see {}",
@@ -270,6 +282,7 @@ impl<'a> Supervisor<'a> {
         p.child = child;
         p.args = args;
         p.restarts += 1;
+        p.started = Instant::now();
         Ok(())
     }
 

@@ -22,6 +22,7 @@ pub mod config;
 pub mod device;
 pub mod frames;
 pub mod fused;
+pub mod journal;
 pub mod metrics;
 pub mod nets;
 pub mod optim;

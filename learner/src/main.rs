@@ -127,27 +127,54 @@ fn run(config: Config) -> anyhow::Result<()> {
     let obs = &config.observation;
     let spec = SessionSpec::from_config(lc, obs);
     let checkpoint = config.run_dir.join(runfiles::CHECKPOINT_FILE);
+    let journal_path = config.run_dir.join(learner::journal::JOURNAL_FILE);
+    let journaled = std::fs::metadata(&journal_path).is_ok_and(|m| m.len() > 0);
     let mut session = if config.resume {
-        if !checkpoint.is_file() {
-            anyhow::bail!("--resume: there is no checkpoint {}", checkpoint.display());
-        }
-        let s = Session::resume(spec, config.device, &checkpoint)?;
-        tracing::info!(
-            updates = s.agent().updates(),
-            transitions = s.transitions(),
-            "resumed from {}",
-            checkpoint.display()
-        );
-        s
-    } else {
-        if checkpoint.exists() {
+        if checkpoint.is_dir() {
             anyhow::bail!(
-                "{} already holds a checkpoint; pass --resume to continue it or choose another --run-dir",
+                "--resume: {} is a folder, not a checkpoint file",
+                checkpoint.display()
+            );
+        }
+        if checkpoint.is_file() {
+            let s = Session::resume(spec, config.device, &checkpoint)?;
+            tracing::info!(
+                updates = s.agent().updates(),
+                transitions = s.transitions(),
+                "resumed from {}",
+                checkpoint.display()
+            );
+            s
+        } else if journal_path.is_file() {
+            // Killed before its first checkpoint: everything is in the
+            // journal.
+            Session::new(spec, config.device)?
+        } else {
+            anyhow::bail!(
+                "--resume: there is no checkpoint {} and no journal {}",
+                checkpoint.display(),
+                journal_path.display()
+            );
+        }
+    } else {
+        if checkpoint.exists() || journaled {
+            anyhow::bail!(
+                "{} already holds a run (a checkpoint or a journal); pass --resume to continue it \
+                 or choose another --run-dir",
                 config.run_dir.display()
             );
         }
         Session::new(spec, config.device)?
     };
+    let replayed = replay_journal(&mut session, &journal_path, obs.frame_layout())?;
+    if replayed > 0 {
+        tracing::info!(
+            replayed,
+            transitions = session.transitions(),
+            "took in the journal's transitions the checkpoint did not hold"
+        );
+    }
+    let mut journal = learner::journal::Journal::open(&journal_path)?;
     tracing::info!(
         capacity = lc.replay_capacity,
         mib_per_buffer_when_full = session.buffers().0.bytes_per_transition()
@@ -184,12 +211,17 @@ fn run(config: Config) -> anyhow::Result<()> {
         utd: config.learner.utd as u32,
         warmup: config.learner.warmup,
         slack: config.learner.insert_slack,
+        epoch: shm_schemas::clock::monotonic_ns(),
         ..shm_schemas::LearnerProgress::default()
     };
+    // Everything taken in so far is durable: in the checkpoint or the
+    // journal it was replayed from.
+    let mut receipts = Receipts::default();
+    receipts.synced(&session);
     let mut metrics = MetricsCsv::open(&config.run_dir)?;
     let mut episodes = MetricsCsv::open_episodes(&config.run_dir)?;
     let mut published = publish(&weights, &session)?;
-    tell(&pacer, &mut progress, &session)?;
+    tell(&pacer, &mut progress, &session, &receipts)?;
     tracing::info!("ready: subscribed to transitions, publishing weights and progress");
 
     let mut last_row = Instant::now();
@@ -203,15 +235,13 @@ fn run(config: Config) -> anyhow::Result<()> {
         while let Some(t) = subscriber.receive()? {
             received = true;
             let header = t.header();
-            if !progress.receipt(header.actor_id, header.publisher_seq) && !receipts_full {
-                receipts_full = true;
-                tracing::warn!(
-                    actor = header.actor_id,
-                    "more than {} actors: this one's transitions in flight are not seen by \
-                     the rate limiter",
-                    shm_schemas::progress::MAX_RECEIPTS
-                );
+            let origin = t.origin();
+            if !session.admit(origin, header) {
+                receipts.duplicates += 1;
+                continue;
             }
+            receipts.seen(header.actor_id, origin);
+            journal.append(origin, header, t.payload())?;
             if let Err(e) = session.ingest(header, t.payload()) {
                 refusals += 1;
                 if refusals <= 10 || refusals.is_power_of_two() {
@@ -219,21 +249,33 @@ fn run(config: Config) -> anyhow::Result<()> {
                 }
             }
         }
+        if journal.sync_if_due()? {
+            receipts.synced(&session);
+            received = true;
+        }
         if received {
-            tell(&pacer, &mut progress, &session)?;
+            if !tell(&pacer, &mut progress, &session, &receipts)? && !receipts_full {
+                receipts_full = true;
+                tracing::warn!(
+                    "more than {} actors: the rate limiter does not see the transitions in \
+                     flight of the others, and they are not told what is durable",
+                    shm_schemas::progress::MAX_RECEIPTS
+                );
+            }
             for e in session.take_finished() {
                 episodes.write_episode(&e)?;
             }
         }
         match session.maybe_update()? {
             Some(_) => {
-                tell(&pacer, &mut progress, &session)?;
+                tell(&pacer, &mut progress, &session, &receipts)?;
                 let updates = session.agent().updates();
                 if updates >= published + config.learner.publish_every {
                     published = publish(&weights, &session)?;
                 }
                 if updates.is_multiple_of(config.learner.checkpoint_every) {
-                    save(&mut session, &checkpoint)?;
+                    save(&mut session, &checkpoint, &mut journal)?;
+                    receipts.synced(&session);
                 }
             }
             None => {
@@ -271,8 +313,12 @@ fn run(config: Config) -> anyhow::Result<()> {
     // actors wait only between episodes): the run ends at the configured
     // update-to-data ratio.
     while let Some(t) = subscriber.receive()? {
-        let _ = session.ingest(t.header(), t.payload());
+        if session.admit(t.origin(), t.header()) {
+            journal.append(t.origin(), t.header(), t.payload())?;
+            let _ = session.ingest(t.header(), t.payload());
+        }
     }
+    journal.sync()?;
     for e in session.take_finished() {
         episodes.write_episode(&e)?;
     }
@@ -301,7 +347,7 @@ fn run(config: Config) -> anyhow::Result<()> {
         );
     }
     publish(&weights, &session)?;
-    save(&mut session, &checkpoint)?;
+    save(&mut session, &checkpoint, &mut journal)?;
     let row = write_row(&mut metrics, &mut session, &subscriber)?;
     plot(&config.run_dir);
     for (actor, s) in &subscriber.stats().per_actor {
@@ -318,6 +364,7 @@ fn run(config: Config) -> anyhow::Result<()> {
         updates = row.updates,
         rejected = row.rejected,
         lost = row.lost,
+        duplicates = receipts.duplicates,
         "learner stopped cleanly"
     );
     Ok(())
@@ -332,9 +379,17 @@ fn plot(run_dir: &std::path::Path) {
     }
 }
 
-fn save(session: &mut Session, path: &std::path::Path) -> anyhow::Result<()> {
+/// Writes a checkpoint, after which the journal starts empty (a kill
+/// between the two leaves records the checkpoint holds: a resume takes
+/// each sequence number once, so they are skipped).
+fn save(
+    session: &mut Session,
+    path: &std::path::Path,
+    journal: &mut learner::journal::Journal,
+) -> anyhow::Result<()> {
     let started = Instant::now();
     session.save_checkpoint(path)?;
+    journal.restart()?;
     // The policy on its own, for evaluation and deployment (`actor --weights`).
     if let Some(dir) = path.parent() {
         let agent = session.agent();
@@ -354,11 +409,63 @@ fn tell(
     pacer: &shm_schemas::ProgressPublisher,
     progress: &mut shm_schemas::LearnerProgress,
     session: &Session,
-) -> anyhow::Result<()> {
+    receipts: &Receipts,
+) -> anyhow::Result<bool> {
     progress.updates = session.agent().updates();
     progress.inserts = session.transitions();
+    let mut all_fit = true;
+    for (&actor, &origin) in &receipts.origin_of {
+        let Some(l) = session.ledgers().0.get(&origin) else {
+            continue;
+        };
+        let durable = receipts.durable.get(&origin).copied().unwrap_or(0);
+        all_fit &= progress.set_receipt(actor, origin, l.next, durable);
+    }
     pacer.publish(progress)?;
-    Ok(())
+    Ok(all_fit)
+}
+
+/// What the progress message tells each actor: its newest publisher, and
+/// how far each publisher's transitions are durable.
+#[derive(Debug, Default)]
+struct Receipts {
+    /// Each actor's newest publisher.
+    origin_of: std::collections::BTreeMap<u32, u128>,
+    /// Per publisher: every sequence number below this one is durable.
+    durable: std::collections::BTreeMap<u128, u64>,
+    /// Second deliveries of transitions already taken in.
+    duplicates: u64,
+}
+
+impl Receipts {
+    fn seen(&mut self, actor: u32, origin: u128) {
+        self.origin_of.insert(actor, origin);
+    }
+
+    /// Everything the session took in is durable now.
+    fn synced(&mut self, session: &Session) {
+        for (&origin, l) in &session.ledgers().0 {
+            self.durable.insert(origin, l.low_water());
+            self.origin_of.entry(l.actor_id).or_insert(origin);
+        }
+    }
+}
+
+/// Takes in the journal's records the session does not hold yet; how many.
+fn replay_journal(
+    session: &mut Session,
+    path: &std::path::Path,
+    layout: shm_schemas::FrameLayout,
+) -> anyhow::Result<u64> {
+    let mut n = 0;
+    for r in learner::journal::read(path, layout)? {
+        if session.admit(r.origin, &r.header) {
+            // A transition the replay refuses was refused the first time too.
+            let _ = session.ingest(&r.header, &r.payload);
+            n += 1;
+        }
+    }
+    Ok(n)
 }
 
 /// Publishes the current policy; returns its version (the update count).
@@ -377,7 +484,9 @@ fn write_row(
 ) -> anyhow::Result<MetricsRow> {
     let mut row = session.metrics_row();
     row.rejected = subscriber.stats().rejected;
-    row.lost = subscriber.stats().lost;
+    // Sequence numbers never taken in: lost in transport, or held by an
+    // actor that died before a restarted learner could take them again.
+    row.lost = session.ledgers().missing();
     metrics.write(&row)?;
     tracing::info!(
         updates = row.updates,

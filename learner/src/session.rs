@@ -20,6 +20,7 @@ use shm_schemas::{SampleToInsertRatio, TransitionFlags, TransitionHeader};
 use tch::Device;
 
 use crate::checkpoint::{self, Blocks, CheckpointError};
+use crate::journal::{Ledger, Ledgers};
 use crate::nets::encoder::EncoderSpec;
 use crate::replay::{Replay, ReplayInsertError, ReplaySpec, sample_symmetric};
 use crate::rlpd::{Rlpd, RlpdConfig, RlpdUpdateError, UpdateInfo};
@@ -247,6 +248,7 @@ pub struct Session {
     started: Instant,
     last_row_at: Instant,
     updates_at_last_row: u64,
+    ledgers: Ledgers,
 }
 
 impl Session {
@@ -279,6 +281,7 @@ impl Session {
             transitions: 0,
             refused: 0,
             episodes: 0,
+            ledgers: Ledgers::default(),
             returns_in_progress: HashMap::new(),
             episodes_in_progress: HashMap::new(),
             finished: Vec::new(),
@@ -317,6 +320,19 @@ impl Session {
     /// Online and prior buffer sizes.
     pub fn buffer_lens(&self) -> (usize, usize) {
         (self.online.len(), self.prior.len())
+    }
+
+    /// Takes in sequence number `header.publisher_seq` of publisher
+    /// `origin`: `true` when it is new and goes on to [`Session::ingest`],
+    /// `false` for a second delivery of one already taken in.
+    pub fn admit(&mut self, origin: u128, header: &TransitionHeader) -> bool {
+        self.ledgers
+            .admit(origin, header.actor_id, header.publisher_seq)
+    }
+
+    /// What was taken in of each publisher.
+    pub fn ledgers(&self) -> &Ledgers {
+        &self.ledgers
     }
 
     /// Stores one received (validated) transition and updates the episode
@@ -528,6 +544,9 @@ impl Session {
     }
 }
 
+/// The checkpoint metadata's format; a resume refuses any other.
+const SESSION_FORMAT: u32 = 1;
+
 /// The session's counters and statistics in a checkpoint.
 #[derive(Debug, Serialize, Deserialize)]
 struct SessionMeta {
@@ -540,6 +559,9 @@ struct SessionMeta {
     recent_success: Vec<bool>,
     seed: u64,
     online_bytes: u64,
+    /// What was taken in of each publisher (absent in older checkpoints).
+    #[serde(default)]
+    ledgers: Vec<(String, Ledger)>,
 }
 
 impl Session {
@@ -566,7 +588,7 @@ impl Session {
             .collect();
         in_progress.sort_by_key(|(a, _)| *a);
         let meta = SessionMeta {
-            format: 1,
+            format: SESSION_FORMAT,
             transitions: self.transitions,
             refused: self.refused,
             episodes: self.episodes,
@@ -575,6 +597,7 @@ impl Session {
             recent_success: self.recent_success.iter().copied().collect(),
             seed,
             online_bytes,
+            ledgers: self.ledgers.to_meta(),
         };
         let mismatch = |why: String| CheckpointError::Mismatch {
             path: path.to_owned(),
@@ -597,8 +620,26 @@ impl Session {
         };
         let meta: SessionMeta =
             serde_json::from_slice(&blocks.meta).map_err(|e| mismatch(format!("metadata: {e}")))?;
+        if meta.format != SESSION_FORMAT {
+            return Err(mismatch(format!(
+                "metadata format {}, this learner reads {SESSION_FORMAT}",
+                meta.format
+            )));
+        }
         let mut session = Self::new(spec.clone(), device).map_err(|e| mismatch(e.to_string()))?;
         let tensors = crate::tensors::decode(&blocks.tensors).map_err(&mismatch)?;
+        // A checksum proves the bytes are the ones written, not that what
+        // was written is sound: a NaN weight would act NaN forever.
+        let mut names: Vec<&String> = tensors.keys().collect();
+        names.sort();
+        for name in names {
+            let t = &tensors[name];
+            if t.is_floating_point() && t.isfinite().all().int64_value(&[]) == 0 {
+                return Err(mismatch(format!(
+                    "tensor {name} holds NaN or infinite values"
+                )));
+            }
+        }
         session
             .agent
             .load_state_tensors(&|name| tensors.get(name).map(tch::Tensor::shallow_clone))
@@ -609,6 +650,22 @@ impl Session {
             .map_err(|e| mismatch(format!("online replay: {e}")))?;
         session.prior = Replay::decode(spec.replay, prior)
             .map_err(|e| mismatch(format!("prior replay: {e}")))?;
+        let stored = (session.online.len() + session.prior.len()) as u64;
+        let wrapped = session.online.len() >= session.online.spec().capacity
+            || session.prior.len() >= session.prior.spec().capacity;
+        if meta.transitions < stored || (!wrapped && meta.transitions != stored) {
+            return Err(mismatch(format!(
+                "{} transitions recorded, but the replay buffers hold {stored}",
+                meta.transitions
+            )));
+        }
+        if meta.episodes > meta.transitions {
+            return Err(mismatch(format!(
+                "{} episodes recorded in {} transitions",
+                meta.episodes, meta.transitions
+            )));
+        }
+        session.ledgers = Ledgers::from_meta(&meta.ledgers).map_err(&mismatch)?;
         session.transitions = meta.transitions;
         session.refused = meta.refused;
         session.episodes = meta.episodes;

@@ -132,6 +132,72 @@ fn a_resumed_session_continues_bit_identically() {
 }
 
 #[test]
+fn a_checkpoint_whose_contents_make_no_sense_is_refused_despite_its_checksum() {
+    let _turn = turn();
+    let dir = std::env::temp_dir().join(format!("session-sense-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).expect("dir");
+    let path = dir.join(runfiles::CHECKPOINT_FILE);
+    let mut a = session(4);
+    for i in 0..12 {
+        a.ingest(&transition(i, TransitionFlags::empty(), 0.5), &[])
+            .expect("ingest");
+    }
+    a.save_checkpoint(&path).expect("save");
+    let good = learner::checkpoint::read(&path).expect("read");
+    let meta: serde_json::Value = serde_json::from_slice(&good.meta).expect("json");
+    // Each rewrite gets a fresh, valid checksum: only the contents are bad.
+    let refused = |blocks: learner::checkpoint::Blocks, needle: &str| {
+        learner::checkpoint::write(&path, &blocks).expect("write");
+        let err = Session::resume(a.spec().clone(), Device::Cpu, &path).expect_err(needle);
+        let msg = err.to_string();
+        assert!(
+            msg.contains(needle) && msg.contains("checkpoint.bin"),
+            "{msg}"
+        );
+    };
+    let with_meta = |key: &str, value: serde_json::Value| {
+        let mut m = meta.clone();
+        m[key] = value;
+        learner::checkpoint::Blocks {
+            meta: serde_json::to_vec(&m).expect("json"),
+            ..good.clone()
+        }
+    };
+    refused(with_meta("format", 99.into()), "metadata format 99");
+    refused(
+        with_meta("transitions", 1_000_000_000_000_000_000u64.into()),
+        "1000000000000000000 transitions recorded, but the replay buffers hold 12",
+    );
+    refused(
+        with_meta("episodes", 13.into()),
+        "13 episodes recorded in 12",
+    );
+    let mut tensors: Vec<(String, tch::Tensor)> = learner::tensors::decode(&good.tensors)
+        .expect("decode")
+        .into_iter()
+        .collect();
+    tensors.sort_by(|x, y| x.0.cmp(&y.0));
+    let k = tensors
+        .iter()
+        .position(|(_, t)| t.is_floating_point() && t.numel() > 1)
+        .expect("a weight");
+    let name = tensors[k].0.clone();
+    let _ = tensors[k].1.fill_(f64::NAN);
+    refused(
+        learner::checkpoint::Blocks {
+            tensors: learner::tensors::encode(&tensors).expect("encode"),
+            ..good.clone()
+        },
+        &format!("tensor {name} holds NaN"),
+    );
+    // The untouched blocks still resume.
+    learner::checkpoint::write(&path, &good).expect("write");
+    let b = Session::resume(a.spec().clone(), Device::Cpu, &path).expect("resume");
+    assert_eq!(b.transitions(), 12);
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
 fn updates_follow_the_data_not_the_clock() {
     let _turn = turn();
     let mut s = session(10);

@@ -6,6 +6,7 @@
 use nalgebra::{Isometry3, Point3, Quaternion, Translation3, UnitQuaternion};
 
 use crate::pb::common as pb;
+use crate::pose::MAX_POSITION_M;
 
 /// Pinhole intrinsics in pixels.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -116,6 +117,15 @@ pub fn pose3_from_wire(p: &pb::Pose3) -> Result<Isometry3<f64>, ImageDecodeError
             });
         }
     }
+    for (name, value) in [("x", p.x), ("y", p.y), ("z", p.z)] {
+        if value.abs() > MAX_POSITION_M {
+            return Err(ImageDecodeError::OutOfRange {
+                field: format!("extrinsics.{name}"),
+                value,
+                limit: MAX_POSITION_M,
+            });
+        }
+    }
     let q = Quaternion::new(p.qw, p.qx, p.qy, p.qz);
     if (q.norm() - 1.0).abs() > 1e-3 {
         return Err(ImageDecodeError::NotUnit { norm: q.norm() });
@@ -188,7 +198,29 @@ pub enum ImageDecodeError {
         /// Its norm.
         norm: f64,
     },
+    /// A camera position beyond the playpen's scale.
+    #[error("{field}: {value} m lies beyond {limit} m")]
+    OutOfRange {
+        /// The component (`extrinsics.z`).
+        field: String,
+        /// Its value.
+        value: f64,
+        /// The bound on its magnitude.
+        limit: f64,
+    },
+    /// A side longer than any camera's.
+    #[error("{side} = {px}: an image side is at most {MAX_IMAGE_SIDE_PX} pixels")]
+    TooLarge {
+        /// `width` or `height`.
+        side: &'static str,
+        /// Its value.
+        px: u32,
+    },
 }
+
+/// The longest image side the protocols accept, pixels: beyond any
+/// camera's, and small enough that no size computed from it overflows.
+pub const MAX_IMAGE_SIDE_PX: u32 = 8192;
 
 /// Little-endian f32 bytes of a depth image, as the wire carries them.
 pub fn depth_to_bytes(depth_m: &[f32]) -> Vec<u8> {
@@ -234,6 +266,11 @@ pub fn encode_rgbd(
 /// pixels.
 pub fn check_rgb(img: &pb::RgbdImage) -> Result<usize, ImageDecodeError> {
     let (width, height, bytes) = (img.width, img.height, img.rgb.len());
+    for (side, px) in [("width", width), ("height", height)] {
+        if px > MAX_IMAGE_SIDE_PX {
+            return Err(ImageDecodeError::TooLarge { side, px });
+        }
+    }
     let n = (width as usize) * (height as usize);
     if n == 0 || bytes == 0 {
         return Err(ImageDecodeError::Empty {
@@ -384,5 +421,18 @@ mod tests {
             e.qw = 3.0;
         }
         check(img, "extrinsics: the quaternion has norm");
+        let mut img = image();
+        if let Some(e) = img.extrinsics.as_mut() {
+            e.z = 1e300;
+        }
+        check(img, "extrinsics.z: 1");
+        // Sizes whose product of bytes would overflow 64 bits.
+        let mut img = image();
+        (img.width, img.height) = (3_062_868_337, 2_007_567_422);
+        img.rgb.truncate(26);
+        check(img, "width = 3062868337: an image side is at most 8192");
+        let mut img = image();
+        img.height = 8193;
+        check(img, "height = 8193");
     }
 }

@@ -55,11 +55,50 @@ pub fn endpoint(addr: &str, default_scheme: &str) -> Result<Endpoint, EndpointEr
         .initial_connection_window_size(Some(CONNECTION_WINDOW_BYTES)))
 }
 
-/// A server builder with the same windows as [`endpoint`].
+/// Calls one connection may have in flight at once: a client that sends
+/// calls and never reads their answers holds at most this many.
+pub const MAX_STREAMS_PER_CONNECTION: u32 = 32;
+
+/// How often a server pings an idle connection, and how long it waits for
+/// the answer before it drops the connection.
+pub const KEEPALIVE: Duration = Duration::from_secs(20);
+
+/// A server builder with the same windows as [`endpoint`], a bound on
+/// the calls in flight per connection, and an HTTP/2 keepalive that drops
+/// a peer that has gone away. Serve it with
+/// [`crate::incoming::guarded`], which bounds the connections and sets
+/// TCP keepalive on each.
 pub fn server() -> Server {
     Server::builder()
         .initial_stream_window_size(Some(STREAM_WINDOW_BYTES))
         .initial_connection_window_size(Some(CONNECTION_WINDOW_BYTES))
+        .max_concurrent_streams(Some(MAX_STREAMS_PER_CONNECTION))
+        .concurrency_limit_per_connection(MAX_STREAMS_PER_CONNECTION as usize)
+        .http2_keepalive_interval(Some(KEEPALIVE))
+        .http2_keepalive_timeout(Some(KEEPALIVE))
+}
+
+/// Why a server will not listen where it was asked to.
+#[derive(Debug, thiserror::Error)]
+#[error(
+    "refusing to listen on {addr} without a token: every process on the network could \
+     call it; pass --token-file (and TLS), or listen on a loopback address (127.0.0.1)"
+)]
+pub struct OpenListenError {
+    /// The address asked for.
+    pub addr: std::net::SocketAddr,
+}
+
+/// Refuses a listening address beyond loopback unless calls need a token.
+pub fn refuse_open_listen(
+    addr: std::net::SocketAddr,
+    has_token: bool,
+) -> Result<(), OpenListenError> {
+    if addr.ip().is_loopback() || has_token {
+        Ok(())
+    } else {
+        Err(OpenListenError { addr })
+    }
 }
 
 #[cfg(test)]
@@ -72,6 +111,20 @@ mod tests {
         assert_eq!(e.uri().to_string(), "http://127.0.0.1:50061/");
         let e = endpoint("https://localhost:9", "http").expect("uri");
         assert_eq!(e.uri().scheme_str(), Some("https"));
+    }
+
+    #[test]
+    fn only_loopback_listens_without_a_token() {
+        let at = |a: &str| a.parse::<std::net::SocketAddr>().expect("address");
+        assert!(refuse_open_listen(at("127.0.0.1:50061"), false).is_ok());
+        assert!(refuse_open_listen(at("[::1]:50061"), false).is_ok());
+        assert!(refuse_open_listen(at("0.0.0.0:50061"), true).is_ok());
+        let e = refuse_open_listen(at("0.0.0.0:50061"), false).expect_err("open");
+        assert!(
+            e.to_string().contains("0.0.0.0:50061 without a token"),
+            "{e}"
+        );
+        assert!(refuse_open_listen(at("192.168.1.20:1"), false).is_err());
     }
 
     #[test]

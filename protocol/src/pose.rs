@@ -70,16 +70,42 @@ impl Pose2 {
         let p = p.ok_or_else(|| PoseDecodeError::Missing {
             field: field.to_owned(),
         })?;
-        for (name, value) in [("x", p.x), ("y", p.y), ("yaw", p.yaw)] {
-            if !value.is_finite() {
-                return Err(PoseDecodeError::NotFinite {
-                    field: format!("{field}.{name}"),
-                    value,
-                });
-            }
+        for (name, value, limit) in [
+            ("x", p.x, MAX_POSITION_M),
+            ("y", p.y, MAX_POSITION_M),
+            ("yaw", p.yaw, MAX_YAW_RAD),
+        ] {
+            check_component(&format!("{field}.{name}"), value, limit)?;
         }
         Ok(Self::new(p.x, p.y, p.yaw))
     }
+}
+
+/// The largest distance from the playpen's origin a wire position may
+/// have, metres: well beyond any pen, well short of what breaks the
+/// physics (a body at 1e38 m overflows its bounding volumes).
+pub const MAX_POSITION_M: f64 = 100.0;
+
+/// The largest yaw a wire pose may have, radians (about 160 turns).
+pub const MAX_YAW_RAD: f64 = 1e3;
+
+/// One checked component of a wire pose or state: finite, and within
+/// `limit` of zero. `field` names it (`pose.yaw`).
+pub fn check_component(field: &str, value: f64, limit: f64) -> Result<f64, PoseDecodeError> {
+    if !value.is_finite() {
+        return Err(PoseDecodeError::NotFinite {
+            field: field.to_owned(),
+            value,
+        });
+    }
+    if value.abs() > limit {
+        return Err(PoseDecodeError::OutOfRange {
+            field: field.to_owned(),
+            value,
+            limit,
+        });
+    }
+    Ok(value)
 }
 
 /// Why a wire pose cannot be used.
@@ -98,6 +124,16 @@ pub enum PoseDecodeError {
         field: String,
         /// Its value.
         value: f64,
+    },
+    /// A component lies beyond the playpen's scale.
+    #[error("{field} = {value}: must lie within [-{limit}, {limit}]")]
+    OutOfRange {
+        /// The field, down to the component.
+        field: String,
+        /// Its value.
+        value: f64,
+        /// The bound on its magnitude.
+        limit: f64,
     },
 }
 
@@ -119,6 +155,25 @@ mod tests {
 
     fn close(a: f64, b: f64) {
         assert!((a - b).abs() < 1e-9, "{a} != {b}");
+    }
+
+    #[test]
+    fn wire_poses_beyond_the_playpen_scale_are_refused_naming_the_component() {
+        let wire = |x, y, yaw| Some(pb::Pose2 { x, y, yaw });
+        let e = Pose2::from_wire(wire(3.0, 2.5, 1e39).as_ref(), "pose").unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            "pose.yaw = 1000000000000000000000000000000000000000: must lie within [-1000, 1000]"
+        );
+        let e = Pose2::from_wire(wire(-100.5, 0.0, 0.0).as_ref(), "waypoints[2]").unwrap_err();
+        assert!(e.to_string().starts_with("waypoints[2].x = -100.5"), "{e}");
+        let e = Pose2::from_wire(wire(0.0, f64::NAN, 0.0).as_ref(), "goal").unwrap_err();
+        assert!(
+            e.to_string().starts_with("goal.y = NaN: must be finite"),
+            "{e}"
+        );
+        let p = Pose2::from_wire(wire(100.0, -100.0, -1e3).as_ref(), "pose").unwrap();
+        assert_eq!(p, Pose2::new(100.0, -100.0, -1e3));
     }
 
     #[test]

@@ -5,7 +5,8 @@
 
 use tonic::transport::Channel;
 
-use crate::channel::{ROBOT_MAX_MESSAGE_BYTES, endpoint};
+use crate::auth::{AccessError, Authed, ClientAccess};
+use crate::channel::ROBOT_MAX_MESSAGE_BYTES;
 use crate::command::Command;
 use crate::pb::robot as pb;
 use crate::pb::robot::camera_service_client::CameraServiceClient;
@@ -27,35 +28,47 @@ pub enum BridgeError {
     /// The bridge refused or failed the call.
     #[error("robot bridge: {0}")]
     Status(#[from] tonic::Status),
+    /// The address or the TLS settings are unusable.
+    #[error("robot bridge: {0}")]
+    Access(#[from] AccessError),
 }
 
-async fn channel(addr: &str) -> Result<Channel, BridgeError> {
-    let connect = |source| BridgeError::Connect {
-        addr: addr.to_owned(),
-        source,
-    };
-    endpoint(addr, "http")
-        .map_err(|e| connect(e.source))?
+async fn channel(addr: &str, access: &ClientAccess) -> Result<Channel, BridgeError> {
+    access
+        .endpoint(addr)?
         .connect()
         .await
-        .map_err(connect)
+        .map_err(|source| BridgeError::Connect {
+            addr: addr.to_owned(),
+            source,
+        })
 }
 
 /// One robot of a bridge.
 #[derive(Debug, Clone)]
 pub struct Robot {
     name: String,
-    robots: RobotServiceClient<Channel>,
+    robots: RobotServiceClient<Authed>,
 }
 
 impl Robot {
     /// Connects to robot `name` at bridge `addr` (`host:port`) and checks
     /// that the bridge knows it.
     pub async fn connect(addr: &str, name: &str) -> Result<Self, BridgeError> {
-        let channel = channel(addr).await?;
+        Self::connect_with(addr, name, &ClientAccess::none()).await
+    }
+
+    /// [`Robot::connect`] with `access`'s token on every call, over TLS
+    /// when it has a CA.
+    pub async fn connect_with(
+        addr: &str,
+        name: &str,
+        access: &ClientAccess,
+    ) -> Result<Self, BridgeError> {
+        let channel = channel(addr, access).await?;
         let mut robot = Self {
             name: name.to_owned(),
-            robots: RobotServiceClient::new(channel)
+            robots: RobotServiceClient::new(access.on(channel))
                 .max_decoding_message_size(ROBOT_MAX_MESSAGE_BYTES)
                 .max_encoding_message_size(ROBOT_MAX_MESSAGE_BYTES),
         };
@@ -82,6 +95,7 @@ impl Robot {
             robot: self.name.clone(),
             with_images,
             image_px: 0,
+            surround: false,
         };
         Ok(self.robots.get_observation(req).await?.into_inner())
     }
@@ -93,6 +107,19 @@ impl Robot {
             robot: self.name.clone(),
             with_images: true,
             image_px,
+            surround: false,
+        };
+        Ok(self.robots.get_observation(req).await?.into_inner())
+    }
+
+    /// The observation with all five body cameras rendered (the front
+    /// pair, then left, right and back): what the robot can see around it.
+    pub async fn observe_surround(&mut self) -> Result<pb::Observation, BridgeError> {
+        let req = pb::ObservationRequest {
+            robot: self.name.clone(),
+            with_images: true,
+            image_px: 0,
+            surround: true,
         };
         Ok(self.robots.get_observation(req).await?.into_inner())
     }
@@ -170,18 +197,23 @@ impl Robot {
 /// The fixed cameras and, in simulation, the world.
 #[derive(Debug, Clone)]
 pub struct Playpen {
-    cameras: CameraServiceClient<Channel>,
-    world: WorldServiceClient<Channel>,
+    cameras: CameraServiceClient<Authed>,
+    world: WorldServiceClient<Authed>,
 }
 
 impl Playpen {
     /// Connects to the bridge at `addr`.
     pub async fn connect(addr: &str) -> Result<Self, BridgeError> {
-        let channel = channel(addr).await?;
+        Self::connect_with(addr, &ClientAccess::none()).await
+    }
+
+    /// [`Playpen::connect`] with `access` (token, TLS).
+    pub async fn connect_with(addr: &str, access: &ClientAccess) -> Result<Self, BridgeError> {
+        let channel = channel(addr, access).await?;
         Ok(Self {
-            cameras: CameraServiceClient::new(channel.clone())
+            cameras: CameraServiceClient::new(access.on(channel.clone()))
                 .max_decoding_message_size(ROBOT_MAX_MESSAGE_BYTES),
-            world: WorldServiceClient::new(channel)
+            world: WorldServiceClient::new(access.on(channel))
                 .max_decoding_message_size(ROBOT_MAX_MESSAGE_BYTES),
         })
     }
@@ -197,7 +229,7 @@ impl Playpen {
 
     /// The world service client, for resets, poses, stepping and ground
     /// truth (tests and evaluation only).
-    pub fn world(&mut self) -> &mut WorldServiceClient<Channel> {
+    pub fn world(&mut self) -> &mut WorldServiceClient<Authed> {
         &mut self.world
     }
 

@@ -54,7 +54,7 @@ pub enum BackendError {
         reason: String,
     },
     /// The backend does not know the prompt.
-    #[error("prompt {prompt:?}: {reason}")]
+    #[error("prompt {}: {reason}", protocol::quote(.prompt))]
     UnknownPrompt {
         /// The prompt.
         prompt: String,
@@ -87,18 +87,40 @@ pub trait Segmenter: Send + Sync + std::fmt::Debug {
     ) -> Result<Vec<Detection>, BackendError>;
 }
 
-/// Runs blocking backend work on tokio's blocking pool under a deadline.
+/// Backend jobs (one image each) that run at once in the process; the
+/// rest wait their turn within their own deadline. Memory and CPU for
+/// segmentation are then bounded by this many images, however many
+/// requests arrive.
+pub const MAX_BACKEND_JOBS: usize = 2;
+
+static JOBS: tokio::sync::Semaphore = tokio::sync::Semaphore::const_new(MAX_BACKEND_JOBS);
+
+/// Runs blocking backend work on tokio's blocking pool under a deadline:
+/// the wait for a turn counts, the work is given the deadline to stop at,
+/// and its turn is held until it has really stopped.
 async fn blocking<T: Send + 'static>(
     backend: String,
     timeout: Duration,
-    work: impl FnOnce() -> Result<T, BackendError> + Send + 'static,
+    work: impl FnOnce(std::time::Instant) -> Result<T, BackendError> + Send + 'static,
 ) -> Result<T, BackendError> {
-    let task = tokio::task::spawn_blocking(work);
-    match tokio::time::timeout(timeout, task).await {
-        Err(_) => Err(BackendError::Unavailable {
-            backend,
-            reason: format!("no answer within the {} ms deadline", timeout.as_millis()),
-        }),
+    let late = || BackendError::Unavailable {
+        backend: backend.clone(),
+        reason: format!("no answer within the {} ms deadline", timeout.as_millis()),
+    };
+    let until = tokio::time::Instant::now() + timeout;
+    let turn = match tokio::time::timeout_at(until, JOBS.acquire()).await {
+        Err(_) => return Err(late()),
+        Ok(turn) => turn.map_err(|e| BackendError::Unavailable {
+            backend: backend.clone(),
+            reason: e.to_string(),
+        })?,
+    };
+    let task = tokio::task::spawn_blocking(move || {
+        let _turn = turn;
+        work(until.into_std())
+    });
+    match tokio::time::timeout_at(until, task).await {
+        Err(_) => Err(late()),
         Ok(Err(join)) => Err(BackendError::Unavailable {
             backend,
             reason: format!("the backend task failed: {join}"),
@@ -153,12 +175,25 @@ impl Segmenter for ColourBackend {
                 ),
             })?;
         let min_area = self.min_area_px;
-        blocking(self.name(), self.timeout, move || {
-            segment(&image.rgb, image.width, image.height, &model, min_area).map_err(|e| {
-                BackendError::InvalidInput {
+        let name = self.name();
+        blocking(self.name(), self.timeout, move |until| {
+            segment(
+                &image.rgb,
+                image.width,
+                image.height,
+                &model,
+                min_area,
+                Some(until),
+            )
+            .map_err(|e| match e {
+                crate::colour::SegmentError::Late => BackendError::Unavailable {
+                    backend: name,
+                    reason: e.to_string(),
+                },
+                e => BackendError::InvalidInput {
                     field: "frame.rgb".into(),
                     reason: e.to_string(),
-                }
+                },
             })
         })
         .await
@@ -327,7 +362,14 @@ impl Segmenter for TorchScriptBackend {
         let (detector, masker) = (self.detector.clone(), self.masker.clone());
         let prompt = prompt.to_owned();
         let name = self.name();
-        blocking(self.name(), self.timeout, move || {
+        blocking(self.name(), self.timeout, move |until| {
+            // A job whose turn came too late is not started.
+            if std::time::Instant::now() > until {
+                return Err(BackendError::Unavailable {
+                    backend: name,
+                    reason: "the deadline passed before its turn".into(),
+                });
+            }
             run_torchscript(&name, &detector, &masker, &image, &prompt, threshold)
         })
         .await
@@ -340,7 +382,6 @@ pub struct RemoteBackend {
     addr: String,
     client: protocol::reward::RewardClient,
     timeout: Duration,
-    token: Option<String>,
 }
 
 impl RemoteBackend {
@@ -352,27 +393,25 @@ impl RemoteBackend {
         token: Option<String>,
         ca_pem: Option<Vec<u8>>,
     ) -> Result<Self, BackendError> {
-        let scheme = if ca_pem.is_some() { "https" } else { "http" };
         let fail = |reason: String| BackendError::Unavailable {
             backend: format!("remote backend at {addr}"),
             reason,
         };
-        let mut endpoint = protocol::channel::endpoint(addr, scheme)
-            .map_err(|e| fail(format!("not an address: {}", e.source)))?
-            .connect_timeout(timeout);
-        if let Some(ca) = ca_pem {
-            let tls = tonic::transport::ClientTlsConfig::new()
-                .ca_certificate(tonic::transport::Certificate::from_pem(ca));
-            endpoint = endpoint
-                .tls_config(tls)
-                .map_err(|e| fail(format!("unusable TLS settings: {e}")))?;
-        }
-        let channel = endpoint.connect_lazy();
+        let bearer = match token {
+            Some(t) => protocol::auth::Bearer::token(&t)
+                .map_err(|_| fail("the token is not a valid header value".into()))?,
+            None => protocol::auth::Bearer::none(),
+        };
+        let access = protocol::auth::ClientAccess { bearer, ca_pem };
+        let channel = access
+            .endpoint(addr)
+            .map_err(|e| fail(e.to_string()))?
+            .connect_timeout(timeout)
+            .connect_lazy();
         Ok(Self {
             addr: addr.to_owned(),
-            client: protocol::reward::client(channel),
+            client: protocol::reward::client(channel, &access.bearer),
             timeout,
-            token,
         })
     }
 }
@@ -403,12 +442,6 @@ impl Segmenter for RemoteBackend {
             prompt: prompt.to_owned(),
         });
         request.set_timeout(self.timeout);
-        if let Some(token) = &self.token {
-            let value = format!("Bearer {token}")
-                .parse()
-                .map_err(|_| unavailable("the token is not a valid header value".into()))?;
-            request.metadata_mut().insert("authorization", value);
-        }
         let mut client = self.client.clone();
         let reply = match tokio::time::timeout(self.timeout, client.segment(request)).await {
             Err(_) => {

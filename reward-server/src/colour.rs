@@ -100,6 +100,11 @@ pub struct Detection {
     pub mask: Vec<bool>,
 }
 
+/// The most regions one image yields (the largest ones): the segmenter's
+/// mask budget. A scene has a handful of objects of one colour; beyond
+/// that, an image is noise or an attack.
+pub const MAX_REGIONS: usize = 16;
+
 /// Why an image cannot be segmented.
 #[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
 pub enum SegmentError {
@@ -112,6 +117,9 @@ pub enum SegmentError {
         height: usize,
     },
     /// The byte count is not width x height x 3.
+    /// The deadline passed before the work was done.
+    #[error("the deadline passed before the image was segmented")]
+    Late,
     #[error("rgb has {got} bytes, a {width}x{height} RGB image needs {expected}")]
     Size {
         /// Width.
@@ -125,15 +133,22 @@ pub enum SegmentError {
     },
 }
 
+/// Pixels the segmenter labels between two looks at its deadline.
+const DEADLINE_EVERY_PX: usize = 1 << 16;
+
 /// Regions of `rgb` (row-major RGB, `width` x `height`) matching `model`,
-/// with at least `min_area` pixels, largest first.
+/// with at least `min_area` pixels, largest first. With `until`, the work
+/// stops (an error) once that instant has passed: an answer nobody waits
+/// for any more costs no more CPU.
 pub fn segment(
     rgb: &[u8],
     width: usize,
     height: usize,
     model: &ColourModel,
     min_area: usize,
+    until: Option<std::time::Instant>,
 ) -> Result<Vec<Detection>, SegmentError> {
+    let late = || until.is_some_and(|t| std::time::Instant::now() > t);
     if width == 0 || height == 0 {
         return Err(SegmentError::Empty { width, height });
     }
@@ -150,20 +165,36 @@ pub fn segment(
         .chunks_exact(3)
         .map(|p| model.matches([p[0], p[1], p[2]]))
         .collect();
-    let mut label = vec![usize::MAX; hits.len()];
-    let mut detections = Vec::new();
+    // One label image and one summary per region; masks only for the
+    // regions kept, so an image of a million specks (a checkerboard of the
+    // prompt's colour) costs two image-sized buffers, not one per speck.
+    let mut label = vec![u32::MAX; hits.len()];
+    let mut regions: Vec<(u32, Detection)> = Vec::new();
     let mut stack = Vec::new();
+    let span = (1.0 - model.min_saturation).max(1e-9);
+    let mut next_id = 0u32;
+    let mut labelled = 0usize;
     for start in 0..hits.len() {
-        if !hits[start] || label[start] != usize::MAX {
+        if start.is_multiple_of(DEADLINE_EVERY_PX) && late() {
+            return Err(SegmentError::Late);
+        }
+        if !hits[start] || label[start] != u32::MAX {
             continue;
         }
-        let id = detections.len();
+        let id = next_id;
+        next_id += 1;
         label[start] = id;
         stack.push(start);
-        let mut pixels = Vec::new();
         let (mut x0, mut y0, mut x1, mut y1) = (usize::MAX, usize::MAX, 0, 0);
+        let (mut area, mut margin) = (0usize, 0.0f64);
         while let Some(i) = stack.pop() {
-            pixels.push(i);
+            area += 1;
+            labelled += 1;
+            if labelled.is_multiple_of(DEADLINE_EVERY_PX) && late() {
+                return Err(SegmentError::Late);
+            }
+            let (_, sat, _) = hsv([rgb[i * 3], rgb[i * 3 + 1], rgb[i * 3 + 2]]);
+            margin += ((sat - model.min_saturation) / span).clamp(0.0, 1.0);
             let (x, y) = (i % width, i / width);
             (x0, y0, x1, y1) = (x0.min(x), y0.min(y), x1.max(x + 1), y1.max(y + 1));
             let neighbours = [
@@ -173,33 +204,41 @@ pub fn segment(
                 (y + 1 < height).then(|| i + width),
             ];
             for n in neighbours.into_iter().flatten() {
-                if hits[n] && label[n] == usize::MAX {
+                if hits[n] && label[n] == u32::MAX {
                     label[n] = id;
                     stack.push(n);
                 }
             }
         }
-        let mut mask = vec![false; hits.len()];
-        for &p in &pixels {
-            mask[p] = true;
+        if area < min_area {
+            continue;
         }
-        let span = (1.0 - model.min_saturation).max(1e-9);
-        let margin: f64 = pixels
-            .iter()
-            .map(|&p| {
-                let (_, sat, _) = hsv([rgb[p * 3], rgb[p * 3 + 1], rgb[p * 3 + 2]]);
-                ((sat - model.min_saturation) / span).clamp(0.0, 1.0)
-            })
-            .sum();
-        detections.push(Detection {
-            bbox: (x0, y0, x1, y1),
-            score: margin / pixels.len() as f64,
-            area: pixels.len(),
-            mask,
-        });
+        regions.push((
+            id,
+            Detection {
+                bbox: (x0, y0, x1, y1),
+                score: margin / area as f64,
+                area,
+                mask: Vec::new(),
+            },
+        ));
     }
-    detections.retain(|d| d.area >= min_area);
-    detections.sort_by_key(|d| std::cmp::Reverse(d.area));
+    // The largest first; only the first MAX_REGIONS get a mask and go on.
+    regions.sort_by_key(|(_, d)| std::cmp::Reverse(d.area));
+    regions.truncate(MAX_REGIONS);
+    let mut detections = Vec::with_capacity(regions.len());
+    for (id, mut d) in regions {
+        let (x0, y0, x1, y1) = d.bbox;
+        let mut mask = vec![false; hits.len()];
+        for y in y0..y1 {
+            for x in x0..x1 {
+                let i = y * width + x;
+                mask[i] = label[i] == id;
+            }
+        }
+        d.mask = mask;
+        detections.push(d);
+    }
     Ok(detections)
 }
 
@@ -248,7 +287,7 @@ mod tests {
                 [120, 120, 120]
             }
         });
-        let found = segment(&rgb, 64, 48, &RED, 10).expect("segment");
+        let found = segment(&rgb, 64, 48, &RED, 10, None).expect("segment");
         assert_eq!(found.len(), 1);
         let d = &found[0];
         assert_eq!(d.bbox, (10, 5, 30, 20));
@@ -257,19 +296,41 @@ mod tests {
         let expected = ((190.0 / 210.0) - 0.5) / 0.5;
         assert!((d.score - expected).abs() < 1e-12, "{}", d.score);
         assert!(d.mask[5 * 64 + 10] && !d.mask[0]);
-        assert_eq!(segment(&rgb, 64, 48, &RED, 1).expect("segment").len(), 2);
+        assert_eq!(
+            segment(&rgb, 64, 48, &RED, 1, None).expect("segment").len(),
+            2
+        );
     }
 
     #[test]
     fn bad_images_are_named() {
         assert_eq!(
-            segment(&[], 0, 4, &RED, 1),
+            segment(&[], 0, 4, &RED, 1, None),
             Err(SegmentError::Empty {
                 width: 0,
                 height: 4
             })
         );
-        let err = segment(&[0; 10], 2, 2, &RED, 1).expect_err("short");
+        let err = segment(&[0; 10], 2, 2, &RED, 1, None).expect_err("short");
         assert!(err.to_string().contains("needs 12"), "{err}");
+    }
+
+    #[test]
+    fn work_past_its_deadline_stops() {
+        let rgb = image(512, 512, |x, y| {
+            if (x / 8 + y / 8) % 2 == 0 {
+                [220, 30, 30]
+            } else {
+                [0, 0, 0]
+            }
+        });
+        let past = std::time::Instant::now();
+        std::thread::sleep(std::time::Duration::from_millis(1));
+        assert_eq!(
+            segment(&rgb, 512, 512, &RED, 1, Some(past)),
+            Err(SegmentError::Late)
+        );
+        let ample = past + std::time::Duration::from_secs(600);
+        assert!(segment(&rgb, 512, 512, &RED, 1, Some(ample)).is_ok());
     }
 }

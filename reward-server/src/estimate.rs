@@ -122,7 +122,7 @@ pub enum EstimateError {
         source: GeometryError,
     },
     /// The prompt has no colour model for the colour backend.
-    #[error("prompt {prompt:?} has no colour model in [reward.colours]")]
+    #[error("prompt {} has no colour model in [reward.colours]", protocol::quote(.prompt))]
     NoColourModel {
         /// The prompt.
         prompt: String,
@@ -148,6 +148,7 @@ pub fn estimate(
             frame.height,
             &model,
             config.min_area_px,
+            None,
         )
         .map_err(|source| EstimateError::Image {
             camera: frame.camera.to_owned(),

@@ -85,33 +85,29 @@ fn backend(cfg: &RewardConfig, token: Option<String>) -> anyhow::Result<Arc<dyn 
 
 fn run(args: Args) -> anyhow::Result<()> {
     let cfg = taskfile::TaskFile::load(&args.config)?.reward()?.clone();
-    let token = match &args.token_file {
-        Some(path) => Some(
-            std::fs::read_to_string(path)
-                .with_context(|| format!("cannot read the token file {}", path.display()))?
-                .trim()
-                .to_owned(),
-        ),
-        None => None,
-    };
-    if token.as_deref() == Some("") {
-        anyhow::bail!("the token file {:?} is empty", args.token_file);
-    }
+    let token = args
+        .token_file
+        .as_deref()
+        .map(protocol::auth::read_token_file)
+        .transpose()?;
     let tls = match (&args.tls_cert, &args.tls_key) {
-        (Some(cert), Some(key)) => {
-            let read = |p: &PathBuf| {
-                std::fs::read(p).with_context(|| format!("cannot read {}", p.display()))
-            };
-            Some(tonic::transport::ServerTlsConfig::new().identity(
-                tonic::transport::Identity::from_pem(read(cert)?, read(key)?),
-            ))
-        }
+        (Some(cert), Some(key)) => Some(protocol::auth::server_tls(cert, key)?),
         _ => None,
     };
     let listen = match args.listen {
         Some(a) => a,
         None => cfg.listen.parse()?,
     };
+    protocol::channel::refuse_open_listen(listen, token.is_some())?;
+    // The TLS identity is checked before the port is announced: a bad key
+    // is an error at start, not after "listening".
+    let mut builder = protocol::channel::server();
+    if let Some(tls) = tls {
+        builder = builder
+            .tls_config(tls)
+            .context("the TLS certificate or key is unusable")?;
+        tracing::info!("serving TLS");
+    }
     let runtime = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
         .enable_all()
@@ -140,15 +136,7 @@ fn run(args: Args) -> anyhow::Result<()> {
             shm_schemas::signal::terminated().await;
             tracing::info!("stopping");
         };
-        let incoming =
-            tonic::transport::server::TcpIncoming::from(listener).with_nodelay(Some(true));
-        let mut builder = protocol::channel::server();
-        if let Some(tls) = tls {
-            builder = builder
-                .tls_config(tls)
-                .context("the TLS certificate or key is unusable")?;
-            tracing::info!("serving TLS");
-        }
+        let incoming = protocol::incoming::guarded(listener);
         builder
             .add_service(service)
             .serve_with_incoming_shutdown(incoming, shutdown)

@@ -64,10 +64,6 @@ impl DecodedFrame {
     }
 }
 
-fn bad(field: String, reason: impl std::fmt::Display) -> Status {
-    Status::invalid_argument(format!("{field}: {reason}"))
-}
-
 /// Checks and decodes `frames[index]` (taking its buffers); depth is
 /// required unless `rgb_only`.
 pub fn decode_frame(
@@ -161,6 +157,10 @@ fn detections_out(est: &Estimate) -> (Vec<pb::Detection>, Vec<pb::Detection>) {
     (accepted, rejected)
 }
 
+/// Frames one request may carry (a run sends the fixed camera's and the
+/// robot's five body cameras').
+pub const MAX_FRAMES: usize = 16;
+
 /// The reward server.
 #[derive(Debug, Clone)]
 pub struct RewardServer {
@@ -181,7 +181,8 @@ impl RewardServer {
         let ours = task_name(self.config.task);
         if task != ours {
             return Err(Status::invalid_argument(format!(
-                "task = {task:?}: this server serves {ours:?}"
+                "task = {}: this server serves {ours:?}",
+                protocol::quote(task)
             )));
         }
         Ok(())
@@ -190,6 +191,12 @@ impl RewardServer {
     fn decode_all(&self, frames: Vec<pb::RgbdImage>) -> Result<Vec<DecodedFrame>, Status> {
         if frames.is_empty() {
             return Err(Status::invalid_argument("frames: no frame given"));
+        }
+        if frames.len() > MAX_FRAMES {
+            return Err(Status::invalid_argument(format!(
+                "frames: {} frames, at most {MAX_FRAMES}",
+                frames.len()
+            )));
         }
         frames
             .into_iter()
@@ -231,15 +238,15 @@ impl RewardServer {
 }
 
 fn state_in(s: &pb::ObjectState, field: &str) -> Result<(), Status> {
-    for (name, v) in [
-        ("x", s.x),
-        ("y", s.y),
-        ("yaw", s.yaw),
-        ("part_height_m", s.part_height_m),
+    use protocol::pose::{MAX_POSITION_M, MAX_YAW_RAD, check_component};
+    for (name, v, limit) in [
+        ("x", s.x, MAX_POSITION_M),
+        ("y", s.y, MAX_POSITION_M),
+        ("yaw", s.yaw, MAX_YAW_RAD),
+        ("part_height_m", s.part_height_m, MAX_POSITION_M),
     ] {
-        if !v.is_finite() {
-            return Err(bad(format!("{field}.{name}"), format!("{v} is not finite")));
-        }
+        check_component(&format!("{field}.{name}"), v, limit)
+            .map_err(|e| Status::invalid_argument(e.to_string()))?;
     }
     Ok(())
 }
@@ -406,33 +413,4 @@ impl RewardService for RewardServer {
     }
 }
 
-/// Checks `authorization: Bearer <token>` on every call when a token is
-/// set.
-#[derive(Debug, Clone)]
-pub struct TokenCheck {
-    expected: Option<String>,
-}
-
-impl TokenCheck {
-    /// Requires `token` (none: every call passes).
-    pub fn new(token: Option<String>) -> Self {
-        Self {
-            expected: token.map(|t| format!("Bearer {t}")),
-        }
-    }
-}
-
-impl tonic::service::Interceptor for TokenCheck {
-    fn call(&mut self, request: Request<()>) -> Result<Request<()>, Status> {
-        let Some(expected) = &self.expected else {
-            return Ok(request);
-        };
-        match request.metadata().get("authorization").map(|v| v.to_str()) {
-            Some(Ok(got)) if got == expected => Ok(request),
-            Some(_) => Err(Status::unauthenticated("authorization: wrong bearer token")),
-            None => Err(Status::unauthenticated(
-                "authorization: this server needs a bearer token",
-            )),
-        }
-    }
-}
+pub use protocol::auth::TokenCheck;

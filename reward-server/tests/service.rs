@@ -8,6 +8,7 @@ use std::process::Command as Process;
 use std::time::{Duration, Instant};
 
 use autopractice_tests::ServerProcess;
+use autopractice_tests::corpus::{Corpus, GARBAGE, raw_call};
 use protocol::pb::reward as pb;
 use protocol::pb::reward::reward_service_client::RewardServiceClient;
 #[cfg(feature = "torchscript")]
@@ -104,20 +105,6 @@ fn state(x: f64, y: f64, yaw: f64) -> pb::ObjectState {
         yaw,
         part_height_m: 0.0,
     }
-}
-
-fn expect_err<T: std::fmt::Debug>(
-    r: Result<tonic::Response<T>, tonic::Status>,
-    code: Code,
-    names: &str,
-) {
-    let status = r.expect_err("the request should be refused");
-    assert_eq!(status.code(), code, "{status:?}");
-    assert!(
-        status.message().contains(names),
-        "{:?} does not name {names:?}",
-        status.message()
-    );
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
@@ -237,13 +224,15 @@ async fn no_detection_no_reward_and_the_sweep_progress_term() {
 }
 
 #[tokio::test(flavor = "multi_thread", worker_threads = 2)]
-async fn bad_input_is_refused_naming_the_field() {
+async fn a_corpus_of_bad_input_is_refused_cheaply_naming_the_field() {
+    let mut c = Corpus::new();
     let token = scratch("token");
     std::fs::write(&token, "s3cret\n").unwrap();
     let server = Server::start(
         &task("chair-tablemiddle"),
         &["--token-file", token.to_str().unwrap()],
     );
+    let idle = autopractice_tests::memory_of(server.process.pid(), "VmRSS").expect("rss");
     let w = scene("chair-tablemiddle");
     let good = wire(&shot(&w, &[], 64));
     let ask = |frames: Vec<pb::RgbdImage>| {
@@ -267,7 +256,8 @@ async fn bad_input_is_refused_naming_the_field() {
         goal: Some(state(4.6, 2.5, 0.0)),
         last_step: false,
     };
-    expect_err(
+    c.refused(
+        "evaluate: bearer token",
         client.evaluate(plain.clone()).await,
         Code::Unauthenticated,
         "bearer token",
@@ -276,7 +266,8 @@ async fn bad_input_is_refused_naming_the_field() {
     wrong
         .metadata_mut()
         .insert("authorization", "Bearer guess".parse().unwrap());
-    expect_err(
+    c.refused(
+        "evaluate: wrong bearer token",
         client.evaluate(wrong).await,
         Code::Unauthenticated,
         "wrong bearer token",
@@ -293,64 +284,123 @@ async fn bad_input_is_refused_naming_the_field() {
 
     let mut empty = good.clone();
     empty.rgb.clear();
-    expect_err(
+    c.refused(
+        "evaluate: frames[0].rgb",
         client.evaluate(ask(vec![empty])).await,
         Code::InvalidArgument,
         "frames[0].rgb",
     );
     let mut short_depth = good.clone();
     short_depth.depth_m.truncate(100);
-    expect_err(
+    c.refused(
+        "evaluate: frames[1].depth_m",
         client.evaluate(ask(vec![good.clone(), short_depth])).await,
         Code::InvalidArgument,
         "frames[1].depth_m",
     );
     let mut nan_k = good.clone();
     nan_k.intrinsics.as_mut().unwrap().fx = f64::NAN;
-    expect_err(
+    c.refused(
+        "evaluate: intrinsics.fx",
         client.evaluate(ask(vec![nan_k])).await,
         Code::InvalidArgument,
         "intrinsics.fx",
     );
     let mut bad_q = good.clone();
     bad_q.extrinsics.as_mut().unwrap().qw = 3.0;
-    expect_err(
+    c.refused(
+        "evaluate: frames[0].extrinsics",
         client.evaluate(ask(vec![bad_q])).await,
         Code::InvalidArgument,
         "frames[0].extrinsics",
     );
     let mut no_k = good.clone();
     no_k.intrinsics = None;
-    expect_err(
+    c.refused(
+        "evaluate: frames[0].intrinsics",
         client.evaluate(ask(vec![no_k])).await,
         Code::InvalidArgument,
         "frames[0].intrinsics",
     );
-    expect_err(
+    c.refused(
+        "evaluate: frames",
         client.evaluate(ask(vec![])).await,
         Code::InvalidArgument,
         "frames",
     );
     let mut other_task = ask(vec![good.clone()]);
     other_task.get_mut().task = "juggling".into();
-    expect_err(
+    c.refused(
+        "evaluate: task = \"juggling\"",
         client.evaluate(other_task).await,
         Code::InvalidArgument,
         "task = \"juggling\"",
     );
     let mut no_goal = ask(vec![good.clone()]);
     no_goal.get_mut().goal = None;
-    expect_err(
+    c.refused(
+        "evaluate: goal",
         client.evaluate(no_goal).await,
         Code::InvalidArgument,
         "goal",
     );
     let mut nan_prev = ask(vec![good.clone()]);
     nan_prev.get_mut().previous = Some(state(f64::NAN, 0.0, 0.0));
-    expect_err(
+    c.refused(
+        "evaluate: previous.x",
         client.evaluate(nan_prev).await,
         Code::InvalidArgument,
         "previous.x",
+    );
+    // Finite but physically impossible: an estimate a light-year away, a
+    // camera 1e300 m up (the dustpan would stand "upright" at that height).
+    let mut far_prev = ask(vec![good.clone()]);
+    far_prev.get_mut().previous = Some(state(1e308, 1e308, 0.0));
+    c.refused(
+        "evaluate: previous.x = 100000000",
+        client.evaluate(far_prev).await,
+        Code::InvalidArgument,
+        "previous.x = 100000000",
+    );
+    let mut spun_goal = ask(vec![good.clone()]);
+    spun_goal.get_mut().goal = Some(state(1.0, 1.0, 1e39));
+    c.refused(
+        "evaluate: goal.yaw",
+        client.evaluate(spun_goal).await,
+        Code::InvalidArgument,
+        "goal.yaw",
+    );
+    let mut high = good.clone();
+    high.extrinsics.as_mut().unwrap().z = 1e300;
+    c.refused(
+        "evaluate: frames[0].extrinsics.z",
+        client.evaluate(ask(vec![high])).await,
+        Code::InvalidArgument,
+        "frames[0].extrinsics.z",
+    );
+    let mut huge = good.clone();
+    (huge.width, huge.height) = (3_062_868_337, 2_007_567_422);
+    huge.rgb.truncate(26);
+    c.refused(
+        "evaluate: width = 3062868337",
+        client.evaluate(ask(vec![huge.clone()])).await,
+        Code::InvalidArgument,
+        "width = 3062868337",
+    );
+    let segment_frame = |frame: pb::RgbdImage| {
+        let mut r = tonic::Request::new(pb::SegmentRequest {
+            frame: Some(frame),
+            prompt: "chair".into(),
+        });
+        r.metadata_mut()
+            .insert("authorization", "Bearer s3cret".parse().unwrap());
+        r
+    };
+    c.refused(
+        "segment: width = 3062868337",
+        client.segment(segment_frame(huge)).await,
+        Code::InvalidArgument,
+        "width = 3062868337",
     );
     let segment = |prompt: &str| {
         let mut r = tonic::Request::new(pb::SegmentRequest {
@@ -361,11 +411,235 @@ async fn bad_input_is_refused_naming_the_field() {
             .insert("authorization", "Bearer s3cret".parse().unwrap());
         r
     };
-    expect_err(
+    c.refused(
+        "segment: prompt \"unicorn\"",
         client.segment(segment("unicorn")).await,
         Code::InvalidArgument,
         "prompt \"unicorn\"",
     );
+    for (path, message) in [
+        (
+            "/autopractice.reward.v1.RewardService/Evaluate",
+            "EvaluateRequest",
+        ),
+        (
+            "/autopractice.reward.v1.RewardService/Segment",
+            "SegmentRequest",
+        ),
+        (
+            "/autopractice.reward.v1.RewardService/GoalFromImage",
+            "GoalRequest",
+        ),
+    ] {
+        c.refused_status(
+            &format!("garbage to {path}"),
+            raw_call(&server.addr, path, GARBAGE.to_vec(), Some("s3cret")).await,
+            Code::InvalidArgument,
+            message,
+        );
+    }
+    c.refused_status(
+        "an unknown method",
+        raw_call(
+            &server.addr,
+            "/autopractice.reward.v1.RewardService/Judge",
+            Vec::new(),
+            Some("s3cret"),
+        )
+        .await,
+        Code::Unimplemented,
+        "",
+    );
+    c.refused_status(
+        "garbage without the token",
+        raw_call(
+            &server.addr,
+            "/autopractice.reward.v1.RewardService/Evaluate",
+            GARBAGE.to_vec(),
+            None,
+        )
+        .await,
+        Code::Unauthenticated,
+        "bearer token",
+    );
+    let mut basic = ask(vec![good.clone()]);
+    basic
+        .metadata_mut()
+        .insert("authorization", "Basic czNjcmV0".parse().unwrap());
+    c.refused(
+        "evaluate: a Basic authorization",
+        client.evaluate(basic).await,
+        Code::Unauthenticated,
+        "bearer token",
+    );
+    let huge = "t".repeat(1 << 20);
+    let mut long_task = ask(vec![good.clone()]);
+    long_task.get_mut().task = huge.clone();
+    c.refused(
+        "evaluate: a 1 MB task name",
+        client.evaluate(long_task).await,
+        Code::InvalidArgument,
+        "(1048576 bytes)",
+    );
+    c.refused(
+        "segment: a 1 MB prompt",
+        client.segment(segment(&huge)).await,
+        Code::InvalidArgument,
+        "(1048576 bytes)",
+    );
+    let mut no_frame = segment("chair");
+    no_frame.get_mut().frame = None;
+    c.refused(
+        "segment: no frame",
+        client.segment(no_frame).await,
+        Code::InvalidArgument,
+        "frame",
+    );
+    let mut short_rgb = good.clone();
+    short_rgb.rgb.truncate(1000);
+    c.refused(
+        "segment: rgb of the wrong size",
+        client.segment(segment_frame(short_rgb)).await,
+        Code::InvalidArgument,
+        "rgb",
+    );
+    let broken = |edit: &dyn Fn(&mut pb::RgbdImage)| {
+        let mut f = good.clone();
+        edit(&mut f);
+        ask(vec![f])
+    };
+    for (name, edit, names) in [
+        (
+            "evaluate: width = 0",
+            &(|f: &mut pb::RgbdImage| f.width = 0) as &dyn Fn(&mut pb::RgbdImage),
+            "empty (0x64",
+        ),
+        (
+            "evaluate: intrinsics.fy = inf",
+            &|f: &mut pb::RgbdImage| f.intrinsics.as_mut().unwrap().fy = f64::INFINITY,
+            "intrinsics.fy",
+        ),
+        (
+            "evaluate: intrinsics.cx = NaN",
+            &|f: &mut pb::RgbdImage| f.intrinsics.as_mut().unwrap().cx = f64::NAN,
+            "intrinsics.cx",
+        ),
+        (
+            "evaluate: intrinsics.fx = -300",
+            &|f: &mut pb::RgbdImage| f.intrinsics.as_mut().unwrap().fx = -300.0,
+            "intrinsics.fx",
+        ),
+        (
+            "evaluate: no extrinsics",
+            &|f: &mut pb::RgbdImage| f.extrinsics = None,
+            "extrinsics",
+        ),
+        (
+            "evaluate: extrinsics.qx = NaN",
+            &|f: &mut pb::RgbdImage| f.extrinsics.as_mut().unwrap().qx = f64::NAN,
+            "extrinsics",
+        ),
+        (
+            "evaluate: extrinsics.x = -1e200",
+            &|f: &mut pb::RgbdImage| f.extrinsics.as_mut().unwrap().x = -1e200,
+            "extrinsics.x",
+        ),
+        (
+            "evaluate: 9000 x 1 px",
+            &|f: &mut pb::RgbdImage| {
+                (f.width, f.height) = (9000, 1);
+                f.rgb = vec![0; 27_000];
+                f.depth_m = vec![0; 36_000];
+            },
+            "width = 9000",
+        ),
+        (
+            "evaluate: depth of the wrong size",
+            &|f: &mut pb::RgbdImage| f.depth_m.push(0),
+            "depth_m",
+        ),
+    ] {
+        c.refused(
+            name,
+            client.evaluate(broken(edit)).await,
+            Code::InvalidArgument,
+            names,
+        );
+    }
+    let with_state = |previous: Option<pb::ObjectState>, goal: Option<pb::ObjectState>| {
+        let mut r = ask(vec![good.clone()]);
+        r.get_mut().previous = previous;
+        r.get_mut().goal = goal;
+        r
+    };
+    let fine = Some(state(4.6, 2.5, 0.0));
+    c.refused(
+        "evaluate: goal.x = NaN",
+        client
+            .evaluate(with_state(None, Some(state(f64::NAN, 0.0, 0.0))))
+            .await,
+        Code::InvalidArgument,
+        "goal.x",
+    );
+    c.refused(
+        "evaluate: previous.yaw = inf",
+        client
+            .evaluate(with_state(Some(state(1.0, 1.0, f64::INFINITY)), fine))
+            .await,
+        Code::InvalidArgument,
+        "previous.yaw",
+    );
+    let mut tall = state(1.0, 1.0, 0.0);
+    tall.part_height_m = f64::NAN;
+    c.refused(
+        "evaluate: goal.part_height_m = NaN",
+        client.evaluate(with_state(None, Some(tall))).await,
+        Code::InvalidArgument,
+        "goal.part_height_m",
+    );
+    c.refused(
+        "evaluate: 17 frames",
+        client.evaluate(ask(vec![good.clone(); 17])).await,
+        Code::InvalidArgument,
+        "at most 16",
+    );
+    let goal_request = |task: &str, frames: Vec<pb::RgbdImage>| {
+        let mut r = tonic::Request::new(pb::GoalRequest {
+            task: task.into(),
+            frames,
+        });
+        r.metadata_mut()
+            .insert("authorization", "Bearer s3cret".parse().unwrap());
+        r
+    };
+    c.refused(
+        "goal_from_image: another task",
+        client
+            .goal_from_image(goal_request("dustpan", vec![good.clone()]))
+            .await,
+        Code::InvalidArgument,
+        "task = \"dustpan\"",
+    );
+    c.refused(
+        "goal_from_image: no frames",
+        client.goal_from_image(goal_request("chair", vec![])).await,
+        Code::InvalidArgument,
+        "frames",
+    );
+    let mut nan_goal_frame = good.clone();
+    nan_goal_frame.intrinsics.as_mut().unwrap().fy = f64::NAN;
+    c.refused(
+        "goal_from_image: intrinsics.fy = NaN",
+        client
+            .goal_from_image(goal_request("chair", vec![nan_goal_frame]))
+            .await,
+        Code::InvalidArgument,
+        "intrinsics.fy",
+    );
+    c.finish(40);
+    let peak = autopractice_tests::memory_of(server.process.pid(), "VmHWM").expect("hwm");
+    let above = peak.saturating_sub(idle);
+    assert!(above < 100 << 20, "peak {} MB above idle", above >> 20);
     let masks = client.segment(segment("chair")).await.unwrap().into_inner();
     assert_eq!(masks.backend, "colour backend");
     assert!(!masks.detections.is_empty());
@@ -766,5 +1040,71 @@ async fn tls_serves_and_the_remote_backend_speaks_it() {
         .into_inner();
     assert_eq!(via.state, reply.state);
     assert!(front.stop().success());
+    assert!(server.stop().success());
+}
+
+#[tokio::test(flavor = "multi_thread", worker_threads = 2)]
+async fn an_adversarial_frame_is_served_in_bounded_memory() {
+    // 8 x 8 blocks of the chair's colour on black, 512 x 512: 2,048
+    // regions each above the minimum area. One full-image mask per region
+    // was 2,048 x 262,144 bytes.
+    let server = Server::start(&task("chair-tablecorner"), &[]);
+    let mut client = server.client().await;
+    let w = scene("chair-tablecorner");
+    let chair = shot(&w, &[], 64);
+    let colour: [u8; 3] = {
+        let i = chair
+            .tags
+            .iter()
+            .position(|t| *t == Some(robot_bridge::world::Tag::Object(ObjectId::Chair)))
+            .expect("the chair is in view");
+        [chair.rgb[3 * i], chair.rgb[3 * i + 1], chair.rgb[3 * i + 2]]
+    };
+    let px = 512usize;
+    let rgb: Vec<u8> = (0..px * px)
+        .flat_map(|i| {
+            let (x, y) = (i % px, i / px);
+            if (x / 8 + y / 8) % 2 == 0 {
+                colour
+            } else {
+                [0, 0, 0]
+            }
+        })
+        .collect();
+    let frame = pb::RgbdImage {
+        camera: "third_person".into(),
+        width: px as u32,
+        height: px as u32,
+        rgb,
+        depth_m: Vec::new(),
+        ..wire(&chair)
+    };
+    let idle = autopractice_tests::memory_of(server.process.pid(), "VmRSS").expect("rss");
+    for _ in 0..3 {
+        let reply = client
+            .segment(pb::SegmentRequest {
+                frame: Some(frame.clone()),
+                prompt: "chair".into(),
+            })
+            .await
+            .unwrap()
+            .into_inner();
+        assert!(
+            reply.detections.len() <= reward_server::colour::MAX_REGIONS,
+            "{} detections",
+            reply.detections.len()
+        );
+    }
+    let peak = autopractice_tests::memory_of(server.process.pid(), "VmHWM").expect("hwm");
+    let above = peak.saturating_sub(idle);
+    assert!(above < 100 << 20, "peak {} MB above idle", above >> 20);
+    // Still answering.
+    client
+        .segment(pb::SegmentRequest {
+            frame: Some(wire(&chair)),
+            prompt: "chair".into(),
+        })
+        .await
+        .unwrap();
     assert!(server.stop().success());
 }

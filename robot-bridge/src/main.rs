@@ -21,7 +21,7 @@ struct Cli {
 #[derive(Subcommand, Debug)]
 enum Backend {
     /// The simulated playpen.
-    Sim(SimArgs),
+    Sim(Box<SimArgs>),
     /// Real Spots (not built yet).
     Spot,
 }
@@ -46,6 +46,16 @@ struct SimArgs {
     /// Override [bridge] seed.
     #[arg(long)]
     seed: Option<u64>,
+    /// File holding the bearer token every call must carry (required to
+    /// listen beyond loopback).
+    #[arg(long)]
+    token_file: Option<PathBuf>,
+    /// TLS certificate (PEM), with --tls-key.
+    #[arg(long, requires = "tls_key")]
+    tls_cert: Option<PathBuf>,
+    /// TLS private key (PEM), with --tls-cert.
+    #[arg(long, requires = "tls_cert")]
+    tls_key: Option<PathBuf>,
 }
 
 #[derive(Subcommand, Debug)]
@@ -74,7 +84,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Backend::Spot => anyhow::bail!(
             "the real-Spot backend is not built yet; `robot-bridge sim` serves the same protocol"
         ),
-        Backend::Sim(sim) => sim,
+        Backend::Sim(sim) => *sim,
     };
     if let Some(SimAction::Snapshot {
         config,
@@ -116,12 +126,32 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         cfg.speedup,
         cfg.seed
     );
-    robot_bridge::server::run_sim(cfg, robots.entries(), listen)
+    let token = sim
+        .token_file
+        .as_deref()
+        .map(protocol::auth::read_token_file)
+        .transpose()?;
+    let tls = match (&sim.tls_cert, &sim.tls_key) {
+        (Some(cert), Some(key)) => Some(protocol::auth::server_tls(cert, key)?),
+        _ => None,
+    };
+    let access = robot_bridge::server::Access { token, tls };
+    robot_bridge::server::run_sim(cfg, robots.entries(), listen, access)
 }
 
 fn main() -> ExitCode {
     shm_schemas::logging::init();
     shm_schemas::signal::install();
+    // A panic on any thread (the clock's physics, a request's step) leaves
+    // a world no one can trust, and the threads left would serve it frozen:
+    // the bridge exits instead, so that its supervisor sees it and restarts
+    // it.
+    let report = std::panic::take_hook();
+    std::panic::set_hook(Box::new(move |info| {
+        report(info);
+        eprintln!("robot-bridge: a thread panicked; the world is lost, exiting");
+        std::process::exit(70);
+    }));
     let cli = Cli::parse();
     match run(cli) {
         Ok(()) => ExitCode::SUCCESS,

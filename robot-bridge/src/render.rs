@@ -19,9 +19,67 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rand_distr::{Distribution, Normal};
 
-use crate::world::{DrawBox, PEN_X_M, PEN_Y_M, Pose2, Tag, colours};
+use crate::world::{DrawBox, PEN_X_M, PEN_Y_M, Pose2, ROBOT_HALF_M, Tag, colours};
 
 pub use protocol::camera::Intrinsics;
+
+/// Spot's five body cameras: the front stereo pair at the nose (pitched
+/// down, turned 20 degrees outwards), one on each flank looking sideways
+/// and one at the rear looking back, all pitched 35 degrees down at
+/// 0.55 m, just outside the body's footprint.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum BodyCamera {
+    /// `front_left`.
+    FrontLeft,
+    /// `front_right`.
+    FrontRight,
+    /// `left`.
+    Left,
+    /// `right`.
+    Right,
+    /// `back`.
+    Back,
+}
+
+impl BodyCamera {
+    /// All five, the front pair first.
+    pub const ALL: [Self; 5] = [
+        Self::FrontLeft,
+        Self::FrontRight,
+        Self::Left,
+        Self::Right,
+        Self::Back,
+    ];
+
+    /// The camera's name.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::FrontLeft => "front_left",
+            Self::FrontRight => "front_right",
+            Self::Left => "left",
+            Self::Right => "right",
+            Self::Back => "back",
+        }
+    }
+
+    /// The camera called `name`.
+    pub fn named(name: &str) -> Option<Self> {
+        Self::ALL.into_iter().find(|c| c.name() == name)
+    }
+
+    /// Where it sits on the body (`[x, y]` in the body frame, metres) and
+    /// where it looks (degrees from the body's heading).
+    fn mount(self) -> ([f64; 2], f64) {
+        let [hx, hy] = ROBOT_HALF_M;
+        match self {
+            Self::FrontLeft => ([hx + 0.05, 0.08], 20.0),
+            Self::FrontRight => ([hx + 0.05, -0.08], -20.0),
+            Self::Left => ([0.0, hy + 0.01], 90.0),
+            Self::Right => ([0.0, -hy - 0.01], -90.0),
+            Self::Back => ([-hx - 0.05, 0.0], 180.0),
+        }
+    }
+}
 
 /// A camera: size, intrinsics, and its pose in the playpen.
 #[derive(Debug, Clone, PartialEq)]
@@ -81,10 +139,19 @@ impl Camera {
     /// A robot's front-left or front-right camera (Spot's front stereo
     /// pair): at the body's nose, pitched down and turned outwards.
     pub fn ego(name: &str, px: u32, body: Pose2, left: bool) -> Self {
-        let side = if left { 1.0 } else { -1.0 };
-        let eye_local = [0.6, 0.08 * side];
-        let eye = body.apply(eye_local[0], eye_local[1]);
-        let yaw = body.yaw + side * 20f64.to_radians();
+        let mount = if left {
+            BodyCamera::FrontLeft
+        } else {
+            BodyCamera::FrontRight
+        };
+        Self::body(mount, name, px, body)
+    }
+
+    /// One of a robot's five body cameras, named `name`.
+    pub fn body(mount: BodyCamera, name: &str, px: u32, body: Pose2) -> Self {
+        let (local, turn_deg) = mount.mount();
+        let eye = body.apply(local[0], local[1]);
+        let yaw = body.yaw + turn_deg.to_radians();
         let pitch = 35f64.to_radians();
         let dir = [
             yaw.cos() * pitch.cos(),

@@ -22,6 +22,7 @@ use std::time::{Duration, Instant};
 use tokio::sync::watch;
 use tonic::{Request, Response, Status};
 
+use protocol::auth::TokenCheck;
 use protocol::channel::ROBOT_MAX_MESSAGE_BYTES;
 use protocol::pb::robot as pb;
 use protocol::pb::robot::camera_service_server::{CameraService, CameraServiceServer};
@@ -29,7 +30,7 @@ use protocol::pb::robot::robot_service_server::{RobotService, RobotServiceServer
 use protocol::pb::robot::world_service_server::{WorldService, WorldServiceServer};
 
 use crate::config::{BridgeConfig, IMAGE_PX_RANGE, SceneKind, StepMode};
-use crate::render::{Camera, Culling, Lighting, RgbdFrame, render};
+use crate::render::{BodyCamera, Camera, Culling, Lighting, RgbdFrame, render};
 use crate::world::{
     Command, GraspHint, GraspOutcome, NavStatus, ObjectId, Pose2, Tag, World, WorldError,
 };
@@ -211,34 +212,27 @@ fn nav_out(s: NavStatus) -> pb::NavStatus {
     }
 }
 
-/// The cameras a world has: `third_person`, `map`, and each robot's
-/// `front_left` / `front_right` (named `<robot>/front_left` outside a
-/// robot's own request).
+/// The cameras a world has: `third_person`, `map`, and each robot's five
+/// body cameras (`front_left`, `front_right`, `left`, `right`, `back`;
+/// named `<robot>/front_left` outside a robot's own request).
 pub fn camera(world: &World, robot: Option<usize>, name: &str, px: u32) -> Result<Camera, Status> {
-    match (name, robot) {
-        ("" | "third_person", _) => Ok(Camera::third_person(px)),
-        ("map", _) => Ok(Camera::overhead(px)),
-        ("front_left" | "front_right", Some(i)) => Ok(Camera::ego(
-            name,
-            px,
-            world.robot_pose(i),
-            name == "front_left",
-        )),
+    match (name, robot, BodyCamera::named(name)) {
+        ("" | "third_person", _, _) => Ok(Camera::third_person(px)),
+        ("map", _, _) => Ok(Camera::overhead(px)),
+        (_, Some(i), Some(mount)) => Ok(Camera::body(mount, name, px, world.robot_pose(i))),
         _ => {
             if let Some((robot, cam)) = name.split_once('/')
-                && matches!(cam, "front_left" | "front_right")
+                && let Some(mount) = BodyCamera::named(cam)
             {
                 let i = world.robot_index(robot).map_err(status_of)?;
-                return Ok(Camera::ego(
-                    cam,
-                    px,
-                    world.robot_pose(i),
-                    cam == "front_left",
-                ));
+                return Ok(Camera::body(mount, cam, px, world.robot_pose(i)));
             }
+            let names: Vec<&str> = BodyCamera::ALL.iter().map(|c| c.name()).collect();
             Err(Status::not_found(format!(
-                "unknown camera {name:?}; cameras: third_person, map, front_left, front_right, \
-                 <robot>/front_left, <robot>/front_right"
+                "unknown camera {}; cameras: third_person, map, {}, and <robot>/<camera> for \
+                 each of those",
+                protocol::quote(name),
+                names.join(", ")
             )))
         }
     }
@@ -313,29 +307,48 @@ impl Services {
     pub async fn serve(
         self,
         listener: tokio::net::TcpListener,
+        access: Access,
         shutdown: impl std::future::Future<Output = ()> + Send,
     ) -> Result<(), tonic::transport::Error> {
-        let incoming =
-            tonic::transport::server::TcpIncoming::from(listener).with_nodelay(Some(true));
-        protocol::channel::server()
-            .add_service(
+        use tonic::service::interceptor::InterceptedService;
+        let incoming = protocol::incoming::guarded(listener);
+        let check = TokenCheck::new(access.token);
+        let mut builder = protocol::channel::server();
+        if let Some(tls) = access.tls {
+            builder = builder.tls_config(tls)?;
+        }
+        builder
+            .add_service(InterceptedService::new(
                 RobotServiceServer::new(self.clone())
                     .max_decoding_message_size(ROBOT_MAX_MESSAGE_BYTES)
                     .max_encoding_message_size(ROBOT_MAX_MESSAGE_BYTES),
-            )
-            .add_service(
+                check.clone(),
+            ))
+            .add_service(InterceptedService::new(
                 CameraServiceServer::new(self.clone())
                     .max_decoding_message_size(ROBOT_MAX_MESSAGE_BYTES)
                     .max_encoding_message_size(ROBOT_MAX_MESSAGE_BYTES),
-            )
-            .add_service(
+                check.clone(),
+            ))
+            .add_service(InterceptedService::new(
                 WorldServiceServer::new(self)
                     .max_decoding_message_size(ROBOT_MAX_MESSAGE_BYTES)
                     .max_encoding_message_size(ROBOT_MAX_MESSAGE_BYTES),
-            )
+                check,
+            ))
             .serve_with_incoming_shutdown(incoming, shutdown)
             .await
     }
+}
+
+/// Who may call the bridge: the bearer token every call must carry (none:
+/// anyone who can reach it, so loopback only) and the TLS identity.
+#[derive(Debug, Clone, Default)]
+pub struct Access {
+    /// The token.
+    pub token: Option<String>,
+    /// The certificate and key.
+    pub tls: Option<tonic::transport::ServerTlsConfig>,
 }
 
 #[tonic::async_trait]
@@ -351,10 +364,15 @@ impl RobotService for Services {
             let px = image_px(req.image_px, world.config().ego_px, "image_px")?;
             let obs = world.observe(i);
             let job = req.with_images.then(|| {
-                let cams = vec![
-                    Camera::ego("front_left", px, obs.body, true),
-                    Camera::ego("front_right", px, obs.body, false),
-                ];
+                let mounts = if req.surround {
+                    &BodyCamera::ALL[..]
+                } else {
+                    &BodyCamera::ALL[..2]
+                };
+                let cams = mounts
+                    .iter()
+                    .map(|&m| Camera::body(m, m.name(), px, obs.body))
+                    .collect();
                 RenderJob::new(&world, cams, &[])
             });
             (obs, job)
@@ -590,8 +608,8 @@ impl WorldService for Services {
         } else {
             SceneKind::from_name(&req.scene).ok_or_else(|| {
                 Status::not_found(format!(
-                    "unknown scene {:?}; scenes: chair, dustpan, sweep",
-                    req.scene
+                    "unknown scene {}; scenes: chair, dustpan, sweep",
+                    protocol::quote(&req.scene)
                 ))
             })?
         };
@@ -729,8 +747,8 @@ impl WorldService for Services {
         for (k, o) in req.overrides.iter().enumerate() {
             let id = ObjectId::from_name(&o.object).ok_or_else(|| {
                 Status::not_found(format!(
-                    "overrides[{k}].object = {:?}: not an object (chair, bag, dustpan, broom)",
-                    o.object
+                    "overrides[{k}].object = {}: not an object (chair, bag, dustpan, broom)",
+                    protocol::quote(&o.object)
                 ))
             })?;
             overrides.push((id, pose_in(o.pose, &format!("overrides[{k}].pose"))?));
@@ -752,7 +770,15 @@ pub fn run_sim(
     cfg: BridgeConfig,
     robots: &[shm_schemas::robots::RobotEntry],
     listen: SocketAddr,
+    access: Access,
 ) -> anyhow::Result<()> {
+    protocol::channel::refuse_open_listen(listen, access.token.is_some())?;
+    if let Some(tls) = &access.tls {
+        // A bad certificate or key is an error before "listening".
+        protocol::channel::server()
+            .tls_config(tls.clone())
+            .map_err(|e| anyhow::anyhow!("the TLS certificate or key is unusable: {e}"))?;
+    }
     let sim = Sim::new(World::new(cfg, robots));
     let clock = {
         let sim = sim.clone();
@@ -776,7 +802,9 @@ pub fn run_sim(
             shm_schemas::signal::terminated().await;
             tracing::info!("stopping");
         };
-        Services::new(sim.clone()).serve(listener, shutdown).await?;
+        Services::new(sim.clone())
+            .serve(listener, access, shutdown)
+            .await?;
         anyhow::Ok(())
     });
     sim.shutdown();

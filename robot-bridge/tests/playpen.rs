@@ -2,7 +2,7 @@
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
 use robot_bridge::config::{BridgeConfig, SceneKind, StepMode, TablePlacement};
-use robot_bridge::render::{Camera, Culling, Lighting, render};
+use robot_bridge::render::{BodyCamera, Camera, Culling, Lighting, render};
 use robot_bridge::world::{
     Command, GraspHint, GraspOutcome, Gripper, HandPose, NavStatus, ObjectId, Pose2, Tag, World,
     footprint_corners,
@@ -541,8 +541,10 @@ fn the_culled_renderers_draw_what_the_naive_one_draws() {
             Camera::overhead(48),
         ];
         for i in 0..w.robot_names().len() {
-            cams.push(Camera::ego("front_left", 64, w.robot_pose(i), true));
-            cams.push(Camera::ego("front_right", 40, w.robot_pose(i), false));
+            for (k, m) in BodyCamera::ALL.iter().enumerate() {
+                let px = if k % 2 == 0 { 64 } else { 40 };
+                cams.push(Camera::body(*m, m.name(), px, w.robot_pose(i)));
+            }
         }
         for cam in cams {
             let draw = |culling| render(&cam, &boxes, Lighting::at(0.0, 0.0, 1.0), 0.0, 0, culling);
@@ -551,4 +553,36 @@ fn the_culled_renderers_draw_what_the_naive_one_draws() {
             assert_eq!(draw(Culling::Screen), naive, "{scene:?} {}", cam.name);
         }
     }
+}
+
+#[test]
+fn a_bag_the_sweeper_hides_from_the_fixed_camera_is_seen_by_a_flank_camera() {
+    // Where a sweeping episode lost the bag (truth from its record): the
+    // bag 0.7 m to the left of the sweeper, which stands between it and
+    // the fixed camera south of the pen; the front pair looks past it.
+    let mut w = world(SceneKind::Sweep, TablePlacement::None, 2);
+    let body = Pose2::new(1.62, 3.42, 0.2);
+    w.set_robot_pose(0, body).unwrap();
+    w.set_object_pose("bag", Pose2::new(1.83, 4.17, -2.09))
+        .unwrap();
+    let boxes = w.draw_boxes(&[]);
+    let bag_pixels = |cam: &Camera| {
+        let frame = render(
+            cam,
+            &boxes,
+            Lighting::at(0.0, 0.0, 1.0),
+            0.0,
+            0,
+            Culling::Screen,
+        );
+        let bag = Some(Tag::Object(ObjectId::Bag));
+        frame.tags.iter().filter(|t| **t == bag).count()
+    };
+    assert_eq!(bag_pixels(&Camera::third_person(256)), 0);
+    for mount in &BodyCamera::ALL[..2] {
+        let cam = Camera::body(*mount, mount.name(), 64, body);
+        assert_eq!(bag_pixels(&cam), 0, "{}", mount.name());
+    }
+    let left = Camera::body(BodyCamera::Left, "left", 64, body);
+    assert!(bag_pixels(&left) > 20, "{}", bag_pixels(&left));
 }

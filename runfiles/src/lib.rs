@@ -33,6 +33,9 @@ pub const POLICY_FILE: &str = "policy.safetensors";
 pub const POLICY_JSON_FILE: &str = "policy.json";
 /// The learner's checkpoint (agent and replay), for `--resume`.
 pub const CHECKPOINT_FILE: &str = "checkpoint.bin";
+/// The learner's journal of the transitions its checkpoint does not hold
+/// yet, replayed on `--resume`.
+pub const JOURNAL_FILE: &str = "journal.bin";
 /// Mean return and success rate against samples, drawn from [`METRICS_FILE`].
 pub const LEARNING_CURVE_FILE: &str = "learning_curve.png";
 /// How an actor's training summary starts: `actor-<robot>.json`.

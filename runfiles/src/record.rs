@@ -96,6 +96,20 @@ pub struct EpisodeRecord {
     /// A lost detection: why the reward server refused what it saw
     /// (`camera: reason`; empty: it detected nothing at all).
     pub lost_because: Vec<String>,
+    /// A lost detection in the playpen: where the object and the robots
+    /// truly were at that step (`WorldService.GroundTruth`; never a source
+    /// of reward). `None` on a real robot or when nothing was lost.
+    pub lost_truth: Option<Truth>,
+}
+
+/// The playpen's true poses at one moment, `[x, y, yaw]` each.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+#[serde(default)]
+pub struct Truth {
+    /// The task's object.
+    pub object: [f64; 3],
+    /// Each robot by name.
+    pub robots: Vec<(String, [f64; 3])>,
 }
 
 impl EpisodeRecord {

@@ -55,6 +55,7 @@ pub mod logging;
 pub mod observation;
 pub mod progress;
 mod progress_port;
+pub mod redelivery;
 pub mod robots;
 pub mod service;
 pub mod signal;
@@ -69,6 +70,7 @@ pub use cycle_port::{CycleChannel, CycleError};
 pub use observation::{ObservationConfig, ObservationProfile};
 pub use progress::{LearnerProgress, SampleToInsertRatio};
 pub use progress_port::{ProgressError, ProgressPublisher, ProgressSubscriber};
+pub use redelivery::Redelivery;
 pub use service::{RunId, RunIdError, ServiceKind, ServiceOpenError, Transport};
 pub use transition::{
     Controller, FrameLayout, FrameSource, FrameSourceDesc, LayoutMismatch, TransitionFlags,
@@ -84,7 +86,7 @@ pub use weights_port::{
 };
 
 /// Version of every message layout in this crate; bump on any change.
-pub const SCHEMA_VERSION: u32 = 3;
+pub const SCHEMA_VERSION: u32 = 4;
 
 /// Largest vector observation a transition carries.
 pub const MAX_OBS_DIM: usize = 48;

@@ -19,6 +19,12 @@
 //! transitions the learner has not yet received, from the receipt the
 //! message carries for it (the next sequence number the learner expects of
 //! that actor), so a transition in flight is never counted twice or missed.
+//!
+//! The receipt also says how far the learner has made that actor's
+//! transitions durable (journaled and fsynced, or in a checkpoint): an
+//! actor holds every transition it sent until then ([`crate::Redelivery`]),
+//! and sends them again to a learner that restarted (a new `epoch`), so a
+//! learner killed at any moment loses nothing an actor sent.
 
 use iceoryx2::prelude::ZeroCopySend;
 
@@ -75,6 +81,17 @@ pub struct ActorReceipt {
     /// The sequence number the learner expects next from this actor (its
     /// newest received one plus one).
     pub next_seq: u64,
+    /// Every transition of this actor's publisher below this sequence
+    /// number is durable at the learner.
+    pub durable_seq: u64,
+    /// The publisher these numbers are of (its iceoryx2 id, high and low
+    /// halves): a restarted actor has a new one, numbered from 0 again.
+    pub origin: [u64; 2],
+}
+
+/// A publisher id as the two halves a receipt stores.
+pub fn origin_halves(origin: u128) -> [u64; 2] {
+    [(origin >> 64) as u64, origin as u64]
 }
 
 /// The learner's progress, published after every update and receive.
@@ -96,6 +113,10 @@ pub struct LearnerProgress {
     pub slack: u64,
     /// Host monotonic time at publish.
     pub published_ns: u64,
+    /// Which run of the learner this is (its start time, host monotonic
+    /// ns): a new value means a restarted learner, which has only what was
+    /// durable.
+    pub epoch: u64,
     /// Receipts, one row per actor seen (the first [`MAX_RECEIPTS`]).
     pub receipts: [ActorReceipt; MAX_RECEIPTS],
 }
@@ -110,6 +131,7 @@ impl Default for LearnerProgress {
             warmup: 0,
             slack: 0,
             published_ns: 0,
+            epoch: 0,
             receipts: [ActorReceipt::default(); MAX_RECEIPTS],
         }
     }
@@ -143,6 +165,44 @@ impl LearnerProgress {
         r.actor_id = actor_id;
         r.next_seq = r.next_seq.max(seq + 1);
         true
+    }
+
+    /// Sets `actor_id`'s row to its publisher `origin`'s numbers: received
+    /// up to `next_seq`, durable up to `durable_seq` (a new origin replaces
+    /// the old one's numbers). `false` when every row is taken.
+    pub fn set_receipt(
+        &mut self,
+        actor_id: u32,
+        origin: u128,
+        next_seq: u64,
+        durable_seq: u64,
+    ) -> bool {
+        let free = self.receipts.iter().position(|r| r.used == 0);
+        let row = self
+            .receipts
+            .iter()
+            .position(|r| r.used == 1 && r.actor_id == actor_id)
+            .or(free);
+        let Some(k) = row else {
+            return false;
+        };
+        self.receipts[k] = ActorReceipt {
+            actor_id,
+            used: 1,
+            next_seq,
+            durable_seq,
+            origin: origin_halves(origin),
+        };
+        true
+    }
+
+    /// How far the learner has made publisher `origin` of `actor_id`
+    /// durable; `None` when its row is of another publisher or absent.
+    pub fn durable_of(&self, actor_id: u32, origin: u128) -> Option<u64> {
+        self.receipts
+            .iter()
+            .find(|r| r.used == 1 && r.actor_id == actor_id && r.origin == origin_halves(origin))
+            .map(|r| r.durable_seq)
     }
 
     /// The next sequence number the learner expects from `actor_id`, if it
@@ -182,8 +242,8 @@ mod tests {
 
     #[test]
     fn layout_is_stable() {
-        assert_eq!(size_of::<ActorReceipt>(), 16);
-        assert_eq!(size_of::<LearnerProgress>(), 48 + 16 * MAX_RECEIPTS);
+        assert_eq!(size_of::<ActorReceipt>(), 40);
+        assert_eq!(size_of::<LearnerProgress>(), 56 + 40 * MAX_RECEIPTS);
     }
 
     #[test]

@@ -238,14 +238,16 @@ impl Transport {
     }
 
     /// Sleeps for `period`; returns `false` once SIGINT or SIGTERM arrived,
-    /// so a process loop reads `while transport.wait(dt) { ... }`.
+    /// so a process loop reads `while transport.wait(dt) { ... }`. A sleep
+    /// cut short by any other signal (SIGCONT after a SIGSTOP, SIGCHLD,
+    /// SIGWINCH) is not a request to stop: the process carries on.
     pub fn wait(&self, period: Duration) -> bool {
         if crate::signal::termination_requested() {
             return false;
         }
         match self.node.wait(period) {
-            Ok(()) => !crate::signal::termination_requested(),
-            Err(NodeWaitFailure::Interrupt | NodeWaitFailure::TerminationRequest) => {
+            Ok(()) | Err(NodeWaitFailure::Interrupt) => !crate::signal::termination_requested(),
+            Err(NodeWaitFailure::TerminationRequest) => {
                 crate::signal::note_termination();
                 false
             }

@@ -119,6 +119,8 @@ pub struct PublisherStats {
     pub waited: u64,
     /// Payload bytes delivered.
     pub sent_bytes: u64,
+    /// Transitions sent again to a restarted learner.
+    pub resent: u64,
 }
 
 /// An actor's publisher of transitions.
@@ -203,6 +205,11 @@ impl TransitionPublisher {
         self.stats
     }
 
+    /// The actor id every transition of this publisher carries.
+    pub fn actor_id(&self) -> u32 {
+        self.actor_id
+    }
+
     /// The sequence number the next send will use.
     pub fn next_seq(&self) -> u64 {
         self.next_seq
@@ -260,10 +267,51 @@ impl TransitionPublisher {
         let seq = self.next_seq;
         self.next_seq += 1;
         header.publisher_seq = seq;
+        let result = self.deliver(&mut header, frames, payload_len);
+        match result {
+            Ok(_) => self.stats.sent += 1,
+            // It reached nobody: the number is handed back.
+            Err(TransitionSendError::Interrupted { .. }) => self.next_seq = seq,
+            Err(_) => {}
+        }
+        result
+    }
+
+    /// Sends again a transition this publisher sent before, with the
+    /// sequence number it had (`header.publisher_seq`): to a restarted
+    /// learner that has not made it durable ([`crate::Redelivery`]).
+    pub fn resend(
+        &mut self,
+        header: &TransitionHeader,
+        frames: &[&[u8]],
+    ) -> Result<u64, TransitionSendError> {
+        let mut header = *header;
+        let payload_len: usize = frames.iter().map(|f| f.len()).sum();
+        header.validate(payload_len, None)?;
+        self.wait_for_subscriber()?;
+        let result = self.deliver(&mut header, frames, payload_len);
+        if result.is_ok() {
+            self.stats.resent += 1;
+        }
+        result
+    }
+
+    /// This publisher's iceoryx2 id (what the learner's receipts name).
+    pub fn origin(&self) -> u128 {
+        self.publisher.id().value()
+    }
+
+    fn deliver(
+        &mut self,
+        header: &mut TransitionHeader,
+        frames: &[&[u8]],
+        payload_len: usize,
+    ) -> Result<u64, TransitionSendError> {
+        let seq = header.publisher_seq;
         let started = Instant::now();
         let mut waited = false;
         let result = loop {
-            let result = self.send_once(&mut header, frames, payload_len);
+            let result = self.send_once(header, frames, payload_len);
             waited |= self
                 .waited_flag
                 .swap(false, std::sync::atomic::Ordering::Relaxed);
@@ -289,7 +337,6 @@ impl TransitionPublisher {
                 Ok(0) | Err(SendError::InternalError | SendError::UnableToDeliver)
             )
         {
-            self.next_seq = seq;
             return Err(TransitionSendError::Interrupted {
                 service: self.service.clone(),
             });
@@ -314,7 +361,6 @@ impl TransitionPublisher {
                 }
             }
             Ok(_) => {
-                self.stats.sent += 1;
                 self.stats.sent_bytes += payload_len as u64;
                 self.wake_learner();
                 Ok(seq)
@@ -420,6 +466,12 @@ impl ReceivedTransition {
     /// The header (already validated).
     pub fn header(&self) -> &TransitionHeader {
         self.sample.user_header()
+    }
+
+    /// The publisher that sent it (its iceoryx2 id): an actor's sequence
+    /// numbers count per publisher.
+    pub fn origin(&self) -> u128 {
+        self.sample.origin().value()
     }
 
     /// The frames, in the order the [`crate::transition`] docs give.

@@ -612,3 +612,36 @@ fn cycle_messages_reach_the_other_robot_but_not_the_sender() {
     assert_eq!(got.kind(), Some(CycleKind::ResetDone));
     assert_eq!(got.sender_id, 2);
 }
+
+extern "C" fn ignore(_: libc::c_int) {}
+
+#[test]
+fn a_sleep_cut_short_by_a_signal_other_than_sigint_or_sigterm_goes_on() {
+    // SIGUSR1 with a handler and no SA_RESTART: the sleep fails with EINTR,
+    // as epoll and nanosleep do after SIGSTOP and SIGCONT (kill -STOP,
+    // Ctrl-Z then fg, a debugger). It used to stop the process.
+    // SAFETY: a handler that does nothing, installed with a zeroed
+    // sigaction whose only field set is the handler.
+    unsafe {
+        let mut action: libc::sigaction = std::mem::zeroed();
+        action.sa_sigaction = ignore as extern "C" fn(libc::c_int) as usize;
+        libc::sigaction(libc::SIGUSR1, &action, std::ptr::null_mut());
+    }
+    let run = run_id("interrupt");
+    let t = transport(&run, "waiter", &quick_config());
+    // SAFETY: pthread_self of this thread, signalled from another while
+    // it sleeps.
+    let me = unsafe { libc::pthread_self() };
+    let poke = std::thread::spawn(move || {
+        for _ in 0..5 {
+            std::thread::sleep(Duration::from_millis(20));
+            // SAFETY: the test thread outlives this one (joined below).
+            unsafe { libc::pthread_kill(me, libc::SIGUSR1) };
+        }
+    });
+    let started = Instant::now();
+    while started.elapsed() < Duration::from_millis(300) {
+        assert!(t.wait(Duration::from_millis(50)), "stopped by SIGUSR1");
+    }
+    poke.join().unwrap();
+}

@@ -1,6 +1,8 @@
 //! Helpers for the end-to-end tests: finding the workspace's release
 //! binaries, running them with a deadline, and signalling them.
 
+pub mod corpus;
+
 use std::os::unix::process::CommandExt;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
@@ -17,12 +19,12 @@ pub fn repo_root() -> PathBuf {
 /// A binary of the workspace, built next to the running test (same profile).
 pub fn workspace_bin(name: &str) -> PathBuf {
     let exe = std::env::current_exe().unwrap_or_default();
-    // target/<profile>/deps/<test> -> target/<profile>/<name>
-    let profile_dir = exe
-        .parent()
-        .and_then(Path::parent)
-        .map(Path::to_owned)
-        .unwrap_or_default();
+    // target/<profile>/deps/<test> -> target/<profile>/<name>; a binary
+    // of this crate (target/<profile>/faults) sits beside it already.
+    let mut profile_dir = exe.parent().map(Path::to_owned).unwrap_or_default();
+    if profile_dir.file_name().is_some_and(|n| n == "deps") {
+        profile_dir.pop();
+    }
     let bin = profile_dir.join(name);
     assert!(
         bin.is_file(),
@@ -107,6 +109,11 @@ impl ServerProcess {
     /// The address it listens on, `host:port`.
     pub fn addr(&self) -> &str {
         &self.addr
+    }
+
+    /// Its process id.
+    pub fn pid(&self) -> u32 {
+        self.child.id()
     }
 
     /// Sends `sig` and waits for the exit; a server still running after
@@ -231,4 +238,13 @@ pub fn launch_to_end(
         status,
         std::fs::read_to_string(&log_path).unwrap_or_default(),
     )
+}
+
+/// A `/proc/<pid>/status` figure in bytes (`VmRSS`: resident now,
+/// `VmHWM`: the peak resident so far); `None` where it cannot be read.
+pub fn memory_of(pid: u32, field: &str) -> Option<u64> {
+    let status = std::fs::read_to_string(format!("/proc/{pid}/status")).ok()?;
+    let line = status.lines().find(|l| l.starts_with(field))?;
+    let kib: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kib * 1024)
 }

@@ -16,8 +16,8 @@ use protocol::{Command, HandPose, Pose2};
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
 use shm_schemas::{
-    CycleChannel, TransitionFlags, TransitionHeader, TransitionPublisher, TransitionSendError,
-    Transport,
+    CycleChannel, Redelivery, TransitionFlags, TransitionHeader, TransitionPublisher,
+    TransitionSendError, Transport,
 };
 
 use super::eval::success_rate;
@@ -53,6 +53,9 @@ pub struct LearnLoop<'a> {
     /// Waits for the learner to hold the update-to-data ratio (none in
     /// eval, or with `wait_for_learner = "never"`).
     pub pacer: Option<Pacer>,
+    /// What was sent and is not yet durable at the learner, sent again to
+    /// a learner that restarted (none in eval).
+    pub redelivery: Option<Redelivery>,
     /// The reset handshake (sweeping with a resetting robot).
     pub cycle: Option<CycleChannel>,
     /// The policy.
@@ -153,9 +156,9 @@ impl LearnLoop<'_> {
             if !self.transport.wait(Duration::ZERO) {
                 break;
             }
-            if let (Some(pacer), Some(publisher)) = (self.pacer.as_mut(), self.publisher.as_ref())
+            if let (Some(pacer), Some(publisher)) = (self.pacer.as_mut(), self.publisher.as_mut())
                 && pacer
-                    .before_episode(self.transport, publisher.next_seq())
+                    .before_episode(self.transport, publisher, self.redelivery.as_mut())
                     .is_err()
             {
                 break;
@@ -185,7 +188,11 @@ impl LearnLoop<'_> {
 
     /// Fills in the counters that are kept outside the summary while the
     /// loop runs (also on the way out after a signal or an error).
-    pub fn close(&self, summary: &mut Summary) {
+    pub fn close(&mut self, summary: &mut Summary) {
+        if let (Some(r), Some(p)) = (self.redelivery.as_mut(), self.publisher.as_mut()) {
+            summary.unconfirmed = r.settle(p, crate::synthetic::SETTLE) as u64;
+            summary.resent = r.resent;
+        }
         if let Some(p) = &self.publisher {
             let stats = p.stats();
             summary.dropped = stats.dropped;
@@ -410,9 +417,12 @@ impl LearnLoop<'_> {
         let Some(publisher) = self.publisher.as_mut() else {
             return Ok(());
         };
+        if let Some(r) = self.redelivery.as_mut() {
+            r.sync(publisher).map_err(LoopError::Transport)?;
+        }
         if let Some(pacer) = self.pacer.as_mut()
             && pacer
-                .before_send(self.transport, publisher.next_seq())
+                .before_send(self.transport, publisher, self.redelivery.as_mut())
                 .is_err()
         {
             return Err(LoopError::Stopped);
@@ -423,8 +433,11 @@ impl LearnLoop<'_> {
             let sent = publisher.send(header, &parts);
             self.rig.links.times.transport += started.elapsed().as_secs_f64();
             match sent {
-                Ok(_) => {
+                Ok(seq) => {
                     summary.sent += 1;
+                    if let Some(r) = self.redelivery.as_mut() {
+                        r.hold(header, seq, &parts);
+                    }
                     return Ok(());
                 }
                 Err(TransitionSendError::Interrupted { .. }) => return Err(LoopError::Stopped),
@@ -435,6 +448,10 @@ impl LearnLoop<'_> {
                     tracing::warn!("{e}; retrying");
                     if !self.transport.wait(Duration::from_millis(100)) {
                         return Err(LoopError::Stopped);
+                    }
+                    // A learner that restarted gets what it lost first.
+                    if let Some(r) = self.redelivery.as_mut() {
+                        r.sync(publisher).map_err(LoopError::Transport)?;
                     }
                 }
             }

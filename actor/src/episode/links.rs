@@ -6,6 +6,7 @@
 use std::time::{Duration, Instant};
 
 use learner::frames::FrameGeometry;
+use protocol::auth::ClientAccess;
 use protocol::pb::reward as rpb;
 use protocol::pb::robot as bpb;
 use protocol::robot::{Playpen, Robot};
@@ -174,20 +175,39 @@ impl Links {
         cfg: &ActorConfig,
         robot_name: &str,
     ) -> Result<Self, LoopError> {
-        let rt = tokio::runtime::Builder::new_current_thread()
+        // One worker thread keeps the connections alive (HTTP/2 pings
+        // answered, a closed connection noticed) while this thread blocks
+        // outside the runtime, waiting for the learner or between steps; a
+        // current-thread runtime let the servers' keepalive drop them.
+        let rt = tokio::runtime::Builder::new_multi_thread()
+            .worker_threads(1)
             .enable_all()
             .build()
             .map_err(|e| bridge_err(&cfg.bridge, e))?;
+        let bridge_access = ClientAccess::from_files(
+            cfg.bridge_token_file.as_deref(),
+            cfg.bridge_ca_file.as_deref(),
+        )
+        .map_err(|e| bridge_err(&cfg.bridge, e))?;
+        let reward_access = ClientAccess::from_files(
+            cfg.reward_token_file.as_deref(),
+            cfg.reward_ca_file.as_deref(),
+        )
+        .map_err(|e| LoopError::RewardRefused {
+            addr: cfg.reward.clone(),
+            message: e.to_string(),
+        })?;
         let mut said = false;
         loop {
-            let robot = rt.block_on(Robot::connect(&cfg.bridge, robot_name));
-            let pen = rt.block_on(Playpen::connect(&cfg.bridge));
+            let robot = rt.block_on(Robot::connect_with(&cfg.bridge, robot_name, &bridge_access));
+            let pen = rt.block_on(Playpen::connect_with(&cfg.bridge, &bridge_access));
             // The reward server is reached lazily: an outage is handled
             // per call (pause, retry, truncate), never by guessing.
             let _runtime = rt.enter();
-            let reward = protocol::channel::endpoint(&cfg.reward, "http")
+            let reward = reward_access
+                .endpoint(&cfg.reward)
                 .map(|e| e.connect_timeout(Duration::from_secs(2)).connect_lazy())
-                .map_err(|e| format!("reward = {:?}: {}", cfg.reward, e.source));
+                .map_err(|e| e.to_string());
             match (robot, pen, reward) {
                 (Ok(robot), Ok(mut pen), Ok(channel)) => {
                     let clock = rt
@@ -198,7 +218,7 @@ impl Links {
                         rt,
                         robot,
                         pen,
-                        reward: protocol::reward::client(channel),
+                        reward: protocol::reward::client(channel, &reward_access.bearer),
                         bridge_addr: cfg.bridge.clone(),
                         reward_addr: cfg.reward.clone(),
                         attempts: cfg.reward_attempts,
@@ -207,8 +227,14 @@ impl Links {
                         times: StageTimes::default(),
                     });
                 }
+                (Err(protocol::robot::BridgeError::Access(e)), _, _) => {
+                    return Err(bridge_err(&cfg.bridge, e));
+                }
                 (Err(protocol::robot::BridgeError::Status(s)), _, _)
-                    if s.code() == tonic::Code::NotFound =>
+                    if matches!(
+                        s.code(),
+                        tonic::Code::NotFound | tonic::Code::Unauthenticated
+                    ) =>
                 {
                     return Err(bridge_err(&cfg.bridge, s.message()));
                 }
@@ -381,7 +407,9 @@ impl Links {
         &mut self.pen
     }
 
-    /// The third-person frame, and with `ego` the robot's front cameras.
+    /// The third-person frame, and with `ego` the robot's five body
+    /// cameras (the front pair, its flanks and its back: the object may be
+    /// beside or behind it, hidden from the fixed camera by its body).
     fn frames(&mut self, ego: bool) -> Result<Vec<rpb::RgbdImage>, LoopError> {
         let started = Instant::now();
         let frames = self.frames_untimed(ego);
@@ -399,11 +427,39 @@ impl Links {
         if ego {
             let obs = self
                 .rt
-                .block_on(self.robot.observe(true))
+                .block_on(self.robot.observe_surround())
                 .map_err(|e| bridge_err(&addr, e))?;
             frames.extend(obs.images);
         }
         Ok(frames)
+    }
+
+    /// Where `object` and every robot truly are (`WorldService.GroundTruth`):
+    /// in the playpen only, for the records of a lost detection, never a
+    /// source of reward. `None` on a real robot or when the world does not
+    /// know `object`.
+    pub fn truth(&mut self, object: &str) -> Result<Option<runfiles::record::Truth>, LoopError> {
+        if self.clock.is_none() {
+            return Ok(None);
+        }
+        let addr = self.bridge_addr.clone();
+        let reply = self
+            .rt
+            .block_on(self.pen.world().ground_truth(bpb::Empty {}))
+            .map_err(|e| bridge_err(&addr, e))?
+            .into_inner();
+        let pose = |p: Option<bpb::Pose2>| p.map_or([f64::NAN; 3], |p| [p.x, p.y, p.yaw]);
+        let Some(o) = reply.objects.into_iter().find(|o| o.object == object) else {
+            return Ok(None);
+        };
+        Ok(Some(runfiles::record::Truth {
+            object: pose(o.pose),
+            robots: reply
+                .robots
+                .into_iter()
+                .map(|r| (r.robot, pose(r.pose)))
+                .collect(),
+        }))
     }
 
     /// Puts the whole playpen back to its initial state with `seed`
@@ -507,8 +563,8 @@ impl Links {
 
     /// Asks the reward server about the current frames: the fixed
     /// third-person camera (whose whole view of the pen gives the best
-    /// estimate), and the robot's front cameras too when it sees nothing
-    /// (the robot may stand in its way). An outage is retried with
+    /// estimate), and the robot's five body cameras too when it sees
+    /// nothing (the robot may stand in its way). An outage is retried with
     /// doubling back-off; `Ok(None)` when it stays away.
     pub fn evaluate(
         &mut self,
@@ -564,7 +620,14 @@ impl Links {
                         rejected,
                     }));
                 }
-                Err(s) if s.code() == tonic::Code::InvalidArgument => {
+                // A malformed request or a refused token is not an outage:
+                // retrying cannot help.
+                Err(s)
+                    if matches!(
+                        s.code(),
+                        tonic::Code::InvalidArgument | tonic::Code::Unauthenticated
+                    ) =>
+                {
                     return Err(LoopError::RewardRefused {
                         addr: self.reward_addr.clone(),
                         message: s.message().to_owned(),

@@ -312,6 +312,7 @@ impl LearnLoop<'_> {
                 self.task.object()
             );
             run.record.lost_because = seen.rejected;
+            run.record.lost_truth = self.rig.links.truth(self.task.object())?;
             return Ok(None);
         };
         tracing::debug!(

@@ -28,6 +28,11 @@ pub struct Summary {
     pub sent: u64,
     /// Transitions the transport could not deliver.
     pub dropped: u64,
+    /// Transitions sent again to a learner that restarted.
+    pub resent: u64,
+    /// Transitions sent that the learner had not confirmed as durable when
+    /// this actor stopped (0 unless the learner was down at the end).
+    pub unconfirmed: u64,
     /// Steps whose base command the safety layer clipped.
     pub safety_clips: u64,
     /// Grasp attempts that failed.
@@ -74,7 +79,7 @@ mod tests {
         assert_eq!(
             serde_json::to_string(&summary).expect("json"),
             "{\"robot\":\"spot-1\",\"role\":\"\",\"mode\":\"\",\"episodes\":0,\"successes\":0,\
-             \"truncated_no_reward\":0,\"skipped\":0,\"sent\":0,\"dropped\":0,\
+             \"truncated_no_reward\":0,\"skipped\":0,\"sent\":0,\"dropped\":0,\"resent\":0,\"unconfirmed\":0,\
              \"safety_clips\":0,\"grasp_failures\":0,\"goal_switches\":0,\"resets\":0,\
              \"reset_failures\":0,\"weights_version\":7,\"weights_applied\":2,\
              \"weights_refused\":1,\"eval_success_rate\":0.5,\"interventions\":0,\

@@ -52,7 +52,7 @@ fn main() -> anyhow::Result<()> {
     let server = RewardServer::new(reward.clone(), backend);
     let listener = runtime.block_on(tokio::net::TcpListener::bind("127.0.0.1:0"))?;
     let addr = listener.local_addr()?;
-    let incoming = tonic::transport::server::TcpIncoming::from(listener).with_nodelay(Some(true));
+    let incoming = protocol::incoming::guarded(listener);
     runtime.spawn(
         protocol::channel::server()
             .add_service(
@@ -63,7 +63,7 @@ fn main() -> anyhow::Result<()> {
     );
     let channel =
         runtime.block_on(protocol::channel::endpoint(&addr.to_string(), "http")?.connect())?;
-    let mut client = protocol::reward::client(channel);
+    let mut client = protocol::reward::client(channel, &protocol::auth::Bearer::none());
     println!(
         "| size | gRPC evals/s | in-process evals/s | decode ms | segment ms | geometry ms | reward ms | server total ms | round trip ms |"
     );

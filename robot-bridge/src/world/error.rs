@@ -5,7 +5,7 @@
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]
 pub enum WorldError {
     /// No robot of that name.
-    #[error("unknown robot {name:?}; this world has: {known}")]
+    #[error("unknown robot {}; this world has: {known}", protocol::quote(.name))]
     UnknownRobot {
         /// The requested name.
         name: String,
@@ -13,7 +13,7 @@ pub enum WorldError {
         known: String,
     },
     /// No object of that name in this scene.
-    #[error("unknown object {name:?}; this scene has: {known}")]
+    #[error("unknown object {}; this scene has: {known}", protocol::quote(.name))]
     UnknownObject {
         /// The requested name.
         name: String,

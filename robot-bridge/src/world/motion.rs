@@ -32,6 +32,9 @@ pub enum NavStatus {
 
 const NAV_STALL_S: f64 = 3.0;
 
+/// Waypoints one navigation may have.
+pub const MAX_WAYPOINTS: usize = 256;
+
 #[derive(Debug, Clone)]
 pub(super) struct Navigation {
     waypoints: Vec<Pose2>,
@@ -176,6 +179,13 @@ impl World {
     ) -> Result<(), WorldError> {
         if waypoints.is_empty() {
             return Err(invalid_arg("waypoints", "[]", "at least one waypoint"));
+        }
+        if waypoints.len() > MAX_WAYPOINTS {
+            return Err(invalid_arg(
+                "waypoints",
+                format!("{} waypoints", waypoints.len()),
+                format!("at most {MAX_WAYPOINTS}"),
+            ));
         }
         if !(timeout_s.is_finite() && timeout_s > 0.0 && timeout_s <= 3600.0) {
             return Err(invalid_arg(

@@ -22,7 +22,7 @@ fn the_seed_reaches_the_playpen_the_learner_and_the_actors() {
         );
     }
     assert_eq!(value_of(&p, "reward-server", "--seed"), None);
-    assert_eq!(line(&p, "robot-bridge")[5..], ["--seed", "42"]);
+    assert_eq!(line(&p, "robot-bridge")[7..], ["--seed", "42"]);
 }
 
 #[test]

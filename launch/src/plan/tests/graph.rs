@@ -28,7 +28,9 @@ fn the_sweep_task_runs_bridge_reward_learner_and_two_actors() {
             "--config",
             "deploy/tasks/sweep.toml",
             "--listen",
-            "127.0.0.1:0"
+            "127.0.0.1:0",
+            "--token-file",
+            "runs/r/tokens/robot-bridge.token",
         ])
     );
     let reward = spec(&p, "reward-server");
@@ -38,7 +40,9 @@ fn the_sweep_task_runs_bridge_reward_learner_and_two_actors() {
             "--config",
             "deploy/tasks/sweep.toml",
             "--listen",
-            "127.0.0.1:0"
+            "127.0.0.1:0",
+            "--token-file",
+            "runs/r/tokens/reward-server.token",
         ])
     );
     for server in [bridge, reward] {
@@ -91,7 +95,16 @@ fn the_sweep_task_runs_bridge_reward_learner_and_two_actors() {
         want.push(Arg::AddressOf("robot-bridge".to_owned()));
         want.push(Arg::Text("--reward".to_owned()));
         want.push(Arg::AddressOf("reward-server".to_owned()));
-        want.extend(t(&["--mode", "ours", "--profile", "state"]));
+        want.extend(t(&[
+            "--bridge-token-file",
+            "runs/r/tokens/robot-bridge.token",
+            "--reward-token-file",
+            "runs/r/tokens/reward-server.token",
+            "--mode",
+            "ours",
+            "--profile",
+            "state",
+        ]));
         assert_eq!(actor.args, want, "{robot}");
         assert_eq!(actor.ready, Readiness::Started);
     }
@@ -137,7 +150,7 @@ fn every_process_restarts_and_only_the_learner_resumes() {
                 s.restart.resume,
                 Some(Resume {
                     flag: "--resume",
-                    when_exists: Path::new("runs/r").join("checkpoint.bin"),
+                    when_exists: Path::new("runs/r").join("journal.bin"),
                 })
             );
         } else {
