@@ -14,28 +14,62 @@ pub fn transitions_so_far(run_dir: &Path) -> u64 {
         .map_or(0, |v| v as u64)
 }
 
-/// One status line from the learner's newest metrics row.
-pub fn print_progress(run_dir: &Path, elapsed: Duration) {
-    // Before the learner's first row there is nothing to show; a damaged
-    // file shows nothing rather than a guess.
-    let Ok(metrics) = runfiles::metrics::Metrics::read(&run_dir.join(runfiles::METRICS_FILE))
-    else {
-        return;
-    };
-    let get = |name: &str| metrics.last(name).map_or_else(|_| "-".to_owned(), shown);
-    eprint!(
-        "\r[{:>6.0}s] samples {:>8}  episodes {:>6}  updates {:>7}  {:>5} upd/s  utd {:>5}  return {:>8}  success {:>6}  lost {}   ",
-        elapsed.as_secs_f64(),
-        get("transitions"),
-        get("episodes"),
-        get("updates"),
-        get("updates_per_s"),
-        get("achieved_utd"),
-        get("mean_return"),
-        get("success_rate"),
-        get("lost"),
-    );
-    let _ = std::io::stderr().flush();
+/// The status line: one line per new metrics row (the learner writes one
+/// a second), rewritten in place on a terminal and appended as a line of
+/// its own in a log.
+#[derive(Debug)]
+pub struct Progress {
+    rows_shown: usize,
+    terminal: bool,
+}
+
+impl Progress {
+    /// A status line on stderr, in place when stderr is a terminal.
+    pub fn on_stderr() -> Self {
+        use std::io::IsTerminal;
+        Self {
+            rows_shown: 0,
+            terminal: std::io::stderr().is_terminal(),
+        }
+    }
+
+    /// Shows the newest row if it has not been shown.
+    pub fn show(&mut self, run_dir: &Path, elapsed: Duration) {
+        let Some(line) = self.line(run_dir, elapsed) else {
+            return;
+        };
+        if self.terminal {
+            eprint!("\r{line}   ");
+        } else {
+            eprintln!("{line}");
+        }
+        let _ = std::io::stderr().flush();
+    }
+
+    /// The line for the newest row, once per row; `None` before the
+    /// learner's first row, for a row already shown, and for a damaged
+    /// file (nothing rather than a guess).
+    fn line(&mut self, run_dir: &Path, elapsed: Duration) -> Option<String> {
+        let metrics =
+            runfiles::metrics::Metrics::read(&run_dir.join(runfiles::METRICS_FILE)).ok()?;
+        if metrics.rows() == 0 || metrics.rows() == self.rows_shown {
+            return None;
+        }
+        self.rows_shown = metrics.rows();
+        let get = |name: &str| metrics.last(name).map_or_else(|_| "-".to_owned(), shown);
+        Some(format!(
+            "[{:>6.0}s] samples {:>8}  episodes {:>6}  updates {:>7}  {:>5} upd/s  utd {:>5}  return {:>8}  success {:>6}  lost {}",
+            elapsed.as_secs_f64(),
+            get("transitions"),
+            get("episodes"),
+            get("updates"),
+            get("updates_per_s"),
+            get("achieved_utd"),
+            get("mean_return"),
+            get("success_rate"),
+            get("lost"),
+        ))
+    }
 }
 
 /// A metrics value as the progress line shows it: counts whole, rates and
@@ -73,6 +107,24 @@ mod tests {
         assert_eq!(transitions_so_far(&dir), 0, "no such column");
         std::fs::write(dir.join("metrics.csv"), "transitions\nx\n").unwrap();
         assert_eq!(transitions_so_far(&dir), 0, "not a number");
+        let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn each_row_is_shown_once() {
+        let dir = scratch("once");
+        let mut p = Progress {
+            rows_shown: 0,
+            terminal: false,
+        };
+        let at = Duration::from_secs(3);
+        assert_eq!(p.line(&dir, at), None, "no file yet");
+        std::fs::write(dir.join("metrics.csv"), "updates,transitions\n1,40\n").unwrap();
+        let first = p.line(&dir, at).expect("a new row");
+        assert!(first.contains("samples       40"), "{first}");
+        assert_eq!(p.line(&dir, at), None, "the same row again");
+        std::fs::write(dir.join("metrics.csv"), "updates,transitions\n1,40\n2,80\n").unwrap();
+        assert!(p.line(&dir, at).expect("the next row").contains("80"));
         let _ = std::fs::remove_dir_all(&dir);
     }
 }

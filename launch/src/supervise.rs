@@ -100,6 +100,8 @@ struct Supervisor<'a> {
     procs: Vec<Proc<'a>>,
     /// What each server announced, by process name.
     addresses: HashMap<String, String>,
+    /// The status line.
+    progress: progress::Progress,
 }
 
 /// Runs `plan` to its end; whether every process stopped cleanly and none
@@ -116,6 +118,7 @@ pub fn supervise(
         shutdown,
         procs: Vec::new(),
         addresses: HashMap::new(),
+        progress: progress::Progress::on_stderr(),
     };
     for spec in &plan.processes {
         s.start(spec, &plan.stop_order)?;
@@ -128,7 +131,7 @@ pub fn supervise(
     }
     eprintln!("launch: stopping every process");
     let clean = s.stop_all(&plan.stop_order);
-    progress::print_progress(run_dir, started.elapsed());
+    s.progress.show(run_dir, started.elapsed());
     eprintln!();
     eprintln!(
         "launch: done; logs and metrics.csv in {}",
@@ -256,7 +259,7 @@ impl<'a> Supervisor<'a> {
             if failed.is_some() {
                 break;
             }
-            progress::print_progress(self.run_dir, started.elapsed());
+            self.progress.show(self.run_dir, started.elapsed());
         }
         Ok(failed)
     }

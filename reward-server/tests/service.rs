@@ -817,17 +817,7 @@ fn generate_models() -> PathBuf {
     std::fs::create_dir_all(&dir).unwrap();
     let script = dir.join("make_models.py");
     std::fs::write(&script, MODELS).unwrap();
-    // `python` is the project's torch venv (deploy/env puts it first).
-    let out = Process::new("python")
-        .arg(&script)
-        .arg(&dir)
-        .output()
-        .expect("python (deploy/env)");
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
+    autopractice_tests::python(&script, &[dir.as_os_str()]);
     dir
 }
 

@@ -9,6 +9,7 @@
 //! - [`plot`]: `learning_curve.png`, the paper's Figure 4 and any chart of
 //!   lines ([`plot::draw_lines`]).
 //! - [`record`]: one episode's record (`episodes-<robot>.jsonl`).
+//! - [`tensorboard`]: TensorBoard event files of the learner's scalars.
 //! - [`diagnose`]: a run's diagnosis, figures and a summary, from its
 //!   records, `episodes.csv` and `metrics.csv` (`deploy/diagnose RUN`).
 //!
@@ -20,6 +21,7 @@ pub mod diagnose;
 pub mod metrics;
 pub mod plot;
 pub mod record;
+pub mod tensorboard;
 
 /// The learner's metrics, one row per interval (`learner::metrics::MetricsCsv`).
 pub const METRICS_FILE: &str = "metrics.csv";

@@ -146,18 +146,21 @@ impl LearnerProgress {
         }
     }
 
+    /// `actor_id`'s receipt row, or a free one.
+    fn row_of(&self, actor_id: u32) -> Option<usize> {
+        let free = self.receipts.iter().position(|r| r.used == 0);
+        self.receipts
+            .iter()
+            .position(|r| r.used == 1 && r.actor_id == actor_id)
+            .or(free)
+    }
+
     /// Records that the learner received `seq` from `actor_id`; `false`
     /// when every receipt row is taken by other actors (that actor's
     /// transitions in flight are then not seen, and it may run up to its
     /// in-flight count ahead).
     pub fn receipt(&mut self, actor_id: u32, seq: u64) -> bool {
-        let free = self.receipts.iter().position(|r| r.used == 0);
-        let row = self
-            .receipts
-            .iter()
-            .position(|r| r.used == 1 && r.actor_id == actor_id)
-            .or(free);
-        let Some(k) = row else {
+        let Some(k) = self.row_of(actor_id) else {
             return false;
         };
         let r = &mut self.receipts[k];
@@ -177,13 +180,7 @@ impl LearnerProgress {
         next_seq: u64,
         durable_seq: u64,
     ) -> bool {
-        let free = self.receipts.iter().position(|r| r.used == 0);
-        let row = self
-            .receipts
-            .iter()
-            .position(|r| r.used == 1 && r.actor_id == actor_id)
-            .or(free);
-        let Some(k) = row else {
+        let Some(k) = self.row_of(actor_id) else {
             return false;
         };
         self.receipts[k] = ActorReceipt {

@@ -145,6 +145,17 @@ impl Drop for ServerProcess {
 /// The pid of a running `binary` whose command line names `arg`.
 pub fn pid_of(binary: &str, arg: &std::path::Path) -> Option<i32> {
     let arg = arg.to_string_lossy();
+    pid_where(|parts| {
+        parts
+            .first()
+            .is_some_and(|exe| exe.ends_with(&format!("/{binary}")))
+            && parts.iter().any(|p| *p == arg)
+    })
+}
+
+/// The pid of a running process whose command line (its words) `ours`
+/// accepts.
+pub fn pid_where(ours: impl Fn(&[String]) -> bool) -> Option<i32> {
     std::fs::read_dir("/proc")
         .ok()?
         .flatten()
@@ -155,10 +166,7 @@ pub fn pid_of(binary: &str, arg: &std::path::Path) -> Option<i32> {
                 .split(|b| *b == 0)
                 .map(|p| String::from_utf8_lossy(p).into_owned())
                 .collect();
-            let is_binary = parts
-                .first()
-                .is_some_and(|exe| exe.ends_with(&format!("/{binary}")));
-            (is_binary && parts.iter().any(|p| *p == arg)).then_some(pid)
+            ours(&parts).then_some(pid)
         })
 }
 
@@ -247,4 +255,23 @@ pub fn memory_of(pid: u32, field: &str) -> Option<u64> {
     let line = status.lines().find(|l| l.starts_with(field))?;
     let kib: u64 = line.split_whitespace().nth(1)?.parse().ok()?;
     Some(kib * 1024)
+}
+
+/// Runs `script` with `args` on the project's Python (the torch venv,
+/// first on PATH after `source deploy/env`); its stdout. A failure fails
+/// the test with the script's stderr.
+#[allow(clippy::expect_used)] // a harness fails its test by panicking
+pub fn python(script: &Path, args: &[&std::ffi::OsStr]) -> Vec<u8> {
+    let out = Command::new("python")
+        .arg(script)
+        .args(args)
+        .output()
+        .expect("python (deploy/env)");
+    assert!(
+        out.status.success(),
+        "{}: {}",
+        script.display(),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    out.stdout
 }

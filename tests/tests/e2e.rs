@@ -165,6 +165,16 @@ fn learner_total(dir: &std::path::Path, column: &str) -> f64 {
         .unwrap_or_else(|e| panic!("{e}"))
 }
 
+/// The run folder's scalars as TensorBoard reads them (the PyPI
+/// `tensorboard` package's event reader, in the project's venv).
+fn tensorboard_scalars(dir: &std::path::Path) -> serde_json::Value {
+    let out = autopractice_tests::python(
+        &repo_root().join("tests/scripts/read_tensorboard.py"),
+        &[dir.as_os_str()],
+    );
+    serde_json::from_slice(&out).expect("json")
+}
+
 fn check_run(run: &Run) {
     let launch_log = std::fs::read_to_string(run.dir.join("launch.log")).unwrap_or_default();
     assert!(
@@ -194,6 +204,23 @@ fn check_run(run: &Run) {
         run.dir.join(runfiles::LEARNING_CURVE_FILE).is_file(),
         "no learning curve"
     );
+    // TensorBoard's own reader finds every metrics column and the
+    // episodes' columns, ending where metrics.csv ends.
+    let tb = tensorboard_scalars(&run.dir);
+    assert_eq!(
+        tb["metrics/transitions"]["value"].as_f64(),
+        Some(received as f64),
+        "{tb}"
+    );
+    for tag in [
+        "metrics/critic_loss",
+        "metrics/achieved_utd",
+        "metrics/lost",
+        "episodes/return",
+        "episodes/q_first",
+    ] {
+        assert!(tb[tag]["points"].as_u64() > Some(0), "no {tag}: {tb}");
+    }
     let applied = sweeper["weights_version"]
         .as_u64()
         .expect("weights_version");

@@ -11,7 +11,7 @@ use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::{Duration, Instant};
 
-use autopractice_tests::{pid_of, repo_root, signal, spawn_launch, wait_with_timeout};
+use autopractice_tests::{pid_of, pid_where, repo_root, signal, spawn_launch, wait_with_timeout};
 use clap::Parser;
 
 #[derive(Parser, Debug)]
@@ -261,23 +261,14 @@ fn pid_of_with(binary: &str, task: &Path, marker: &str) -> Option<i32> {
     if binary != "actor" {
         return pid_of(binary, task);
     }
-    std::fs::read_dir("/proc")
-        .ok()?
-        .flatten()
-        .find_map(|entry| {
-            let pid: i32 = entry.file_name().to_str()?.parse().ok()?;
-            let cmdline = std::fs::read(entry.path().join("cmdline")).ok()?;
-            let parts: Vec<String> = cmdline
-                .split(|b| *b == 0)
-                .map(|p| String::from_utf8_lossy(p).into_owned())
-                .collect();
-            let ours = parts.first().is_some_and(|e| e.ends_with("/actor"))
-                && parts.iter().any(|p| *p == task.to_string_lossy())
-                && parts
-                    .windows(2)
-                    .any(|w| w[0] == "--robot" && w[1] == marker);
-            ours.then_some(pid)
-        })
+    let task = task.to_string_lossy();
+    pid_where(|parts| {
+        parts.first().is_some_and(|e| e.ends_with("/actor"))
+            && parts.iter().any(|p| *p == task)
+            && parts
+                .windows(2)
+                .any(|w| w[0] == "--robot" && w[1] == marker)
+    })
 }
 
 fn main() -> ExitCode {
