@@ -16,7 +16,11 @@ use shm_schemas::{ObservationConfig, Redelivery, RunId, Transport, TransportConf
 
 /// One robot's actor process.
 #[derive(Debug, Parser)]
-#[command(name = "actor", version)]
+#[command(
+    name = "actor",
+    version,
+    after_help = "Example (launch starts actors like this; the run folder holds the tokens):\n  actor --config deploy/tasks/sweep.toml --robot spot-2 --role reset \\\n    --run-id R --run-dir runs/R --bridge 127.0.0.1:50061 --reward 127.0.0.1:50062 \\\n    --bridge-token-file runs/R/tokens/robot-bridge.token \\\n    --reward-token-file runs/R/tokens/reward-server.token"
+)]
 struct Args {
     /// Task file (deploy/tasks/<task>.toml).
     #[arg(long)]

@@ -39,7 +39,11 @@ const TASKS: [&str; 4] = [
 const MODES: [&str; 4] = ["ours", "only-rl", "only-prior", "offline-rl"];
 
 #[derive(Debug, Parser)]
-#[command(name = "experiments", version)]
+#[command(
+    name = "experiments",
+    version,
+    after_help = "Example (the paper's Table 2 on two tasks, three seeds):\n  experiments table2 --tasks sweep,chair-tablecorner --seeds 3 --samples 3000"
+)]
 struct Args {
     /// Which experiment (only `table2`).
     experiment: String,

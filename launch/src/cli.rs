@@ -13,7 +13,11 @@ use clap::{Parser, ValueEnum};
 
 /// Runs one task end to end on this host.
 #[derive(Debug, Clone, Parser)]
-#[command(name = "launch", version)]
+#[command(
+    name = "launch",
+    version,
+    after_help = "Examples:\n  launch sweep --duration 600\n  launch chair-tablecorner --samples 4000 --run-dir runs/chair\n  launch sweep --gpu 0"
+)]
 pub struct Args {
     /// Task name (deploy/tasks/<TASK>.toml) or a path to a task file.
     pub task: String,

@@ -11,7 +11,11 @@ use shm_schemas::{ObservationConfig, RunId, Transport, TransportConfig};
 
 /// The RLPD learner process.
 #[derive(Debug, Parser)]
-#[command(name = "learner", version)]
+#[command(
+    name = "learner",
+    version,
+    after_help = "Examples:\n  learner --config deploy/tasks/sweep.toml --run-id R --run-dir runs/R --cpu\n  learner --config deploy/tasks/sweep.toml --run-id R --run-dir runs/R --gpu 0\n  learner --config deploy/tasks/sweep.toml --run-id R --run-dir runs/R --cpu --resume"
+)]
 struct Args {
     /// Task file (deploy/tasks/<task>.toml).
     #[arg(long)]

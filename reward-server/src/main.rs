@@ -24,7 +24,8 @@ use reward_server::service::{RewardServer, TokenCheck, task_name};
 #[derive(Parser, Debug)]
 #[command(
     name = "reward-server",
-    about = "Text-prompted segmentation + depth -> rewards over gRPC"
+    about = "Text-prompted segmentation + depth -> rewards over gRPC",
+    after_help = "Example:\n  reward-server --config deploy/tasks/sweep.toml --listen 127.0.0.1:50062 --token-file reward.token"
 )]
 struct Args {
     /// Task file (deploy/tasks/<task>.toml); reads its [reward] section.

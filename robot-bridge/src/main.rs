@@ -12,7 +12,11 @@ use robot_bridge::world::World;
 use shm_schemas::robots::Robots;
 
 #[derive(Parser, Debug)]
-#[command(name = "robot-bridge", about = "The robots' gRPC service")]
+#[command(
+    name = "robot-bridge",
+    about = "The robots' gRPC service",
+    after_help = "Examples:\n  robot-bridge sim --config deploy/tasks/sweep.toml --listen 127.0.0.1:50061\n  robot-bridge sim --config deploy/tasks/sweep.toml --listen 0.0.0.0:50061 \\\n    --token-file bridge.token --tls-cert cert.pem --tls-key key.pem\n  robot-bridge sim snapshot --config deploy/tasks/sweep.toml --out snap/sweep.png"
+)]
 struct Cli {
     #[command(subcommand)]
     backend: Backend,

@@ -531,6 +531,15 @@ fn check_diagnosis(dir: &std::path::Path, episodes: u64) {
     let learner_episodes = runfiles::metrics::Metrics::read(&dir.join(runfiles::EPISODES_FILE))
         .unwrap_or_else(|e| panic!("{e}"));
     assert!(learner_episodes.rows() as u64 >= episodes.min(1));
+    // Every record is a point of the robot's TensorBoard scalars too.
+    let tb = tensorboard_scalars(dir);
+    for tag in ["spot-1/return", "spot-1/success", "spot-1/prior_share"] {
+        assert_eq!(
+            tb[tag]["points"].as_u64(),
+            Some(records.len() as u64),
+            "{tag}: {tb}"
+        );
+    }
     let out = Command::new(workspace_bin("diagnose"))
         .arg(dir)
         .output()
