@@ -67,8 +67,9 @@ pub const KEEPALIVE: Duration = Duration::from_secs(20);
 /// the calls in flight per connection, and an HTTP/2 keepalive that drops
 /// a peer that has gone away. Serve it with
 /// [`crate::incoming::guarded`], which bounds the connections and sets
-/// TCP keepalive on each.
-pub fn server() -> Server {
+/// TCP keepalive on each; its layer counts each connection's calls for the
+/// idle timeout.
+pub fn server() -> Server<tower_layer::Stack<crate::incoming::TrackCalls, tower_layer::Identity>> {
     Server::builder()
         .initial_stream_window_size(Some(STREAM_WINDOW_BYTES))
         .initial_connection_window_size(Some(CONNECTION_WINDOW_BYTES))
@@ -76,6 +77,7 @@ pub fn server() -> Server {
         .concurrency_limit_per_connection(MAX_STREAMS_PER_CONNECTION as usize)
         .http2_keepalive_interval(Some(KEEPALIVE))
         .http2_keepalive_timeout(Some(KEEPALIVE))
+        .layer(crate::incoming::TrackCalls)
 }
 
 /// Why a server will not listen where it was asked to.

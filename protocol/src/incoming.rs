@@ -17,7 +17,11 @@
 //! - every accepted socket gets TCP_NODELAY and TCP keepalive.
 //!
 //! After the handshake the server's HTTP/2 keepalive
-//! ([`crate::channel::KEEPALIVE`]) drops a peer that stops answering.
+//! ([`crate::channel::KEEPALIVE`]) drops a peer that stops answering, and
+//! a connection with no call in flight for [`IDLE_TIMEOUT`] is closed (a
+//! client's channel connects again on its next call). The calls are
+//! counted by [`TrackCalls`], the layer [`crate::channel::server`] puts
+//! around every service.
 
 use std::collections::VecDeque;
 use std::io;
@@ -41,6 +45,11 @@ pub const MAX_CONNECTIONS: usize = 128;
 /// TLS, its first 24 bytes; the TLS handshake has the same bound).
 pub const HANDSHAKE_TIMEOUT: Duration = Duration::from_secs(5);
 
+/// How long an established connection may stay without a call in flight
+/// (checked when its peer next sends anything: at the latest with its
+/// answer to the next keepalive ping).
+pub const IDLE_TIMEOUT: Duration = Duration::from_secs(300);
+
 /// The HTTP/2 client preface's length, bytes.
 const PREFACE_BYTES: usize = 24;
 
@@ -54,6 +63,8 @@ pub struct Limits {
     pub max_connections: usize,
     /// How long a new connection may take to send its first 24 bytes.
     pub handshake_timeout: Duration,
+    /// How long an established one may go without a call in flight.
+    pub idle_timeout: Duration,
 }
 
 impl Default for Limits {
@@ -61,6 +72,7 @@ impl Default for Limits {
         Self {
             max_connections: MAX_CONNECTIONS,
             handshake_timeout: HANDSHAKE_TIMEOUT,
+            idle_timeout: IDLE_TIMEOUT,
         }
     }
 }
@@ -206,6 +218,8 @@ impl tokio_stream::Stream for Incoming {
                         opening: Some(opening),
                         deadline: Box::pin(tokio::time::sleep(self.table.limits.handshake_timeout)),
                         read: 0,
+                        activity: Arc::new(Activity::new()),
+                        idle: Box::pin(tokio::time::sleep(self.table.limits.idle_timeout)),
                     })));
                 }
             }
@@ -222,6 +236,8 @@ pub struct Guarded {
     opening: Option<Arc<Opening>>,
     deadline: Pin<Box<Sleep>>,
     read: usize,
+    activity: Arc<Activity>,
+    idle: Pin<Box<Sleep>>,
 }
 
 impl Drop for Guarded {
@@ -234,7 +250,7 @@ impl Guarded {
     /// The handshake's checks before a read: evicted, or out of time.
     fn poll_handshake(&mut self, cx: &mut Context<'_>) -> Result<(), io::Error> {
         let Some(opening) = &self.opening else {
-            return Ok(());
+            return self.poll_idle(cx);
         };
         *opening.waker.lock().unwrap_or_else(|p| p.into_inner()) = Some(cx.waker().clone());
         if opening.evicted.load(Ordering::Acquire) {
@@ -252,6 +268,32 @@ impl Guarded {
                 ),
             ));
         }
+        Ok(())
+    }
+}
+
+impl Guarded {
+    /// The idle timeout's check before a read: closed once no call has
+    /// been in flight for the limit. Its timer wakes the connection at the
+    /// limit, so an idle connection is closed then, not when the next call
+    /// arrives on it.
+    fn poll_idle(&mut self, cx: &mut Context<'_>) -> Result<(), io::Error> {
+        let limit = self.table.limits.idle_timeout;
+        let left = match self.activity.idle_for() {
+            None => limit,
+            Some(idle) if idle >= limit => {
+                return Err(io::Error::new(
+                    io::ErrorKind::TimedOut,
+                    format!("no call for {} s", limit.as_secs_f64()),
+                ));
+            }
+            Some(idle) => limit - idle,
+        };
+        self.idle
+            .as_mut()
+            .reset(tokio::time::Instant::now() + left + Duration::from_millis(1));
+        // Registers the wake-up; it cannot be due yet.
+        let _ = self.idle.as_mut().poll(cx);
         Ok(())
     }
 }
@@ -308,10 +350,145 @@ impl AsyncWrite for Guarded {
 }
 
 impl Connected for Guarded {
-    type ConnectInfo = TcpConnectInfo;
+    type ConnectInfo = ConnectionInfo;
 
-    fn connect_info(&self) -> TcpConnectInfo {
-        self.stream.connect_info()
+    fn connect_info(&self) -> ConnectionInfo {
+        ConnectionInfo {
+            tcp: self.stream.connect_info(),
+            activity: self.activity.clone(),
+        }
+    }
+}
+
+/// A connection's calls: how many are in flight, and when the last one
+/// began or ended.
+#[derive(Debug)]
+pub struct Activity {
+    in_flight: AtomicUsize,
+    last: Mutex<std::time::Instant>,
+}
+
+impl Activity {
+    fn new() -> Self {
+        Self {
+            in_flight: AtomicUsize::new(0),
+            last: Mutex::new(std::time::Instant::now()),
+        }
+    }
+
+    fn touch(&self) {
+        *self.last.lock().unwrap_or_else(|p| p.into_inner()) = std::time::Instant::now();
+    }
+
+    /// How long the connection has had no call in flight (`None` while
+    /// one is).
+    fn idle_for(&self) -> Option<Duration> {
+        if self.in_flight.load(Ordering::Acquire) > 0 {
+            return None;
+        }
+        Some(
+            self.last
+                .lock()
+                .unwrap_or_else(|p| p.into_inner())
+                .elapsed(),
+        )
+    }
+}
+
+/// What a request knows of its connection: tonic puts it in every
+/// request's extensions (inside `TlsConnectInfo` over TLS).
+#[derive(Debug, Clone)]
+pub struct ConnectionInfo {
+    /// The addresses.
+    pub tcp: TcpConnectInfo,
+    activity: Arc<Activity>,
+}
+
+fn activity_of(extensions: &tonic::codegen::http::Extensions) -> Option<Arc<Activity>> {
+    extensions
+        .get::<ConnectionInfo>()
+        .or_else(|| {
+            extensions
+                .get::<tonic::transport::server::TlsConnectInfo<ConnectionInfo>>()
+                .map(|t| t.get_ref())
+        })
+        .map(|i| i.activity.clone())
+}
+
+/// The layer that counts each connection's calls in flight, for the idle
+/// timeout.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct TrackCalls;
+
+impl<S> tower_layer::Layer<S> for TrackCalls {
+    type Service = Tracked<S>;
+
+    fn layer(&self, inner: S) -> Tracked<S> {
+        Tracked(inner)
+    }
+}
+
+/// A service whose calls are counted on their connection.
+#[derive(Debug, Clone)]
+pub struct Tracked<S>(S);
+
+impl<S, B> tower_service::Service<tonic::codegen::http::Request<B>> for Tracked<S>
+where
+    S: tower_service::Service<tonic::codegen::http::Request<B>>,
+{
+    type Response = S::Response;
+    type Error = S::Error;
+    type Future = TrackedCall<S::Future>;
+
+    fn poll_ready(&mut self, cx: &mut Context<'_>) -> Poll<Result<(), S::Error>> {
+        self.0.poll_ready(cx)
+    }
+
+    fn call(&mut self, request: tonic::codegen::http::Request<B>) -> Self::Future {
+        let call = activity_of(request.extensions()).map(InFlight::begin);
+        TrackedCall {
+            inner: Box::pin(self.0.call(request)),
+            _call: call,
+        }
+    }
+}
+
+/// One call in flight on its connection, until dropped.
+#[derive(Debug)]
+struct InFlight(Arc<Activity>);
+
+impl InFlight {
+    fn begin(activity: Arc<Activity>) -> Self {
+        activity.in_flight.fetch_add(1, Ordering::AcqRel);
+        activity.touch();
+        Self(activity)
+    }
+}
+
+impl Drop for InFlight {
+    fn drop(&mut self) {
+        self.0.touch();
+        self.0.in_flight.fetch_sub(1, Ordering::AcqRel);
+    }
+}
+
+/// A call's future, counted until it is done.
+pub struct TrackedCall<F> {
+    inner: Pin<Box<F>>,
+    _call: Option<InFlight>,
+}
+
+impl<F> std::fmt::Debug for TrackedCall<F> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("TrackedCall").finish_non_exhaustive()
+    }
+}
+
+impl<F: std::future::Future> std::future::Future for TrackedCall<F> {
+    type Output = F::Output;
+
+    fn poll(mut self: Pin<&mut Self>, cx: &mut Context<'_>) -> Poll<F::Output> {
+        self.inner.as_mut().poll(cx)
     }
 }
 
@@ -324,6 +501,7 @@ mod tests {
     const QUICK: Limits = Limits {
         max_connections: 16,
         handshake_timeout: Duration::from_millis(200),
+        idle_timeout: Duration::from_millis(600),
     };
 
     async fn listener() -> (Incoming, std::net::SocketAddr) {
@@ -365,10 +543,39 @@ mod tests {
             .expect("preface");
         let conn = incoming.next().await.expect("one").expect("accepted");
         let reader = tokio::spawn(drain(conn));
-        tokio::time::sleep(QUICK.handshake_timeout * 3).await;
+        tokio::time::sleep(QUICK.handshake_timeout * 2).await;
         assert!(!reader.is_finished(), "closed after its preface");
         drop(client);
         assert_eq!(reader.await.expect("joined").expect("read"), PREFACE_BYTES);
+    }
+
+    #[tokio::test]
+    async fn a_connection_without_a_call_is_closed_after_the_idle_timeout() {
+        let (mut incoming, addr) = listener().await;
+        let mut client = TcpStream::connect(addr).await.expect("connect");
+        client
+            .write_all(b"PRI * HTTP/2.0\r\n\r\nSM\r\n\r\n")
+            .await
+            .expect("preface");
+        let conn = incoming.next().await.expect("one").expect("accepted");
+        let activity = conn.activity.clone();
+        let reader = tokio::spawn(drain(conn));
+        // A call in flight keeps it open past the timeout, whatever the
+        // peer sends meanwhile (keepalive answers).
+        let call = InFlight::begin(activity);
+        for _ in 0..8 {
+            tokio::time::sleep(QUICK.idle_timeout / 4).await;
+            client.write_all(b"ping").await.expect("ping");
+        }
+        assert!(!reader.is_finished(), "closed with a call in flight");
+        drop(call);
+        // Closed at the limit with nothing sent: the timer wakes it.
+        let err = tokio::time::timeout(QUICK.idle_timeout * 3, reader)
+            .await
+            .expect("closed in time")
+            .expect("joined")
+            .expect_err("idle");
+        assert_eq!(err.kind(), io::ErrorKind::TimedOut, "{err}");
     }
 
     #[tokio::test]
