@@ -216,10 +216,9 @@ impl tokio_stream::Stream for Incoming {
                         stream,
                         table: self.table.clone(),
                         opening: Some(opening),
-                        deadline: Box::pin(tokio::time::sleep(self.table.limits.handshake_timeout)),
+                        timer: Box::pin(tokio::time::sleep(self.table.limits.handshake_timeout)),
                         read: 0,
                         activity: Arc::new(Activity::new()),
-                        idle: Box::pin(tokio::time::sleep(self.table.limits.idle_timeout)),
                     })));
                 }
             }
@@ -234,10 +233,11 @@ pub struct Guarded {
     table: Arc<Table>,
     /// Until the preface has been read.
     opening: Option<Arc<Opening>>,
-    deadline: Pin<Box<Sleep>>,
+    /// The handshake's deadline until the preface has been read, then the
+    /// idle timeout's.
+    timer: Pin<Box<Sleep>>,
     read: usize,
     activity: Arc<Activity>,
-    idle: Pin<Box<Sleep>>,
 }
 
 impl Drop for Guarded {
@@ -247,8 +247,9 @@ impl Drop for Guarded {
 }
 
 impl Guarded {
-    /// The handshake's checks before a read: evicted, or out of time.
-    fn poll_handshake(&mut self, cx: &mut Context<'_>) -> Result<(), io::Error> {
+    /// The checks before a read: in the handshake, evicted or out of time;
+    /// after it, idle too long.
+    fn poll_checks(&mut self, cx: &mut Context<'_>) -> Result<(), io::Error> {
         let Some(opening) = &self.opening else {
             return self.poll_idle(cx);
         };
@@ -259,7 +260,7 @@ impl Guarded {
                 "closed to make room: the server holds its most connections",
             ));
         }
-        if self.deadline.as_mut().poll(cx).is_ready() {
+        if self.timer.as_mut().poll(cx).is_ready() {
             return Err(io::Error::new(
                 io::ErrorKind::TimedOut,
                 format!(
@@ -270,12 +271,10 @@ impl Guarded {
         }
         Ok(())
     }
-}
 
-impl Guarded {
-    /// The idle timeout's check before a read: closed once no call has
-    /// been in flight for the limit. Its timer wakes the connection at the
-    /// limit, so an idle connection is closed then, not when the next call
+    /// The idle timeout's check: closed once no call has been in flight
+    /// for the limit. The timer is set to wake the connection at the limit,
+    /// so an idle connection is closed then, not when the next call
     /// arrives on it.
     fn poll_idle(&mut self, cx: &mut Context<'_>) -> Result<(), io::Error> {
         let limit = self.table.limits.idle_timeout;
@@ -289,11 +288,11 @@ impl Guarded {
             }
             Some(idle) => limit - idle,
         };
-        self.idle
+        self.timer
             .as_mut()
             .reset(tokio::time::Instant::now() + left + Duration::from_millis(1));
         // Registers the wake-up; it cannot be due yet.
-        let _ = self.idle.as_mut().poll(cx);
+        let _ = self.timer.as_mut().poll(cx);
         Ok(())
     }
 }
@@ -305,7 +304,7 @@ impl AsyncRead for Guarded {
         buf: &mut ReadBuf<'_>,
     ) -> Poll<io::Result<()>> {
         let this = self.get_mut();
-        this.poll_handshake(cx)?;
+        this.poll_checks(cx)?;
         let before = buf.filled().len();
         let polled = Pin::new(&mut this.stream).poll_read(cx, buf);
         if let Some(opening) = &this.opening {
@@ -523,6 +522,17 @@ mod tests {
         }
     }
 
+    /// A connection that has sent its preface, both ends.
+    async fn opened(incoming: &mut Incoming, addr: std::net::SocketAddr) -> (TcpStream, Guarded) {
+        let mut client = TcpStream::connect(addr).await.expect("connect");
+        client
+            .write_all(b"PRI * HTTP/2.0\r\n\r\nSM\r\n\r\n")
+            .await
+            .expect("preface");
+        let conn = incoming.next().await.expect("one").expect("accepted");
+        (client, conn)
+    }
+
     #[tokio::test]
     async fn a_silent_connection_is_closed_after_the_handshake_timeout() {
         let (mut incoming, addr) = listener().await;
@@ -536,12 +546,7 @@ mod tests {
     #[tokio::test]
     async fn a_connection_that_sent_its_preface_is_kept() {
         let (mut incoming, addr) = listener().await;
-        let mut client = TcpStream::connect(addr).await.expect("connect");
-        client
-            .write_all(b"PRI * HTTP/2.0\r\n\r\nSM\r\n\r\n")
-            .await
-            .expect("preface");
-        let conn = incoming.next().await.expect("one").expect("accepted");
+        let (client, conn) = opened(&mut incoming, addr).await;
         let reader = tokio::spawn(drain(conn));
         tokio::time::sleep(QUICK.handshake_timeout * 2).await;
         assert!(!reader.is_finished(), "closed after its preface");
@@ -552,12 +557,7 @@ mod tests {
     #[tokio::test]
     async fn a_connection_without_a_call_is_closed_after_the_idle_timeout() {
         let (mut incoming, addr) = listener().await;
-        let mut client = TcpStream::connect(addr).await.expect("connect");
-        client
-            .write_all(b"PRI * HTTP/2.0\r\n\r\nSM\r\n\r\n")
-            .await
-            .expect("preface");
-        let conn = incoming.next().await.expect("one").expect("accepted");
+        let (mut client, conn) = opened(&mut incoming, addr).await;
         let activity = conn.activity.clone();
         let reader = tokio::spawn(drain(conn));
         // A call in flight keeps it open past the timeout, whatever the
