@@ -434,6 +434,9 @@ fn run_robot(config: Config) -> anyhow::Result<()> {
                 _ => None,
             };
             let policy = if config.actor.mode.uses_policy(config.eval) {
+                // The policy's action noise comes from libtorch's stream:
+                // seeded, a run repeats.
+                tch::manual_seed(config.actor.seed.wrapping_add(u64::from(config.actor_id)) as i64);
                 Some(acting_policy(&config, &transport)?)
             } else {
                 None

@@ -10,6 +10,9 @@
 //!   between episodes until the learner owes nothing, and runs the next
 //!   episode through. The ratio then holds over the run to within one
 //!   episode.
+//! - Either way, each episode starts once the learner owes nothing, with
+//!   the policy version the learner published by then: the weights an
+//!   episode acts with follow from the data, not from the timing.
 
 use std::time::{Duration, Instant};
 
@@ -100,9 +103,11 @@ impl Pacer {
     }
 
     /// Waits (step pacing) until `publisher`'s next transition may go
-    /// out. While it waits, `redelivery` sends a restarted learner what it
-    /// lost (until then the learner counts those as in flight, and the
-    /// wait would never end).
+    /// out: the learner owes at most the slack once it lands, and it is
+    /// within the run's budget (past it the actor waits for the stop, so
+    /// the run stores exactly its budget). While it waits, `redelivery`
+    /// sends a restarted learner what it lost (until then the learner
+    /// counts those as in flight, and the wait would never end).
     pub fn before_send(
         &mut self,
         transport: &Transport,
@@ -113,39 +118,55 @@ impl Pacer {
             return Ok(());
         }
         let (id, next_seq) = (self.actor_id, publisher.next_seq());
+        let mut said = false;
         self.wait_for(transport, publisher, redelivery, |p| {
+            if !p.within_budget(id, next_seq) {
+                if !said {
+                    said = true;
+                    tracing::info!(
+                        budget = p.budget,
+                        "the run's budget is sent; waiting for the stop"
+                    );
+                }
+                return false;
+            }
             p.may_insert(id, next_seq)
         })
+        .map(drop)
     }
 
-    /// Waits (episode pacing) until the learner owes nothing, counting
-    /// `publisher`'s transitions sent so far (and sends a restarted
-    /// learner what it lost, as [`Pacer::before_send`] does).
+    /// Waits before an episode until the learner owes nothing, counting
+    /// `publisher`'s transitions sent so far (and sends a restarted learner
+    /// what it lost, as [`Pacer::before_send`] does). Returns the policy
+    /// version the learner has published by then: the episode acts with
+    /// it, so which weights an episode gets is a function of the data
+    /// alone, not of the timing, and a playpen run repeats from its seed.
+    /// `None` when the learner's progress cannot be read.
     pub fn before_episode(
         &mut self,
         transport: &Transport,
         publisher: &mut TransitionPublisher,
         redelivery: Option<&mut Redelivery>,
-    ) -> Result<(), Stopped> {
-        if self.pacing != Pacing::Episode {
-            return Ok(());
-        }
+    ) -> Result<Option<u64>, Stopped> {
         let (id, next_seq) = (self.actor_id, publisher.next_seq());
-        self.wait_for(transport, publisher, redelivery, |p| {
+        let progress = self.wait_for(transport, publisher, redelivery, |p| {
             p.caught_up(id, next_seq)
-        })
+        })?;
+        Ok(progress.map(|p| p.weights_version))
     }
 
+    /// Waits until `ready` holds of the learner's newest progress, and
+    /// returns it (`None`: the progress port broke, and the actor goes on).
     fn wait_for(
         &mut self,
         transport: &Transport,
         publisher: &mut TransitionPublisher,
         mut redelivery: Option<&mut Redelivery>,
-        ready: impl Fn(&LearnerProgress) -> bool,
-    ) -> Result<(), Stopped> {
+        mut ready: impl FnMut(&LearnerProgress) -> bool,
+    ) -> Result<Option<LearnerProgress>, Stopped> {
         let started = Instant::now();
         let mut said = Duration::ZERO;
-        loop {
+        let progress = loop {
             if let Some(r) = redelivery.as_deref_mut()
                 && let Err(e) = r.sync(publisher)
             {
@@ -156,13 +177,13 @@ impl Pacer {
                 Err(e) => {
                     // A broken progress port must not stall practice.
                     tracing::warn!("{e}; going on without waiting for the learner");
-                    return Ok(());
+                    return Ok(None);
                 }
             };
             if let Some(p) = newest
                 && ready(&p)
             {
-                break;
+                break p;
             }
             let waited = started.elapsed();
             if waited >= said + SAY_AFTER {
@@ -185,13 +206,13 @@ impl Pacer {
                 self.waited_s += started.elapsed().as_secs_f64();
                 return Err(Stopped);
             }
-        }
+        };
         let waited = started.elapsed();
         if waited > POLL {
             self.waits += 1;
         }
         self.waited_s += waited.as_secs_f64();
-        Ok(())
+        Ok(Some(progress))
     }
 }
 

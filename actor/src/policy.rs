@@ -7,6 +7,9 @@ use learner::policy::Policy;
 use serde::Serialize;
 use shm_schemas::WeightsSubscriber;
 
+/// How long an actor waits for weights the learner says it published.
+pub const WEIGHTS_DUE: std::time::Duration = std::time::Duration::from_secs(10);
+
 /// What became of the published weights; part of each actor's summary.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize)]
 pub struct WeightsCounters {
@@ -66,6 +69,39 @@ impl ActingPolicy {
             Err(e) => {
                 summary.weights_refused += 1;
                 tracing::warn!(version = update.version, "refusing weights: {e}");
+            }
+        }
+    }
+
+    /// Applies the published weights until version `version` (or a newer
+    /// one) is loaded: the learner named it as published, so it is on its
+    /// way. `false` when a signal arrived meanwhile. Weights that do not
+    /// come within [`WEIGHTS_DUE`] (refused ones, say) are given up on with
+    /// a warning, and the episode acts with what it has.
+    pub fn refresh_to(
+        &mut self,
+        version: u64,
+        transport: &shm_schemas::Transport,
+        summary: &mut WeightsCounters,
+    ) -> bool {
+        let started = std::time::Instant::now();
+        loop {
+            self.refresh(summary);
+            // Version 0 is never applied (see `refresh`).
+            if self.weights.is_none() || version == 0 || self.version.is_some_and(|v| v >= version)
+            {
+                return true;
+            }
+            if started.elapsed() >= WEIGHTS_DUE {
+                tracing::warn!(
+                    version,
+                    have = self.version.unwrap_or(0),
+                    "the published weights did not arrive; acting with the ones held"
+                );
+                return true;
+            }
+            if !transport.wait(std::time::Duration::from_micros(500)) {
+                return false;
             }
         }
     }

@@ -25,8 +25,9 @@ use std::time::Instant;
 
 use anyhow::Context;
 use clap::Parser;
+use runfiles::manifest::{Manifest, sha256_file};
 use runfiles::plot::{Curve, draw_success_curves};
-use table::{Row, mode_title, task_title};
+use table::{Provenance, Row, mode_title, task_title};
 
 mod table;
 
@@ -120,6 +121,7 @@ fn run(args: Args) -> anyhow::Result<()> {
     std::fs::create_dir_all(&args.out)
         .with_context(|| format!("creating {}", args.out.display()))?;
     let started = Instant::now();
+    let mut differ = Vec::new();
     // Rows of an earlier invocation with the same budget are kept (a rerun
     // of some tasks or methods replaces just those), so the table can grow
     // task by task.
@@ -146,7 +148,20 @@ fn run(args: Args) -> anyhow::Result<()> {
                     .iter()
                     .find(|r| &r.task == task && &r.mode == mode && r.seed == seed)
                     .cloned();
-                let row = one(&launch, &args, task, mode, seed, earlier)?;
+                let row = one(&launch, &args, task, mode, seed, earlier.clone())?;
+                if args.eval_only {
+                    match earlier.as_ref().map(|e| same_evaluation(e, &row)) {
+                        Some(Ok(())) => eprintln!(
+                            "experiments: {task} {mode} seed {seed}: the evaluation repeats \
+                             the earlier one exactly (every step's record)"
+                        ),
+                        Some(Err(why)) => {
+                            eprintln!("experiments: {task} {mode} seed {seed}: {why}");
+                            differ.push(format!("{task} {mode} seed {seed}: {why}"));
+                        }
+                        None => {}
+                    }
+                }
                 eprintln!(
                     "experiments: [{:>5.0} min] {task} {mode} seed {seed}: {} samples, {}",
                     started.elapsed().as_secs_f64() / 60.0,
@@ -172,7 +187,32 @@ fn run(args: Args) -> anyhow::Result<()> {
         started.elapsed().as_secs_f64() / 60.0,
         args.out.join("table2.md").display()
     );
+    if !differ.is_empty() {
+        anyhow::bail!(
+            "--eval-only: {} evaluation(s) did not repeat the earlier ones:\n  {}",
+            differ.len(),
+            differ.join("\n  ")
+        );
+    }
     Ok(())
+}
+
+/// Whether `now` repeats the `earlier` evaluation: the same cell and the
+/// same per-step records; why not, otherwise.
+fn same_evaluation(earlier: &Row, now: &Row) -> Result<(), String> {
+    if (earlier.eval_successes, earlier.eval_attempts) != (now.eval_successes, now.eval_attempts) {
+        return Err(format!(
+            "{}/{} now, {}/{} before",
+            now.eval_successes, now.eval_attempts, earlier.eval_successes, earlier.eval_attempts
+        ));
+    }
+    match (&earlier.eval_records_sha256, &now.eval_records_sha256) {
+        (Some(a), Some(b)) if a != b => Err(format!(
+            "the same cell, but other steps (records {b}, before {a})"
+        )),
+        (Some(_), None) => Err("no records this time".to_owned()),
+        _ => Ok(()),
+    }
 }
 
 fn run_dir(args: &Args, task: &str, mode: &str, seed: u64) -> PathBuf {
@@ -207,6 +247,8 @@ fn one(
         eval_successes: 0,
         success_pct: None,
         error: None,
+        provenance: None,
+        eval_records_sha256: None,
     };
     let mut weights = None;
     if mode != "only-prior" && args.eval_only {
@@ -274,6 +316,8 @@ fn one(
         eval_args.extend(["--weights".to_owned(), w.display().to_string()]);
     }
     let ok = launch_run(launch, task, &eval, &eval_args)?;
+    row.provenance = provenance(&train, &eval);
+    row.eval_records_sha256 = eval_records(&eval).and_then(|p| sha256_file(&p).ok());
     match read_eval(&eval) {
         Some((attempts, _)) if ok && attempts != args.eval_episodes => {
             row.error = Some(format!(
@@ -295,6 +339,37 @@ fn one(
         }
     }
     Ok(row)
+}
+
+/// Where a row came from, from its runs' manifests (`None` without an
+/// evaluation manifest).
+fn provenance(train: &Path, eval: &Path) -> Option<Provenance> {
+    let e = Manifest::read(eval).ok()?;
+    let t = Manifest::read(train).ok();
+    Some(Provenance {
+        train_commit: t
+            .as_ref()
+            .map(|t| t.source.commit.clone())
+            .filter(|c| *c != e.source.commit),
+        commit: e.source.commit,
+        modified: e.source.modified,
+        task_file: e.task_file,
+        task_file_sha256: e.task_file_sha256,
+        train_seed: t.and_then(|t| t.seed),
+        eval_seed: e.seed,
+        clock: e.clock,
+        weights_sha256: e.weights.map(|(_, sha)| sha),
+        machine: format!("{} ({} cores)", e.machine.cpu, e.machine.cores),
+    })
+}
+
+/// The evaluation's per-step records file, if it wrote one.
+fn eval_records(dir: &Path) -> Option<PathBuf> {
+    std::fs::read_dir(dir).ok()?.find_map(|e| {
+        let e = e.ok()?;
+        let name = e.file_name().to_string_lossy().into_owned();
+        (name.starts_with("episodes-") && name.ends_with(".jsonl")).then(|| e.path())
+    })
 }
 
 /// Runs `launch TASK --run-dir DIR ARGS...` with its output in

@@ -32,6 +32,38 @@ pub(crate) struct Row {
     pub(crate) success_pct: Option<f64>,
     /// What went wrong, if anything.
     pub(crate) error: Option<String>,
+    /// What produced it (from the runs' manifests).
+    #[serde(default)]
+    pub(crate) provenance: Option<Provenance>,
+    /// The SHA-256 of the evaluation's per-step records
+    /// (`eval/episodes-<robot>.jsonl`): a repeat of the evaluation matches
+    /// it, step for step, or it is not a repeat.
+    #[serde(default)]
+    pub(crate) eval_records_sha256: Option<String>,
+}
+
+/// Where a row came from: enough to repeat it.
+#[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
+pub(crate) struct Provenance {
+    /// The source commit of the evaluation's binaries, and the tracked
+    /// files modified from it.
+    pub(crate) commit: String,
+    pub(crate) modified: Vec<String>,
+    /// The training run's commit, when it differs (an `--eval-only` of an
+    /// older training).
+    pub(crate) train_commit: Option<String>,
+    /// The task file and its SHA-256.
+    pub(crate) task_file: String,
+    pub(crate) task_file_sha256: String,
+    /// `--seed` of training and of the evaluation.
+    pub(crate) train_seed: Option<u64>,
+    pub(crate) eval_seed: Option<u64>,
+    /// The playpen's clock.
+    pub(crate) clock: String,
+    /// The policy evaluated and its SHA-256 (none for the prior alone).
+    pub(crate) weights_sha256: Option<String>,
+    /// The machine: CPU model and cores.
+    pub(crate) machine: String,
 }
 
 pub(crate) fn task_title(task: &str) -> &'static str {
@@ -78,7 +110,8 @@ pub(crate) fn table2_md(args: &Args, tasks: &[String], modes: &[String], rows: &
          counts, a failed grasp or a lost detection is a failure. Training used the \
          `state` observation profile on this machine's CPU with at most {} samples per run \
          (the Samples row gives what each run reached); Only Prior is evaluated without \
-         training. Cells: mean success over seeds (successes / attempts).\n\n",
+         training. Cells: mean success over seeds (successes / attempts; the 95 % Wilson \
+         interval of the pooled episodes, in percent).\n\n",
         args.samples,
         args.seeds,
         args.eval_episodes,
@@ -153,6 +186,7 @@ pub(crate) fn table2_md(args: &Args, tasks: &[String], modes: &[String], rows: &
             ));
         }
     }
+    md.push_str(&provenance_md(rows));
     md.push_str("\nFigures: ");
     md.push_str(
         &tasks
@@ -165,6 +199,45 @@ pub(crate) fn table2_md(args: &Args, tasks: &[String], modes: &[String], rows: &
     md
 }
 
+/// The table's provenance in a few lines: the distinct commits, clocks,
+/// machines and task files of its rows.
+fn provenance_md(rows: &[Row]) -> String {
+    let distinct = |f: &dyn Fn(&Provenance) -> String| {
+        let mut v: Vec<String> = rows
+            .iter()
+            .filter_map(|r| r.provenance.as_ref())
+            .map(f)
+            .collect();
+        v.sort();
+        v.dedup();
+        if v.is_empty() {
+            "unknown".to_owned()
+        } else {
+            v.join("; ")
+        }
+    };
+    format!(
+        "\nProvenance (every row's in `table2.json`, every run's `manifest.json` in its \
+         folder under `runs/`): commit {}; modified files: {}; clock: {}; machine: {}; task \
+         files: {}.\n",
+        distinct(&|p| p.commit.clone()),
+        distinct(&|p| {
+            if p.modified.is_empty() {
+                "none".to_owned()
+            } else {
+                p.modified.join(", ")
+            }
+        }),
+        distinct(&|p| p.clock.clone()),
+        distinct(&|p| p.machine.clone()),
+        distinct(&|p| format!(
+            "{} {}",
+            p.task_file,
+            p.task_file_sha256.get(..12).unwrap_or(&p.task_file_sha256)
+        )),
+    )
+}
+
 fn cell(rows: &[&Row]) -> String {
     let done: Vec<&&Row> = rows.iter().filter(|r| r.success_pct.is_some()).collect();
     if done.is_empty() {
@@ -173,7 +246,28 @@ fn cell(rows: &[&Row]) -> String {
     let mean = done.iter().filter_map(|r| r.success_pct).sum::<f64>() / done.len() as f64;
     let successes: u64 = done.iter().map(|r| r.eval_successes).sum();
     let attempts: u64 = done.iter().map(|r| r.eval_attempts).sum();
-    format!("{mean:.0}% ({successes}/{attempts})")
+    let (lo, hi) = wilson(successes, attempts);
+    format!(
+        "{mean:.0}% ({successes}/{attempts}; {:.0}-{:.0})",
+        100.0 * lo,
+        100.0 * hi
+    )
+}
+
+/// The 95 % Wilson score interval of a success rate.
+pub(crate) fn wilson(successes: u64, attempts: u64) -> (f64, f64) {
+    if attempts == 0 {
+        return (0.0, 1.0);
+    }
+    let (n, z) = (attempts as f64, 1.959_963_984_540_054);
+    let p = successes as f64 / n;
+    let centre = p + z * z / (2.0 * n);
+    let half = z * (p * (1.0 - p) / n + z * z / (4.0 * n * n)).sqrt();
+    let denom = 1.0 + z * z / n;
+    (
+        ((centre - half) / denom).max(0.0),
+        ((centre + half) / denom).min(1.0),
+    )
 }
 
 #[cfg(test)]
@@ -193,6 +287,8 @@ mod tests {
             eval_successes: result.map_or(0, |r| r.1),
             success_pct: result.map(|(a, s)| 100.0 * s as f64 / a as f64),
             error: result.is_none().then(|| "boom".to_owned()),
+            provenance: None,
+            eval_records_sha256: None,
         }
     }
 
@@ -200,10 +296,23 @@ mod tests {
     fn a_cell_averages_seeds_and_says_when_runs_failed() {
         let a = row("ours", 0, Some((10, 8)));
         let b = row("ours", 1, Some((10, 6)));
-        assert_eq!(cell(&[&a, &b]), "70% (14/20)");
+        assert_eq!(cell(&[&a, &b]), "70% (14/20; 48-85)");
         let failed = row("ours", 2, None);
-        assert_eq!(cell(&[&a, &failed]), "80% (8/10)");
+        assert_eq!(cell(&[&a, &failed]), "80% (8/10; 49-94)");
         assert_eq!(cell(&[&failed]), "failed");
         assert_eq!(cell(&[]), "-");
+    }
+
+    #[test]
+    fn the_wilson_interval_matches_its_textbook_values() {
+        // 8 of 10: 0.490 to 0.943 (Wilson 1927, as tabulated by Newcombe 1998).
+        let (lo, hi) = wilson(8, 10);
+        assert!(
+            (lo - 0.4902).abs() < 1e-3 && (hi - 0.9433).abs() < 1e-3,
+            "{lo} {hi}"
+        );
+        let (lo, hi) = wilson(0, 20);
+        assert!(lo == 0.0 && (hi - 0.1611).abs() < 1e-3, "{hi}");
+        assert_eq!(wilson(0, 0), (0.0, 1.0));
     }
 }

@@ -321,6 +321,11 @@ fn learner(args: &Args, facts: &Facts<'_>, profile: Profile) -> ProcessSpec {
     if let Some(seed) = args.seed {
         a.extend(text(["--seed", &seed.to_string()]));
     }
+    // The actors are told the budget and send no more: the run stores
+    // exactly its first N transitions.
+    if let Some(n) = args.samples {
+        a.extend(text(["--samples", &n.to_string()]));
+    }
     ProcessSpec {
         name: "learner".to_owned(),
         binary: "learner",

@@ -64,6 +64,9 @@ pub fn run(args: Args, shutdown: supervise::StopRequested) -> anyhow::Result<boo
         cores: std::thread::available_parallelism().map_or(1, |n| n.get()),
     };
     let plan = plan::plan(&args, &facts)?;
+    manifest(&args, &config, &file, &task_name, &plan, &bin_dir, stamp)
+        .write(&run_dir)
+        .context("writing the run's manifest")?;
     if !args.synthetic {
         for server in ["robot-bridge", "reward-server"] {
             write_token(&plan::token_file(&run_dir, server))?;
@@ -82,6 +85,63 @@ pub fn run(args: Args, shutdown: supervise::StopRequested) -> anyhow::Result<boo
         plan.profile
     );
     Ok(supervise::supervise(&plan, &bin_dir, &run_dir, shutdown)?)
+}
+
+/// What this run is (`RUN/manifest.json`): the source, the task file and
+/// its hash, the seeds, the clock, the method and budget, the machine.
+fn manifest(
+    args: &Args,
+    config: &Path,
+    file: &taskfile::TaskFile,
+    task_name: &str,
+    plan: &plan::Plan,
+    bin_dir: &Path,
+    started_unix_s: u64,
+) -> runfiles::manifest::Manifest {
+    use runfiles::manifest::{Machine, Manifest, Source, sha256_file};
+    let hash = |p: &Path| sha256_file(p).unwrap_or_else(|e| format!("unreadable: {e}"));
+    // Every `seed` key of the task file, by section.
+    let task_file_seeds = std::fs::read_to_string(config)
+        .ok()
+        .and_then(|t| t.parse::<toml::Table>().ok())
+        .map(|t| {
+            t.iter()
+                .filter_map(|(section, v)| {
+                    let seed = v.get("seed")?.as_integer()?;
+                    Some((section.clone(), u64::try_from(seed).ok()?))
+                })
+                .collect()
+        })
+        .unwrap_or_default();
+    let clock = match (args.clock, file.bridge()) {
+        (Some(c), _) => c.as_str().to_owned(),
+        (None, Ok(b)) => format!("{:?}", b.mode).to_lowercase(),
+        (None, Err(_)) => "unknown".to_owned(),
+    };
+    Manifest {
+        source: Source::of(bin_dir),
+        task: task_name.to_owned(),
+        task_file: config.display().to_string(),
+        task_file_sha256: hash(config),
+        mode: args.mode.as_str().to_owned(),
+        seed: args.seed,
+        task_file_seeds,
+        clock: if args.synthetic {
+            "none (synthetic actors)".to_owned()
+        } else {
+            clock
+        },
+        profile: plan.profile.to_string(),
+        samples: args.samples,
+        eval_episodes: args.eval_episodes,
+        weights: args
+            .weights
+            .as_deref()
+            .map(|w| (w.display().to_string(), hash(w))),
+        command: std::env::args().collect(),
+        started_unix_s,
+        machine: Machine::this(),
+    }
 }
 
 /// Writes a fresh random bearer token to `path`, readable by this user

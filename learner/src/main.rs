@@ -47,6 +47,11 @@ struct Args {
     /// libtorch intra-op threads (default: every core).
     #[arg(long)]
     threads: Option<i32>,
+    /// The run's budget of transitions: actors paced per step send no more
+    /// (they are told in the learner's progress), so the run stores exactly
+    /// its first N.
+    #[arg(long)]
+    samples: Option<u64>,
 }
 
 /// Everything `run` needs, validated.
@@ -60,6 +65,7 @@ struct Config {
     learner: learner::config::LearnerConfig,
     metrics_interval: Duration,
     resume: bool,
+    samples: Option<u64>,
 }
 
 fn parse(args: Args) -> anyhow::Result<Config> {
@@ -71,6 +77,9 @@ fn parse(args: Args) -> anyhow::Result<Config> {
             "--metrics-interval-s {}: must be a positive number of seconds",
             args.metrics_interval_s
         );
+    }
+    if args.samples == Some(0) {
+        anyhow::bail!("--samples 0: a run's budget must be at least one transition");
     }
     if let Some(n) = args.threads {
         if !(1..=1024).contains(&n) {
@@ -95,6 +104,7 @@ fn parse(args: Args) -> anyhow::Result<Config> {
         },
         metrics_interval: Duration::from_secs_f64(args.metrics_interval_s),
         resume: args.resume,
+        samples: args.samples,
     })
 }
 
@@ -215,6 +225,7 @@ fn run(config: Config) -> anyhow::Result<()> {
         utd: config.learner.utd as u32,
         warmup: config.learner.warmup,
         slack: config.learner.insert_slack,
+        budget: config.samples.unwrap_or(0),
         epoch: shm_schemas::clock::monotonic_ns(),
         ..shm_schemas::LearnerProgress::default()
     };
@@ -225,6 +236,7 @@ fn run(config: Config) -> anyhow::Result<()> {
     let mut metrics = MetricsCsv::open(&config.run_dir)?;
     let mut episodes = MetricsCsv::open_episodes(&config.run_dir)?;
     let mut published = publish(&weights, &session)?;
+    progress.weights_version = published;
     tell(&pacer, &mut progress, &session, &receipts)?;
     tracing::info!("ready: subscribed to transitions, publishing weights and progress");
 
@@ -272,11 +284,14 @@ fn run(config: Config) -> anyhow::Result<()> {
         }
         match session.maybe_update()? {
             Some(_) => {
-                tell(&pacer, &mut progress, &session, &receipts)?;
+                // The weights before the progress that names them: an actor
+                // told the learner is caught up finds them waiting.
                 let updates = session.agent().updates();
                 if updates >= published + config.learner.publish_every {
                     published = publish(&weights, &session)?;
+                    progress.weights_version = published;
                 }
+                tell(&pacer, &mut progress, &session, &receipts)?;
                 if updates.is_multiple_of(config.learner.checkpoint_every) {
                     save(&mut session, &checkpoint, &mut journal)?;
                     receipts.synced(&session);

@@ -22,7 +22,7 @@ use tch::Device;
 use crate::checkpoint::{self, Blocks, CheckpointError};
 use crate::journal::{Ledger, Ledgers};
 use crate::nets::encoder::EncoderSpec;
-use crate::replay::{Replay, ReplayInsertError, ReplaySpec, sample_symmetric};
+use crate::replay::{Replay, ReplayInsertError, ReplaySpec, Visible, sample_symmetric_within};
 use crate::rlpd::{Rlpd, RlpdConfig, RlpdUpdateError, UpdateInfo};
 
 /// Episodes over which return and success are averaged in a metrics row.
@@ -249,6 +249,11 @@ pub struct Session {
     last_row_at: Instant,
     updates_at_last_row: u64,
     ledgers: Ledgers,
+    /// The buffers' sizes after each transition not yet behind every update
+    /// ([`Session::visible_to_next_update`]), the first being transition
+    /// number `earned_base + 1`.
+    earned: VecDeque<Visible>,
+    earned_base: u64,
 }
 
 impl Session {
@@ -294,6 +299,8 @@ impl Session {
             started: now,
             last_row_at: now,
             updates_at_last_row: 0,
+            earned: VecDeque::new(),
+            earned_base: 0,
         })
     }
 
@@ -352,6 +359,10 @@ impl Session {
             return Err(e);
         }
         self.transitions += 1;
+        self.earned.push_back(Visible {
+            online: self.online.len(),
+            prior: self.prior.len(),
+        });
         self.staleness_sum += self.agent.updates().saturating_sub(header.policy_version) as f64;
         self.staleness_count += 1;
         let q_first = if header.flags.contains(TransitionFlags::FIRST) {
@@ -460,6 +471,27 @@ impl Session {
         (self.agent.updates() * self.agent.config().utd as u64) as f64 / data as f64
     }
 
+    /// What the next update may draw from: the buffers as they were when
+    /// the transition that earned it (number `warmup + updates + 1`) was
+    /// stored. What arrived after it waits for the updates it earns, so
+    /// an update's batch does not depend on how far the actors ran ahead
+    /// (every row, for an update earned before a resume: those sizes were
+    /// not kept).
+    fn visible_to_next_update(&mut self) -> Visible {
+        let earner = self.spec.warmup + self.agent.updates() + 1;
+        while self.earned_base + 1 < earner && !self.earned.is_empty() {
+            self.earned.pop_front();
+            self.earned_base += 1;
+        }
+        match self.earned.front() {
+            Some(v) if self.earned_base + 1 == earner => *v,
+            _ => Visible {
+                online: self.online.len(),
+                prior: self.prior.len(),
+            },
+        }
+    }
+
     /// Runs one update if the ratio allows it; `Ok(None)` when it does not.
     pub fn maybe_update(&mut self) -> Result<Option<UpdateInfo>, RlpdUpdateError> {
         if !self
@@ -472,9 +504,17 @@ impl Session {
         let c = self.agent.config();
         let n = (c.batch_size * c.utd) as usize;
         let utd = c.utd as usize;
+        let visible = self.visible_to_next_update();
         let prior = (!self.prior.is_empty()).then_some(&self.prior);
-        let Some(batch) = sample_symmetric(&self.online, prior, n, utd, &mut self.rng, self.device)
-        else {
+        let Some(batch) = sample_symmetric_within(
+            &self.online,
+            prior,
+            visible,
+            n,
+            utd,
+            &mut self.rng,
+            self.device,
+        ) else {
             return Ok(None);
         };
         let info = self.agent.update(&batch)?;
@@ -562,6 +602,13 @@ struct SessionMeta {
     /// What was taken in of each publisher (absent in older checkpoints).
     #[serde(default)]
     ledgers: Vec<(String, Ledger)>,
+    /// The buffers' sizes the owed updates draw from, (online, prior) per
+    /// transition from number `earned_base + 1` (absent in older
+    /// checkpoints: those updates then draw from every row).
+    #[serde(default)]
+    earned: Vec<(usize, usize)>,
+    #[serde(default)]
+    earned_base: u64,
 }
 
 impl Session {
@@ -598,6 +645,8 @@ impl Session {
             seed,
             online_bytes,
             ledgers: self.ledgers.to_meta(),
+            earned: self.earned.iter().map(|v| (v.online, v.prior)).collect(),
+            earned_base: self.earned_base,
         };
         let mismatch = |why: String| CheckpointError::Mismatch {
             path: path.to_owned(),
@@ -667,6 +716,16 @@ impl Session {
         }
         session.ledgers = Ledgers::from_meta(&meta.ledgers).map_err(&mismatch)?;
         session.transitions = meta.transitions;
+        session.earned = meta
+            .earned
+            .iter()
+            .map(|&(online, prior)| Visible { online, prior })
+            .collect();
+        session.earned_base = if meta.earned.is_empty() {
+            meta.transitions
+        } else {
+            meta.earned_base
+        };
         session.refused = meta.refused;
         session.episodes = meta.episodes;
         session.returns_in_progress = meta.returns_in_progress.into_iter().collect();

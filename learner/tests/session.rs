@@ -131,6 +131,43 @@ fn a_resumed_session_continues_bit_identically() {
     std::fs::remove_dir_all(&dir).ok();
 }
 
+/// The learner's weights after 16 transitions and every update they earn,
+/// `ahead` transitions arriving before each update runs.
+fn trained_with_arrivals_ahead(ahead: usize) -> (usize, u32) {
+    let mut s = session(4);
+    let steps: Vec<TransitionHeader> = (0..16)
+        .map(|i| {
+            let flags = if i % 4 == 3 {
+                TransitionFlags::TERMINAL
+            } else {
+                TransitionFlags::empty()
+            };
+            transition(i, flags, i as f32 * 0.25 - 2.0)
+        })
+        .collect();
+    for (i, t) in steps.iter().enumerate() {
+        s.ingest(t, &[]).expect("ingest");
+        // Past the warm-up, the learner starts `ahead` transitions late and
+        // stays that far behind.
+        if i >= 4 + ahead {
+            s.maybe_update().expect("update");
+        }
+    }
+    while s.maybe_update().expect("update").is_some() {}
+    assert_eq!(s.agent().updates(), 12);
+    weights_of(&s)
+}
+
+#[test]
+fn an_update_draws_from_the_data_that_earned_it_whatever_arrived_since() {
+    let _turn = turn();
+    // In step with the data, or 3 and 8 transitions behind it (an actor
+    // running ahead within the limiter's slack): the same learner.
+    let in_step = trained_with_arrivals_ahead(0);
+    assert_eq!(trained_with_arrivals_ahead(3), in_step);
+    assert_eq!(trained_with_arrivals_ahead(8), in_step);
+}
+
 #[test]
 fn a_checkpoint_whose_contents_make_no_sense_is_refused_despite_its_checksum() {
     let _turn = turn();

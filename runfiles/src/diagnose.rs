@@ -418,7 +418,13 @@ mod tests {
             } else {
                 for t in 0..8 {
                     let c = if k < 10 { "prior" } else { "policy" };
-                    r.step(c, &[1.0, 0.2], [2.0 - 0.1 * t as f64, 1.0, 0.0], -1.0);
+                    r.step(
+                        c,
+                        &[1.0, 0.2],
+                        &[1.0, 0.2],
+                        [2.0 - 0.1 * t as f64, 1.0, 0.0],
+                        -1.0,
+                    );
                 }
                 r.success = k % 2 == 0;
                 r.end = Some(if r.success {

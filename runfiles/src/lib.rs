@@ -10,6 +10,8 @@
 //!   lines ([`plot::draw_lines`]).
 //! - [`record`]: one episode's record (`episodes-<robot>.jsonl`).
 //! - [`tensorboard`]: TensorBoard event files of the learner's scalars.
+//! - [`manifest`]: `manifest.json`, what produced a run (commit, task file
+//!   hash, seeds, clock, machine).
 //! - [`diagnose`]: a run's diagnosis, figures and a summary, from its
 //!   records, `episodes.csv` and `metrics.csv` (`deploy/diagnose RUN`).
 //!
@@ -18,6 +20,7 @@
 //! tests read them.
 
 pub mod diagnose;
+pub mod manifest;
 pub mod metrics;
 pub mod plot;
 pub mod record;

@@ -77,6 +77,14 @@ pub struct EpisodeRecord {
     pub yaw_error_rad: Vec<f64>,
     /// Per step: the reward.
     pub rewards: Vec<f64>,
+    /// The object's estimated state `[x, y, yaw]` when the episode began
+    /// (its start; `None` for a skipped attempt).
+    pub start: Option<[f64; 3]>,
+    /// The robot's body pose `[x, y, yaw]` when the episode began.
+    pub robot_start: Option<[f64; 3]>,
+    /// Per step: the action that drove it, in the policy's scale (the
+    /// prior's, the policy's or their sum, before the safety layer).
+    pub actions: Vec<Vec<f32>>,
     /// Policy action components at |a| >= 0.99, over the steps the policy
     /// took part in.
     pub saturated: u32,
@@ -118,11 +126,19 @@ impl EpisodeRecord {
         self.controllers.iter().filter(|c| *c != PRIOR).count()
     }
 
-    /// Adds one step: who acted, the policy's action (its saturation is
-    /// counted when the policy took part), the object's pose after the
-    /// step and the reward.
-    pub fn step(&mut self, controller: &str, policy_action: &[f32], object: [f64; 3], reward: f64) {
+    /// Adds one step: who acted, the action that drove it, the policy's
+    /// own action (its saturation is counted when the policy took part),
+    /// the object's pose after the step and the reward.
+    pub fn step(
+        &mut self,
+        controller: &str,
+        action: &[f32],
+        policy_action: &[f32],
+        object: [f64; 3],
+        reward: f64,
+    ) {
         self.controllers.push(controller.to_owned());
+        self.actions.push(action.to_vec());
         let [gx, gy, gyaw] = self.goal;
         self.distance_m
             .push(((object[0] - gx).powi(2) + (object[1] - gy).powi(2)).sqrt());
@@ -198,9 +214,16 @@ mod tests {
             goal: [1.0, 2.0, 3.0],
             ..EpisodeRecord::default()
         };
-        r.step("policy", &[1.0, -0.995, 0.2], [4.0, 6.0, -3.0], -1.5);
-        r.step("prior", &[1.0, 1.0, 1.0], [4.0, 6.0, -3.0], -1.0);
+        r.step(
+            "policy",
+            &[0.5],
+            &[1.0, -0.995, 0.2],
+            [4.0, 6.0, -3.0],
+            -1.5,
+        );
+        r.step("prior", &[0.25], &[1.0, 1.0, 1.0], [4.0, 6.0, -3.0], -1.0);
         assert_eq!(r.controllers, vec!["policy", "prior"]);
+        assert_eq!(r.actions, vec![vec![0.5], vec![0.25]]);
         assert!((r.distance_m[0] - 5.0).abs() < 1e-12);
         // 3 and -3 rad are 2 pi - 6 apart.
         assert!((r.yaw_error_rad[0] - (std::f64::consts::TAU - 6.0)).abs() < 1e-12);

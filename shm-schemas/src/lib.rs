@@ -86,7 +86,7 @@ pub use weights_port::{
 };
 
 /// Version of every message layout in this crate; bump on any change.
-pub const SCHEMA_VERSION: u32 = 4;
+pub const SCHEMA_VERSION: u32 = 5;
 
 /// Largest vector observation a transition carries.
 pub const MAX_OBS_DIM: usize = 48;

@@ -117,6 +117,14 @@ pub struct LearnerProgress {
     /// ns): a new value means a restarted learner, which has only what was
     /// durable.
     pub epoch: u64,
+    /// The newest policy version the learner has published (its update
+    /// count then; published before this message goes out). An actor that
+    /// starts an episode once the learner is caught up acts with exactly
+    /// this version, whatever the timing: the playpen's runs repeat.
+    pub weights_version: u64,
+    /// The run's budget of inserts (0: none): an actor paced per step sends
+    /// no transition past it, so a run stores exactly its first `budget`.
+    pub budget: u64,
     /// Receipts, one row per actor seen (the first [`MAX_RECEIPTS`]).
     pub receipts: [ActorReceipt; MAX_RECEIPTS],
 }
@@ -132,6 +140,8 @@ impl Default for LearnerProgress {
             slack: 0,
             published_ns: 0,
             epoch: 0,
+            weights_version: 0,
+            budget: 0,
             receipts: [ActorReceipt::default(); MAX_RECEIPTS],
         }
     }
@@ -231,6 +241,12 @@ impl LearnerProgress {
         self.limiter()
             .caught_up(self.inserts_seen_by(actor_id, next_seq), self.updates)
     }
+
+    /// Whether actor `actor_id`'s next transition is still within the run's
+    /// budget (always, without one).
+    pub fn within_budget(&self, actor_id: u32, next_seq: u64) -> bool {
+        self.budget == 0 || self.inserts_seen_by(actor_id, next_seq) < self.budget
+    }
 }
 
 #[cfg(test)]
@@ -240,7 +256,7 @@ mod tests {
     #[test]
     fn layout_is_stable() {
         assert_eq!(size_of::<ActorReceipt>(), 40);
-        assert_eq!(size_of::<LearnerProgress>(), 56 + 40 * MAX_RECEIPTS);
+        assert_eq!(size_of::<LearnerProgress>(), 72 + 40 * MAX_RECEIPTS);
     }
 
     #[test]
@@ -309,6 +325,20 @@ mod tests {
         // Receipts never go back (a late, out-of-order report).
         p.receipt(7, 2);
         assert_eq!(p.next_seq_of(7), Some(5));
+    }
+
+    #[test]
+    fn the_budget_counts_transitions_in_flight() {
+        let mut p = LearnerProgress {
+            inserts: 8,
+            ..LearnerProgress::default()
+        };
+        assert!(p.within_budget(1, 1_000), "no budget: always");
+        p.budget = 10;
+        assert!(p.receipt(1, 7));
+        // Received 0..=7; 8 in flight: the next (9) is the tenth insert.
+        assert!(p.within_budget(1, 9));
+        assert!(!p.within_budget(1, 10));
     }
 
     #[test]

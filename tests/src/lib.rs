@@ -241,7 +241,7 @@ pub fn launch_to_end(
 ) -> (std::process::ExitStatus, String) {
     let log_path = dir.join("launch.log");
     let mut child = spawn_launch(task, dir, args);
-    let status = wait_with_timeout(&mut child, Duration::from_secs(150)).expect("launch ends");
+    let status = wait_with_timeout(&mut child, Duration::from_secs(400)).expect("launch ends");
     (
         status,
         std::fs::read_to_string(&log_path).unwrap_or_default(),

@@ -156,15 +156,19 @@ impl LearnLoop<'_> {
             if !self.transport.wait(Duration::ZERO) {
                 break;
             }
-            if let (Some(pacer), Some(publisher)) = (self.pacer.as_mut(), self.publisher.as_mut())
-                && pacer
-                    .before_episode(self.transport, publisher, self.redelivery.as_mut())
-                    .is_err()
-            {
-                break;
+            let mut act_with = None;
+            if let (Some(pacer), Some(publisher)) = (self.pacer.as_mut(), self.publisher.as_mut()) {
+                match pacer.before_episode(self.transport, publisher, self.redelivery.as_mut()) {
+                    Ok(version) => act_with = version,
+                    Err(_) => break,
+                }
             }
             if let Some(p) = self.policy.as_mut() {
-                p.refresh(&mut summary.weights);
+                match act_with {
+                    Some(v) if !p.refresh_to(v, self.transport, &mut summary.weights) => break,
+                    Some(_) => {}
+                    None => p.refresh(&mut summary.weights),
+                }
             }
             let goal = goals[cycle.current()];
             if self.eval {

@@ -130,9 +130,12 @@ impl LearnLoop<'_> {
         object: rpb::ObjectState,
         goal: &rpb::ObjectState,
         rng: &mut StdRng,
-        record: EpisodeRecord,
+        mut record: EpisodeRecord,
     ) -> Result<Ongoing, LoopError> {
         let obs0 = self.rig.links.observe()?;
+        let body0 = body_of(&obs0);
+        record.start = Some([object.x, object.y, object.yaw]);
+        record.robot_start = Some([body0.x, body0.y, body0.yaw]);
         let grip_z = hand_of(&obs0).z;
         // Which controller acts this episode. A fresh actor without weights
         // runs the prior alone in `ours` (the policy would be random);
@@ -209,6 +212,7 @@ impl LearnLoop<'_> {
         let s = &scored.state;
         run.record.step(
             controller_name(acted.controller),
+            &acted.action,
             &acted.policy_action,
             [s.x, s.y, s.yaw],
             scored.reward,

@@ -16,7 +16,7 @@ mod sample;
 mod test_support;
 
 pub use codec::ReplayDecodeError;
-pub use sample::sample_symmetric;
+pub use sample::{Visible, sample_symmetric, sample_symmetric_within};
 
 const NO_FRAME: u64 = u64::MAX;
 

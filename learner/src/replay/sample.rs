@@ -24,11 +24,16 @@ impl Replay {
         step_ok && goal_ok
     }
 
-    fn sample_rows<R: Rng>(&self, n: usize, rng: &mut R) -> Vec<usize> {
+    /// `n` rows drawn from the first `visible` (at most every row held).
+    fn sample_rows<R: Rng>(&self, n: usize, visible: usize, rng: &mut R) -> Vec<usize> {
+        let visible = visible.min(self.len);
         let mut rows = Vec::with_capacity(n);
+        if visible == 0 {
+            return rows;
+        }
         let mut tries = 0;
         while rows.len() < n && tries < 100 * n.max(1) {
-            let i = rng.random_range(0..self.len);
+            let i = rng.random_range(0..visible);
             tries += 1;
             if self.frames_valid(i) {
                 rows.push(i);
@@ -96,6 +101,26 @@ struct Gathered {
     goal_images: Vec<Vec<u8>>,
 }
 
+/// How many rows of each buffer a draw may see: the first ones stored (a
+/// buffer that has wrapped shows every row it holds).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Visible {
+    /// Rows of the online buffer.
+    pub online: usize,
+    /// Rows of the prior-data buffer.
+    pub prior: usize,
+}
+
+impl Visible {
+    /// Every row both buffers hold.
+    pub fn all(online: &Replay, prior: Option<&Replay>) -> Self {
+        Self {
+            online: online.len(),
+            prior: prior.map_or(0, Replay::len),
+        }
+    }
+}
+
 /// `n` transitions in `minibatches` blocks: each block half from `online`
 /// and half from `prior` when the prior buffer holds data (RLPD's symmetric
 /// sampling), else all from whichever holds data. `None` while both are
@@ -108,21 +133,44 @@ pub fn sample_symmetric<R: Rng>(
     rng: &mut R,
     device: Device,
 ) -> Option<Batch> {
-    let prior = prior.filter(|p| !p.is_empty());
-    if online.is_empty() && prior.is_none() {
+    let visible = Visible::all(online, prior);
+    sample_symmetric_within(online, prior, visible, n, minibatches, rng, device)
+}
+
+/// [`sample_symmetric`] from the `visible` rows only: the learner draws
+/// each update from the data that earned it, not from what happened to
+/// arrive before it ran, so a run repeats whatever the timing.
+pub fn sample_symmetric_within<R: Rng>(
+    online: &Replay,
+    prior: Option<&Replay>,
+    visible: Visible,
+    n: usize,
+    minibatches: usize,
+    rng: &mut R,
+    device: Device,
+) -> Option<Batch> {
+    let online_rows = visible.online.min(online.len());
+    let prior = prior.filter(|p| visible.prior.min(p.len()) > 0);
+    if online_rows == 0 && prior.is_none() {
         return None;
     }
     let mut out = Gathered::default();
     let per_minibatch = n / minibatches.max(1);
     for _ in 0..minibatches.max(1) {
         match prior {
-            Some(p) if !online.is_empty() => {
+            Some(p) if online_rows > 0 => {
                 let half = per_minibatch / 2;
-                online.gather_into(&online.sample_rows(per_minibatch - half, rng), &mut out);
-                p.gather_into(&p.sample_rows(half, rng), &mut out);
+                online.gather_into(
+                    &online.sample_rows(per_minibatch - half, visible.online, rng),
+                    &mut out,
+                );
+                p.gather_into(&p.sample_rows(half, visible.prior, rng), &mut out);
             }
-            Some(p) => p.gather_into(&p.sample_rows(per_minibatch, rng), &mut out),
-            None => online.gather_into(&online.sample_rows(per_minibatch, rng), &mut out),
+            Some(p) => p.gather_into(&p.sample_rows(per_minibatch, visible.prior, rng), &mut out),
+            None => online.gather_into(
+                &online.sample_rows(per_minibatch, visible.online, rng),
+                &mut out,
+            ),
         }
     }
     let rows = out.rewards.len() as i64;
@@ -199,6 +247,50 @@ mod tests {
         assert_eq!(batch.rewards.sum(Kind::Float).double_value(&[]), 0.0);
         let empty = Replay::new(state_spec(10));
         assert!(sample_symmetric(&empty, None, 8, 1, &mut rng, Device::Cpu).is_none());
+    }
+
+    #[test]
+    fn a_draw_sees_only_the_rows_it_is_given() {
+        // Rows 0..50 hold reward 0, rows 50..80 reward 1.
+        let mut online = filled(0.0, 50);
+        for i in 0..30 {
+            online
+                .push(&[i as f32, 0.0], &[0.5], 1.0, &[0.0, i as f32], false)
+                .expect("fits");
+        }
+        let mut rng = StdRng::seed_from_u64(2);
+        let visible = Visible {
+            online: 50,
+            prior: 0,
+        };
+        let batch = sample_symmetric_within(&online, None, visible, 512, 2, &mut rng, Device::Cpu)
+            .expect("data");
+        assert_eq!(batch.rewards.sum(Kind::Float).double_value(&[]), 0.0);
+        // Prior rows not yet visible: the whole batch is online.
+        let prior = filled(1.0, 30);
+        let visible = Visible {
+            online: 50,
+            prior: 0,
+        };
+        let batch = sample_symmetric_within(
+            &online,
+            Some(&prior),
+            visible,
+            256,
+            1,
+            &mut rng,
+            Device::Cpu,
+        )
+        .expect("data");
+        assert_eq!(batch.rewards.sum(Kind::Float).double_value(&[]), 0.0);
+        let none = Visible {
+            online: 0,
+            prior: 0,
+        };
+        assert!(
+            sample_symmetric_within(&online, Some(&prior), none, 8, 1, &mut rng, Device::Cpu)
+                .is_none()
+        );
     }
 
     #[test]

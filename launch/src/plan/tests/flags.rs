@@ -3,10 +3,12 @@
 use super::*;
 
 #[test]
-fn samples_end_the_run_and_reach_no_process() {
+fn samples_end_the_run_and_reach_the_learner_alone() {
     let p = plan_of(&["--samples", "80"]);
     assert_eq!(p.stop.samples, Some(80));
-    for s in &p.processes {
+    // The learner tells the actors the budget in its progress.
+    assert_eq!(value_of(&p, "learner", "--samples").as_deref(), Some("80"));
+    for s in p.processes.iter().filter(|s| s.name != "learner") {
         assert!(!line(&p, &s.name).contains(&"80".to_owned()), "{}", s.name);
     }
 }

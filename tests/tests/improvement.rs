@@ -1,0 +1,60 @@
+//! The product's promise as a regression test, over real processes: with
+//! practice, the policy trained with the prior ends better than the prior
+//! alone, from the evaluation's starts, where the prior alone mostly fails.
+//! Dustpan stand-up, a fixed seed and a small budget (1,200 samples, about
+//! two minutes here); the playpen repeats a seed step for step, so the
+//! numbers are this machine's exactly (see `repeat.rs`), and the margin
+//! below is the test's tolerance for another CPU's rounding.
+
+// A failed expectation is a failed test: panicking is the point here.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+use std::path::PathBuf;
+
+use autopractice_tests::{json, launch_to_end, repo_root, scratch_dir};
+
+fn dustpan() -> PathBuf {
+    repo_root().join("deploy/tasks/dustpan-standup.toml")
+}
+
+/// Successes of `episodes` evaluation episodes (seed 1000) of `mode`.
+fn evaluated(test: &str, mode: &str, weights: Option<&str>, episodes: u64) -> u64 {
+    let dir = scratch_dir(test);
+    let episodes = episodes.to_string();
+    let mut args = vec![
+        "--mode",
+        mode,
+        "--eval-episodes",
+        &episodes,
+        "--seed",
+        "1000",
+    ];
+    if let Some(w) = weights {
+        args.extend(["--weights", w]);
+    }
+    let (status, log) = launch_to_end(&dir, &dustpan(), &args);
+    assert!(status.success(), "evaluation exited {status}:\n{log}");
+    let summary = json(&dir.join(runfiles::eval_summary_file("spot-1")));
+    summary["successes"].as_u64().expect("successes")
+}
+
+#[test]
+fn practice_with_the_prior_beats_the_prior_alone() {
+    let train = scratch_dir("improvement-train");
+    let (status, log) = launch_to_end(
+        &train,
+        &dustpan(),
+        &["--mode", "ours", "--samples", "1200", "--seed", "0"],
+    );
+    assert!(status.success(), "training exited {status}:\n{log}");
+    let policy = train.join(runfiles::POLICY_FILE).display().to_string();
+    let n = 20;
+    let ours = evaluated("improvement-ours", "ours", Some(&policy), n);
+    let prior = evaluated("improvement-prior", "only-prior", None, n);
+    // This machine: 19/20 against 3/20. At least 8 episodes of 20 apart
+    // (40 points) and ours at least half.
+    assert!(
+        ours >= prior + 8 && 2 * ours >= n,
+        "ours {ours}/{n} against the prior alone {prior}/{n}"
+    );
+}
