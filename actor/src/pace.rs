@@ -76,8 +76,9 @@ pub struct Pacer {
     pub waited_s: f64,
 }
 
-/// How often a waiting actor looks at the learner's progress.
-const POLL: Duration = Duration::from_micros(500);
+/// How often a waiting actor looks at the learner's progress (and at
+/// the weights it was told are published).
+pub const POLL: Duration = Duration::from_micros(500);
 /// A wait longer than this is logged (and again at every multiple).
 const SAY_AFTER: Duration = Duration::from_secs(30);
 

@@ -100,7 +100,7 @@ impl ActingPolicy {
                 );
                 return true;
             }
-            if !transport.wait(std::time::Duration::from_micros(500)) {
+            if !transport.wait(crate::pace::POLL) {
                 return false;
             }
         }

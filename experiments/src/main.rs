@@ -365,10 +365,14 @@ fn provenance(train: &Path, eval: &Path) -> Option<Provenance> {
 
 /// The evaluation's per-step records file, if it wrote one.
 fn eval_records(dir: &Path) -> Option<PathBuf> {
+    file_in(dir, runfiles::is_episode_records_file)
+}
+
+/// The first file in `dir` whose name `wanted` accepts.
+fn file_in(dir: &Path, wanted: fn(&str) -> bool) -> Option<PathBuf> {
     std::fs::read_dir(dir).ok()?.find_map(|e| {
         let e = e.ok()?;
-        let name = e.file_name().to_string_lossy().into_owned();
-        (name.starts_with("episodes-") && name.ends_with(".jsonl")).then(|| e.path())
+        wanted(&e.file_name().to_string_lossy()).then(|| e.path())
     })
 }
 
@@ -418,11 +422,7 @@ fn write_results(
 }
 
 fn read_eval(dir: &Path) -> Option<(u64, u64)> {
-    let entry = std::fs::read_dir(dir).ok()?.find_map(|e| {
-        let e = e.ok()?;
-        let name = e.file_name().to_string_lossy().into_owned();
-        runfiles::is_eval_summary_file(&name).then(|| e.path())
-    })?;
+    let entry = file_in(dir, runfiles::is_eval_summary_file)?;
     let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(entry).ok()?).ok()?;
     let get = |k: &str| v.get(k).and_then(serde_json::Value::as_u64).unwrap_or(0);
     let attempts = get("episodes") + get("skipped") + get("truncated_no_reward");

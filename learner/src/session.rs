@@ -249,11 +249,10 @@ pub struct Session {
     last_row_at: Instant,
     updates_at_last_row: u64,
     ledgers: Ledgers,
-    /// The buffers' sizes after each transition not yet behind every update
-    /// ([`Session::visible_to_next_update`]), the first being transition
-    /// number `earned_base + 1`.
+    /// The buffers' sizes after each of the newest stored transitions not
+    /// yet behind every update ([`Session::visible_to_next_update`]): the
+    /// last is transition number `transitions`.
     earned: VecDeque<Visible>,
-    earned_base: u64,
 }
 
 impl Session {
@@ -300,7 +299,6 @@ impl Session {
             last_row_at: now,
             updates_at_last_row: 0,
             earned: VecDeque::new(),
-            earned_base: 0,
         })
     }
 
@@ -359,10 +357,8 @@ impl Session {
             return Err(e);
         }
         self.transitions += 1;
-        self.earned.push_back(Visible {
-            online: self.online.len(),
-            prior: self.prior.len(),
-        });
+        self.earned
+            .push_back(Visible::all(&self.online, Some(&self.prior)));
         self.staleness_sum += self.agent.updates().saturating_sub(header.policy_version) as f64;
         self.staleness_count += 1;
         let q_first = if header.flags.contains(TransitionFlags::FIRST) {
@@ -479,16 +475,15 @@ impl Session {
     /// not kept).
     fn visible_to_next_update(&mut self) -> Visible {
         let earner = self.spec.warmup + self.agent.updates() + 1;
-        while self.earned_base + 1 < earner && !self.earned.is_empty() {
+        // The front entry is of transition number `first`.
+        let transitions = self.transitions;
+        let first = |earned: &VecDeque<Visible>| transitions + 1 - earned.len() as u64;
+        while first(&self.earned) < earner && !self.earned.is_empty() {
             self.earned.pop_front();
-            self.earned_base += 1;
         }
         match self.earned.front() {
-            Some(v) if self.earned_base + 1 == earner => *v,
-            _ => Visible {
-                online: self.online.len(),
-                prior: self.prior.len(),
-            },
+            Some(v) if first(&self.earned) == earner => *v,
+            _ => Visible::all(&self.online, Some(&self.prior)),
         }
     }
 
@@ -505,10 +500,9 @@ impl Session {
         let n = (c.batch_size * c.utd) as usize;
         let utd = c.utd as usize;
         let visible = self.visible_to_next_update();
-        let prior = (!self.prior.is_empty()).then_some(&self.prior);
         let Some(batch) = sample_symmetric_within(
             &self.online,
-            prior,
+            Some(&self.prior),
             visible,
             n,
             utd,
@@ -603,12 +597,10 @@ struct SessionMeta {
     #[serde(default)]
     ledgers: Vec<(String, Ledger)>,
     /// The buffers' sizes the owed updates draw from, (online, prior) per
-    /// transition from number `earned_base + 1` (absent in older
+    /// transition, the last being the last stored (absent in older
     /// checkpoints: those updates then draw from every row).
     #[serde(default)]
     earned: Vec<(usize, usize)>,
-    #[serde(default)]
-    earned_base: u64,
 }
 
 impl Session {
@@ -646,7 +638,6 @@ impl Session {
             online_bytes,
             ledgers: self.ledgers.to_meta(),
             earned: self.earned.iter().map(|v| (v.online, v.prior)).collect(),
-            earned_base: self.earned_base,
         };
         let mismatch = |why: String| CheckpointError::Mismatch {
             path: path.to_owned(),
@@ -721,11 +712,6 @@ impl Session {
             .iter()
             .map(|&(online, prior)| Visible { online, prior })
             .collect();
-        session.earned_base = if meta.earned.is_empty() {
-            meta.transitions
-        } else {
-            meta.earned_base
-        };
         session.refused = meta.refused;
         session.episodes = meta.episodes;
         session.returns_in_progress = meta.returns_in_progress.into_iter().collect();

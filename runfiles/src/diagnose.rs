@@ -84,8 +84,8 @@ pub fn diagnose(dir: &Path) -> Result<Diagnosis, DiagnoseError> {
         .filter_map(|e| {
             let name = e.file_name().to_string_lossy().into_owned();
             let robot = name
-                .strip_prefix("episodes-")?
-                .strip_suffix(".jsonl")?
+                .strip_prefix(crate::EPISODE_RECORDS_PREFIX)?
+                .strip_suffix(crate::EPISODE_RECORDS_SUFFIX)?
                 .to_owned();
             Some((robot, e.path()))
         })

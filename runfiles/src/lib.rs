@@ -55,10 +55,20 @@ pub fn actor_summary_file(robot: &str) -> String {
     format!("{ACTOR_SUMMARY_PREFIX}{robot}{SUMMARY_SUFFIX}")
 }
 
+/// How a robot's episode records start: `episodes-<robot>.jsonl`.
+pub const EPISODE_RECORDS_PREFIX: &str = "episodes-";
+/// How they end.
+pub const EPISODE_RECORDS_SUFFIX: &str = ".jsonl";
+
 /// `episodes-<robot>.jsonl`: one record per episode of the actor driving
 /// `robot` (controllers, distances to the goal, ends), for `diagnose`.
 pub fn episode_records_file(robot: &str) -> String {
-    format!("episodes-{robot}.jsonl")
+    format!("{EPISODE_RECORDS_PREFIX}{robot}{EPISODE_RECORDS_SUFFIX}")
+}
+
+/// Whether a file name is some robot's `episodes-<robot>.jsonl`.
+pub fn is_episode_records_file(name: &str) -> bool {
+    name.starts_with(EPISODE_RECORDS_PREFIX) && name.ends_with(EPISODE_RECORDS_SUFFIX)
 }
 
 /// `eval-<robot>.json`: the evaluation counters of the actor driving `robot`.
@@ -82,5 +92,7 @@ mod tests {
         assert!(is_eval_summary_file(&eval_summary_file("spot-2")));
         assert!(!is_eval_summary_file(&actor_summary_file("spot-2")));
         assert!(!is_eval_summary_file("eval-spot-1.log"));
+        assert!(is_episode_records_file(&episode_records_file("spot-1")));
+        assert!(!is_episode_records_file("episodes.csv"));
     }
 }

@@ -75,9 +75,9 @@ pub struct Machine {
     pub cores: usize,
     /// Memory, GiB (`/proc/meminfo`).
     pub memory_gib: f64,
-    /// Whether the CPU has AVX-512 and AMX (bf16 matrix units).
+    /// Whether the CPU has AVX-512.
     pub avx512: bool,
-    /// Whether the CPU has AMX tiles.
+    /// Whether the CPU has AMX tiles (bf16 matrix units).
     pub amx: bool,
     /// Kernel release.
     pub kernel: String,

@@ -133,7 +133,6 @@ fn the_checked_in_table_repeats_from_its_checked_in_policies() {
             .iter()
             .map(|r| r[key].as_str().expect("field").to_owned())
             .collect();
-        v.dedup();
         v.sort();
         v.dedup();
         v.join(",")
