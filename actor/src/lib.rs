@@ -12,7 +12,8 @@
 //! base command to keep the footprint's margin; [`control`] composes prior
 //! and policy (separate, sequential, residual) and runs the goal cycle;
 //! [`pace`] holds the update-to-data ratio on the actor's side (it waits
-//! for the learner).
+//! for the learner). [`recording`] writes a run's episodes as a rerun
+//! recording and [`video`] an evaluation episode as an animated image.
 
 pub mod chair_prior;
 pub mod config;
@@ -22,6 +23,8 @@ pub mod handshake;
 pub mod pace;
 pub mod planning;
 pub mod policy;
+pub mod recording;
 pub mod safety;
 pub use shm_schemas::robots;
 pub mod synthetic;
+pub mod video;

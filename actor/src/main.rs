@@ -89,6 +89,17 @@ struct Args {
     /// `policy.safetensors`) instead of those the learner publishes.
     #[arg(long)]
     weights: Option<PathBuf>,
+    /// Record one training episode in N into the run's rerun recording
+    /// (`RUN/recording-<robot>.rrd`; 0: none). Evaluation records every
+    /// episode unless `--no-record`.
+    #[arg(long, default_value_t = 0)]
+    record_every: u64,
+    /// No recording of the evaluation's episodes.
+    #[arg(long)]
+    no_record: bool,
+    /// No evaluation videos (`RUN/videos/eval-<robot>-<episode>.gif`).
+    #[arg(long)]
+    no_videos: bool,
 }
 
 #[derive(Debug)]
@@ -111,6 +122,10 @@ struct Config {
     handle_threshold_m: f64,
     bridge_cfg: taskfile::bridge::BridgeConfig,
     weights_file: Option<PathBuf>,
+    /// Record one episode in this many (none: no recording).
+    record_every: Option<u64>,
+    /// Write evaluation videos.
+    videos: bool,
 }
 
 fn parse(args: Args) -> anyhow::Result<Config> {
@@ -228,6 +243,12 @@ fn parse(args: Args) -> anyhow::Result<Config> {
         handle_threshold_m,
         bridge_cfg,
         weights_file: args.weights,
+        record_every: match (args.eval, args.no_record, args.record_every) {
+            (true, false, _) => Some(1),
+            (false, _, n) if n > 0 => Some(n),
+            _ => None,
+        },
+        videos: args.eval && !args.no_videos,
     })
 }
 
@@ -481,6 +502,10 @@ fn run_robot(config: Config) -> anyhow::Result<()> {
                         None
                     }
                 },
+                recorder: config
+                    .record_every
+                    .and_then(|every| recorder(&config, every)),
+                videos: config.videos.then(|| config.run_dir.clone()),
                 pixels: {
                     let layout = config.observation.frame_layout();
                     (!layout.sources().is_empty()).then_some(actor::episode::PixelObservation {
@@ -532,6 +557,29 @@ fn run_robot(config: Config) -> anyhow::Result<()> {
         "actor stopped cleanly"
     );
     Ok(())
+}
+
+/// The run's recording of this robot, in a file of its own (a restarted
+/// actor starts a new one beside the old); none when it cannot be made.
+fn recorder(config: &Config, every: u64) -> Option<actor::recording::Recorder> {
+    let name = actor::recording::recording_file(&config.robot, config.eval);
+    let stem = name.trim_end_matches(".rrd");
+    let path = (0..)
+        .map(|i| match i {
+            0 => config.run_dir.join(&name),
+            i => config.run_dir.join(format!("{stem}.{i}.rrd")),
+        })
+        .find(|p| !p.exists())?;
+    match actor::recording::Recorder::create(&path, config.run_id.as_str(), &config.robot, every) {
+        Ok(r) => {
+            tracing::info!("recording one episode in {every} into {}", path.display());
+            Some(r)
+        }
+        Err(e) => {
+            tracing::warn!("{e}; going on without a recording");
+            None
+        }
+    }
 }
 
 fn write_summary(config: &Config, summary: &actor::episode::Summary) -> anyhow::Result<()> {

@@ -51,6 +51,11 @@ impl CollisionMap {
         }
     }
 
+    /// Its obstacles: the railings, then those added.
+    pub fn obstacles(&self) -> &[Obstacle] {
+        &self.obstacles
+    }
+
     /// Adds an obstacle (for the chair prior: the table top only).
     pub fn with_obstacle(mut self, obstacle: Obstacle) -> Self {
         self.obstacles.push(obstacle);

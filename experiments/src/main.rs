@@ -21,7 +21,7 @@
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
-use std::time::Instant;
+use std::time::{Duration, Instant};
 
 use anyhow::Context;
 use clap::Parser;
@@ -29,6 +29,7 @@ use runfiles::manifest::{Manifest, sha256_file};
 use runfiles::plot::{Curve, draw_success_curves};
 use table::{Provenance, Row, mode_title, task_title};
 
+mod progress;
 mod table;
 
 const TASKS: [&str; 4] = [
@@ -141,6 +142,7 @@ fn run(args: Args) -> anyhow::Result<()> {
         .map(|m| (*m).to_owned())
         .filter(|m| modes.contains(m) || rows.iter().any(|r| &r.mode == m))
         .collect();
+    let mut bar = progress::Bar::new(tasks.len() * args.seeds as usize * modes.len());
     for task in &tasks {
         for seed in 0..args.seeds {
             for mode in &modes {
@@ -148,7 +150,8 @@ fn run(args: Args) -> anyhow::Result<()> {
                     .iter()
                     .find(|r| &r.task == task && &r.mode == mode && r.seed == seed)
                     .cloned();
-                let row = one(&launch, &args, task, mode, seed, earlier.clone())?;
+                let row = one(&launch, &args, task, mode, seed, earlier.clone(), &mut bar)?;
+                bar.cell_done();
                 if args.eval_only {
                     match earlier.as_ref().map(|e| same_evaluation(e, &row)) {
                         Some(Ok(())) => eprintln!(
@@ -231,8 +234,16 @@ fn one(
     mode: &str,
     seed: u64,
     earlier: Option<Row>,
+    bar: &mut progress::Bar,
 ) -> anyhow::Result<Row> {
     let dir = run_dir(args, task, mode, seed);
+    let cell = format!("{task} {mode} seed {seed}");
+    let trains = mode != "only-prior" && !args.eval_only;
+    let eval_base = if trains {
+        progress::TRAINING_SHARE
+    } else {
+        0.0
+    };
     let train = dir.join("train");
     let eval = dir.join("eval");
     let mut row = Row {
@@ -249,6 +260,7 @@ fn one(
         error: None,
         provenance: None,
         eval_records_sha256: None,
+        videos: Vec::new(),
     };
     let mut weights = None;
     if mode != "only-prior" && args.eval_only {
@@ -270,10 +282,18 @@ fn one(
                 .with_context(|| format!("clearing {}", train.display()))?;
         }
         let t0 = Instant::now();
+        let samples = args.samples;
+        let mut watch = |dir: &Path| {
+            let n = last_transitions(&dir.join(runfiles::METRICS_FILE));
+            let share = (n as f64 / samples as f64).min(1.0);
+            let what = format!("{cell}: training, {n} of {samples} samples");
+            bar.show(progress::TRAINING_SHARE * share, &what);
+        };
         let ok = launch_run(
             launch,
             task,
             &train,
+            &mut watch,
             &[
                 "--mode".to_owned(),
                 mode.to_owned(),
@@ -315,9 +335,17 @@ fn one(
     if let Some(w) = &weights {
         eval_args.extend(["--weights".to_owned(), w.display().to_string()]);
     }
-    let ok = launch_run(launch, task, &eval, &eval_args)?;
+    let episodes = args.eval_episodes;
+    let mut watch = |dir: &Path| {
+        let n = eval_records(dir).map_or(0, |p| lines_in(&p));
+        let share = (n as f64 / episodes as f64).min(1.0);
+        let what = format!("{cell}: evaluating, {n} of {episodes} episodes");
+        bar.show(eval_base + (1.0 - eval_base) * share, &what);
+    };
+    let ok = launch_run(launch, task, &eval, &mut watch, &eval_args)?;
     row.provenance = provenance(&train, &eval);
     row.eval_records_sha256 = eval_records(&eval).and_then(|p| sha256_file(&p).ok());
+    row.videos = videos_of(&args.out, &eval);
     match read_eval(&eval) {
         Some((attempts, _)) if ok && attempts != args.eval_episodes => {
             row.error = Some(format!(
@@ -378,12 +406,21 @@ fn file_in(dir: &Path, wanted: fn(&str) -> bool) -> Option<PathBuf> {
 
 /// Runs `launch TASK --run-dir DIR ARGS...` with its output in
 /// DIR/launch.log; whether it exited 0.
-fn launch_run(launch: &Path, task: &str, dir: &Path, extra: &[String]) -> anyhow::Result<bool> {
+/// Runs `launch TASK --run-dir DIR EXTRA...` to its end, its output in
+/// DIR/launch.log, calling `watch` with DIR every second meanwhile (the
+/// progress bar); whether it ended well.
+fn launch_run(
+    launch: &Path,
+    task: &str,
+    dir: &Path,
+    watch: &mut dyn FnMut(&Path),
+    extra: &[String],
+) -> anyhow::Result<bool> {
     std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     let log_path = dir.join("launch.log");
     let log = std::fs::File::create(&log_path)
         .with_context(|| format!("creating {}", log_path.display()))?;
-    let status = Command::new(launch)
+    let mut child = Command::new(launch)
         .arg(task)
         .arg("--run-dir")
         .arg(dir)
@@ -391,9 +428,40 @@ fn launch_run(launch: &Path, task: &str, dir: &Path, extra: &[String]) -> anyhow
         .stdin(Stdio::null())
         .stdout(log.try_clone()?)
         .stderr(log)
-        .status()
+        .spawn()
         .with_context(|| format!("starting {}", launch.display()))?;
-    Ok(status.success())
+    loop {
+        watch(dir);
+        if let Some(status) = child.try_wait()? {
+            watch(dir);
+            return Ok(status.success());
+        }
+        std::thread::sleep(Duration::from_secs(1));
+    }
+}
+
+/// The evaluation videos in `eval`/videos, in order, as paths under `out`.
+fn videos_of(out: &Path, eval: &Path) -> Vec<String> {
+    let Ok(entries) = std::fs::read_dir(eval.join("videos")) else {
+        return Vec::new();
+    };
+    let mut videos: Vec<String> = entries
+        .filter_map(|e| {
+            e.ok()?
+                .path()
+                .strip_prefix(out)
+                .ok()
+                .map(|p| p.display().to_string())
+        })
+        .filter(|p| p.ends_with(".gif"))
+        .collect();
+    videos.sort();
+    videos
+}
+
+/// Lines in a file (0 without it).
+fn lines_in(path: &Path) -> u64 {
+    std::fs::read_to_string(path).map_or(0, |t| t.lines().count() as u64)
 }
 
 /// The last `transitions` value of a metrics CSV (0 without one).

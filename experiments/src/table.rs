@@ -40,6 +40,10 @@ pub(crate) struct Row {
     /// it, step for step, or it is not a repeat.
     #[serde(default)]
     pub(crate) eval_records_sha256: Option<String>,
+    /// The evaluation's videos, one per episode, as paths under OUT (the
+    /// repository keeps the first of each run).
+    #[serde(default)]
+    pub(crate) videos: Vec<String>,
 }
 
 /// Where a row came from: enough to repeat it.
@@ -187,6 +191,7 @@ pub(crate) fn table2_md(args: &Args, tasks: &[String], modes: &[String], rows: &
         }
     }
     md.push_str(&provenance_md(rows));
+    md.push_str(&videos_md(tasks, modes, rows));
     md.push_str("\nFigures: ");
     md.push_str(
         &tasks
@@ -196,6 +201,38 @@ pub(crate) fn table2_md(args: &Args, tasks: &[String], modes: &[String], rows: &
             .join(", "),
     );
     md.push('\n');
+    md
+}
+
+/// The first evaluation video of each method's seed 0, by task (each run's
+/// `eval/videos/` has one per episode, the recording beside it).
+fn videos_md(tasks: &[String], modes: &[String], rows: &[Row]) -> String {
+    let link = |task: &str, mode: &str| {
+        rows.iter()
+            .find(|r| r.task == task && r.mode == mode && r.seed == 0)
+            .and_then(|r| r.videos.first())
+            .map_or_else(|| "-".to_owned(), |v| format!("[first episode]({v})"))
+    };
+    if !rows.iter().any(|r| !r.videos.is_empty()) {
+        return String::new();
+    }
+    let mut md = String::from(
+        "\nEvaluation videos (seed 0, the fixed camera; blue: the goal, green: the reward \
+         server's estimate, red: the last estimate while the object is not detected):\n\n| |",
+    );
+    for m in modes {
+        md.push_str(&format!(" {} |", mode_title(m)));
+    }
+    md.push_str("\n|---|");
+    md.push_str(&"---|".repeat(modes.len()));
+    md.push('\n');
+    for task in tasks {
+        md.push_str(&format!("| {} |", task_title(task)));
+        for mode in modes {
+            md.push_str(&format!(" {} |", link(task, mode)));
+        }
+        md.push('\n');
+    }
     md
 }
 
@@ -289,6 +326,7 @@ mod tests {
             error: result.is_none().then(|| "boom".to_owned()),
             provenance: None,
             eval_records_sha256: None,
+            videos: Vec::new(),
         }
     }
 

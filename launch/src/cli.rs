@@ -55,6 +55,14 @@ pub struct Args {
     /// Eval: the policy file to act with (a run's policy.safetensors).
     #[arg(long, requires = "eval_episodes")]
     pub weights: Option<PathBuf>,
+    /// Record one training episode in N of the learning robot into
+    /// RUN/recording-<robot>.rrd for the rerun viewer (0: none).
+    #[arg(long, default_value_t = 0)]
+    pub record_every: u64,
+    /// Eval: no recording (RUN/eval-recording-<robot>.rrd) and no videos
+    /// (RUN/videos/); both are made by default.
+    #[arg(long, requires = "eval_episodes")]
+    pub no_record: bool,
     /// Synthetic actors: no playpen and no reward server.
     #[arg(long)]
     pub synthetic: bool,

@@ -390,6 +390,11 @@ fn actor(entry: &RobotEntry, args: &Args, facts: &Facts<'_>, profile: Profile) -
         if let Some(w) = &args.weights {
             a.extend(text(["--weights", &w.display().to_string()]));
         }
+        if args.no_record {
+            a.extend(text(["--no-record", "--no-videos"]));
+        }
+    } else if args.record_every > 0 && !args.synthetic && entry.role == Role::Learn {
+        a.extend(text(["--record-every", &args.record_every.to_string()]));
     }
     ProcessSpec {
         name: format!("actor-{}", entry.name),

@@ -14,14 +14,19 @@ pub fn transitions_so_far(run_dir: &Path) -> u64 {
         .map_or(0, |v| v as u64)
 }
 
-/// The status line: one line per new metrics row (the learner writes one
-/// a second), rewritten in place on a terminal and appended as a line of
-/// its own in a log.
+/// The status line: rewritten in place on a terminal at each new metrics
+/// row (the learner writes one a second); in a log (stderr not a
+/// terminal), one line per [`LOG_INTERVAL`] and the last one at the end.
 #[derive(Debug)]
 pub struct Progress {
     rows_shown: usize,
     terminal: bool,
+    /// When a line last went to a log.
+    logged_at: Option<Duration>,
 }
+
+/// How often the progress line goes to a log.
+pub const LOG_INTERVAL: Duration = Duration::from_secs(10);
 
 impl Progress {
     /// A status line on stderr, in place when stderr is a terminal.
@@ -30,20 +35,37 @@ impl Progress {
         Self {
             rows_shown: 0,
             terminal: std::io::stderr().is_terminal(),
+            logged_at: None,
         }
     }
 
-    /// Shows the newest row if it has not been shown.
+    /// Shows the newest row if it has not been shown (in a log, once per
+    /// interval).
     pub fn show(&mut self, run_dir: &Path, elapsed: Duration) {
+        if !self.due(elapsed) {
+            return;
+        }
         let Some(line) = self.line(run_dir, elapsed) else {
             return;
         };
+        self.logged_at = Some(elapsed);
         if self.terminal {
             eprint!("\r{line}   ");
         } else {
             eprintln!("{line}");
         }
         let _ = std::io::stderr().flush();
+    }
+
+    /// Shows the newest row whatever the interval (the run's last line).
+    pub fn show_last(&mut self, run_dir: &Path, elapsed: Duration) {
+        self.logged_at = None;
+        self.show(run_dir, elapsed);
+    }
+
+    /// Whether a line may go out now.
+    fn due(&self, elapsed: Duration) -> bool {
+        self.terminal || self.logged_at.is_none_or(|t| elapsed >= t + LOG_INTERVAL)
     }
 
     /// The line for the newest row, once per row; `None` before the
@@ -116,6 +138,7 @@ mod tests {
         let mut p = Progress {
             rows_shown: 0,
             terminal: false,
+            logged_at: None,
         };
         let at = Duration::from_secs(3);
         assert_eq!(p.line(&dir, at), None, "no file yet");
@@ -126,5 +149,28 @@ mod tests {
         std::fs::write(dir.join("metrics.csv"), "updates,transitions\n1,40\n2,80\n").unwrap();
         assert!(p.line(&dir, at).expect("the next row").contains("80"));
         let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn a_log_gets_one_line_per_interval_and_a_terminal_every_row() {
+        let log = Progress {
+            rows_shown: 0,
+            terminal: false,
+            logged_at: Some(Duration::from_secs(5)),
+        };
+        assert!(!log.due(Duration::from_secs(6)));
+        assert!(!log.due(Duration::from_secs(14)));
+        assert!(log.due(Duration::from_secs(15)));
+        let fresh = Progress {
+            logged_at: None,
+            ..log
+        };
+        assert!(fresh.due(Duration::from_secs(1)), "the first line goes out");
+        let terminal = Progress {
+            terminal: true,
+            logged_at: Some(Duration::from_secs(5)),
+            rows_shown: 0,
+        };
+        assert!(terminal.due(Duration::from_secs(6)));
     }
 }

@@ -131,7 +131,7 @@ pub fn supervise(
     }
     eprintln!("launch: stopping every process");
     let clean = s.stop_all(&plan.stop_order);
-    s.progress.show(run_dir, started.elapsed());
+    s.progress.show_last(run_dir, started.elapsed());
     eprintln!();
     eprintln!(
         "launch: done; logs and metrics.csv in {}",

@@ -72,6 +72,14 @@ pub struct TlsFileError {
     pub source: std::io::Error,
 }
 
+/// Makes aws-lc-rs the process's TLS crypto provider, once (later calls
+/// and a provider already chosen are left as they are). Every TLS server
+/// and client here calls it first: with more than one provider built in
+/// (a dependency may bring ring), rustls would choose none.
+pub fn tls_crypto() {
+    let _ = rustls::crypto::aws_lc_rs::default_provider().install_default();
+}
+
 /// A server's TLS settings from its PEM certificate and key, with the
 /// handshake bounded by [`crate::incoming::HANDSHAKE_TIMEOUT`]. Whether
 /// the pair is usable is the server builder's check
@@ -87,6 +95,7 @@ pub fn server_tls(
             source,
         })
     };
+    tls_crypto();
     let identity =
         tonic::transport::Identity::from_pem(read("certificate", cert)?, read("key", key)?);
     Ok(tonic::transport::ServerTlsConfig::new()
@@ -209,6 +218,7 @@ impl ClientAccess {
         let Some(ca) = &self.ca_pem else {
             return crate::channel::endpoint(addr, "http").map_err(|e| fail(e.source.to_string()));
         };
+        tls_crypto();
         let tls = tonic::transport::ClientTlsConfig::new()
             .ca_certificate(tonic::transport::Certificate::from_pem(ca));
         crate::channel::endpoint(addr, "https")

@@ -43,6 +43,8 @@ pub struct Accepted {
     pub score: f64,
     /// Its pixels.
     pub area: usize,
+    /// Its mask over its box (row-major, 1 inside).
+    pub mask: Vec<u8>,
     /// The state estimated from it.
     pub state: ObjectState,
 }
@@ -86,6 +88,9 @@ pub struct Rejected {
     pub score: f64,
     /// Its floor position, when one could be estimated.
     pub position_m: Option<(f64, f64)>,
+    /// Its mask over its box (row-major, 1 inside); empty where the
+    /// detector made none (a score below the threshold).
+    pub mask: Vec<u8>,
     /// Why.
     pub reason: RejectReason,
 }
@@ -181,11 +186,13 @@ pub fn estimate_with(
                 source: source.into(),
             })?;
         for region in regions {
+            let mask = || box_mask(&region.mask, frame.width, region.bbox);
             let reject = |reason, position_m| Rejected {
                 camera: camera.clone(),
                 bbox: region.bbox,
                 score: region.score,
                 position_m,
+                mask: mask(),
                 reason,
             };
             if region.score < config.threshold {
@@ -230,6 +237,7 @@ pub fn estimate_with(
                         bbox: previous.bbox,
                         score: previous.score,
                         position_m: Some((previous.state.centroid.x, previous.state.centroid.y)),
+                        mask: previous.mask,
                         reason: RejectReason::NotBest,
                     });
                 }
@@ -238,6 +246,7 @@ pub fn estimate_with(
                     bbox: region.bbox,
                     score: region.score,
                     area: region.area,
+                    mask: mask(),
                     state,
                 });
             } else {
@@ -249,6 +258,18 @@ pub fn estimate_with(
         accepted: best,
         rejected,
     })
+}
+
+/// `mask` (a whole frame `width` wide) within `bbox`, row-major, 1
+/// inside; empty for an empty mask.
+fn box_mask(mask: &[bool], width: usize, bbox: PixelBox) -> Vec<u8> {
+    if mask.is_empty() {
+        return Vec::new();
+    }
+    let (x0, y0, x1, y1) = bbox;
+    (y0..y1)
+        .flat_map(|y| (x0..x1).map(move |x| u8::from(mask[y * width + x])))
+        .collect()
 }
 
 /// The object's state from its points, by the task's object model:

@@ -14,11 +14,31 @@
 
 use nalgebra::{Isometry2, Point2, Vector2};
 
+/// One additive term of a reward: its name (as the appendix writes it)
+/// and its value.
+pub type Term = (&'static str, f64);
+
+/// The sum of `terms`, added in their order (the reward they make).
+pub fn sum_of(terms: &[Term]) -> f64 {
+    terms.iter().fold(0.0, |sum, t| sum + t.1)
+}
+
 /// Chair reward for position error `x_m` and yaw error `w_rad` (both >= 0).
 pub fn chair_reward(position_error_m: f64, yaw_error_rad: f64) -> f64 {
+    sum_of(&chair_terms(position_error_m, yaw_error_rad))
+}
+
+/// The chair reward's terms: `-x`, `e^-x`, `e^-10x`, `e^-w`, `e^-10w`.
+pub fn chair_terms(position_error_m: f64, yaw_error_rad: f64) -> [Term; 5] {
     let x = position_error_m;
     let w = yaw_error_rad;
-    -x + (-x).exp() + (-10.0 * x).exp() + (-w).exp() + (-10.0 * w).exp()
+    [
+        ("-x", -x),
+        ("e^-x", (-x).exp()),
+        ("e^-10x", (-10.0 * x).exp()),
+        ("e^-w", (-w).exp()),
+        ("e^-10w", (-10.0 * w).exp()),
+    ]
 }
 
 /// The smallest rotation taking `from_rad` to `to_rad` for an object that
@@ -47,12 +67,18 @@ pub fn direction_nearest(axis_rad: f64, previous_rad: Option<f64>) -> f64 {
 /// Dustpan reward of one step. `handle_height_m` is the detected height of
 /// the handle's centre at the last step (`None`: not detected).
 pub fn dustpan_reward(last_step: bool, handle_height_m: Option<f64>, threshold_m: f64) -> f64 {
+    sum_of(&dustpan_terms(last_step, handle_height_m, threshold_m))
+}
+
+/// The dustpan reward as its one term: `step` before the last step,
+/// `standing` at it.
+pub fn dustpan_terms(last_step: bool, handle_height_m: Option<f64>, threshold_m: f64) -> [Term; 1] {
     if !last_step {
-        return -0.1;
+        return [("step", -0.1)];
     }
     match handle_height_m {
-        Some(h) if h >= threshold_m => 10.0,
-        _ => 0.0,
+        Some(h) if h >= threshold_m => [("standing", 10.0)],
+        _ => [("standing", 0.0)],
     }
 }
 
@@ -82,10 +108,18 @@ impl TargetRect {
 /// Sweeping reward for the bag's distance to the target now (`d_m`) and
 /// at the previous step (`d_prev_m`).
 pub fn sweep_reward(d_prev_m: f64, d_m: f64) -> f64 {
-    let distance = -0.2 * d_m + (-10.0 * d_m).exp();
-    let progress = 10.0 * (d_prev_m - d_m).max(0.0);
-    let bonus = if d_m == 0.0 { 10.0 } else { 0.0 };
-    distance + progress + bonus
+    sum_of(&sweep_terms(d_prev_m, d_m))
+}
+
+/// The sweeping reward's terms: `-0.2d`, `e^-10d`, the progress and the
+/// bonus for the bag in the target.
+pub fn sweep_terms(d_prev_m: f64, d_m: f64) -> [Term; 4] {
+    [
+        ("-0.2d", -0.2 * d_m),
+        ("e^-10d", (-10.0 * d_m).exp()),
+        ("progress", 10.0 * (d_prev_m - d_m).max(0.0)),
+        ("in target", if d_m == 0.0 { 10.0 } else { 0.0 }),
+    ]
 }
 
 /// Which success criterion an episode is judged by.
@@ -127,6 +161,30 @@ mod tests {
         close(chair_reward(0.1, 0.2), 2.126_783_15);
         // far away and turned around: -3 + e^-3 + e^-30 + e^-pi + e^-10pi
         close(chair_reward(3.0, std::f64::consts::PI), -2.906_999_01);
+    }
+
+    #[test]
+    fn the_terms_add_up_to_the_appendix_formulas_bit_for_bit() {
+        for (x, w) in [(0.0f64, 0.0f64), (0.37, 1.2), (3.0, std::f64::consts::PI)] {
+            let formula = -x + (-x).exp() + (-10.0 * x).exp() + (-w).exp() + (-10.0 * w).exp();
+            assert_eq!(
+                chair_reward(x, w).to_bits(),
+                formula.to_bits(),
+                "x {x} w {w}"
+            );
+        }
+        for (prev, d) in [(1.0f64, 0.6f64), (0.2, 0.0), (0.3, 0.5)] {
+            let formula = -0.2 * d
+                + (-10.0 * d).exp()
+                + 10.0 * f64::max(prev - d, 0.0)
+                + if d == 0.0 { 10.0 } else { 0.0 };
+            assert_eq!(sweep_reward(prev, d).to_bits(), formula.to_bits(), "d {d}");
+        }
+        assert_eq!(
+            sweep_terms(1.0, 0.6)[2],
+            ("progress", 10.0 * (1.0f64 - 0.6))
+        );
+        assert_eq!(dustpan_terms(true, Some(0.3), 0.25), [("standing", 10.0)]);
     }
 
     #[test]

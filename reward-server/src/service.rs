@@ -23,7 +23,7 @@ use crate::config::{RewardConfig, RewardTask};
 use crate::estimate::{Estimate, EstimateError, RgbdFrame, estimate_with};
 use crate::geometry::Intrinsics;
 use crate::rewards::{
-    TargetRect, chair_reward, direction_nearest, dustpan_reward, sweep_reward, yaw_error,
+    TargetRect, Term, chair_terms, direction_nearest, dustpan_terms, sum_of, sweep_terms, yaw_error,
 };
 
 /// The task's name on the wire.
@@ -118,12 +118,14 @@ fn estimate_status(e: EstimateError) -> Status {
     Status::invalid_argument(e.to_string())
 }
 
+/// A detection on the wire; its mask only `with_mask`.
 fn detection_out(
     camera: &str,
     bbox: (usize, usize, usize, usize),
     score: f64,
     reason: &str,
     position: Option<(f64, f64)>,
+    mask: Option<&[u8]>,
 ) -> pb::Detection {
     pb::Detection {
         camera: camera.to_owned(),
@@ -137,24 +139,42 @@ fn detection_out(
         rejected_because: reason.to_owned(),
         x: position.map(|p| p.0),
         y: position.map(|p| p.1),
+        mask: mask.map(<[u8]>::to_vec).unwrap_or_default(),
     }
 }
 
-fn detections_out(est: &Estimate) -> (Vec<pb::Detection>, Vec<pb::Detection>) {
+/// The accepted and the refused detections on the wire, with their masks
+/// when `masks`.
+fn detections_out(est: &Estimate, masks: bool) -> (Vec<pb::Detection>, Vec<pb::Detection>) {
     let accepted = est
         .accepted
         .iter()
         .map(|a| {
             let c = a.state.centroid;
-            detection_out(&a.camera, a.bbox, a.score, "", Some((c.x, c.y)))
+            let mask = masks.then_some(a.mask.as_slice());
+            detection_out(&a.camera, a.bbox, a.score, "", Some((c.x, c.y)), mask)
         })
         .collect();
     let rejected = est
         .rejected
         .iter()
-        .map(|r| detection_out(&r.camera, r.bbox, r.score, r.reason.as_str(), r.position_m))
+        .map(|r| {
+            let why = r.reason.as_str();
+            let mask = masks.then_some(r.mask.as_slice());
+            detection_out(&r.camera, r.bbox, r.score, why, r.position_m, mask)
+        })
         .collect();
     (accepted, rejected)
+}
+
+fn terms_out(terms: &[Term]) -> Vec<pb::RewardTerm> {
+    terms
+        .iter()
+        .map(|&(name, value)| pb::RewardTerm {
+            name: name.to_owned(),
+            value,
+        })
+        .collect()
 }
 
 /// Frames one request may carry (a run sends the fixed camera's and the
@@ -278,7 +298,7 @@ impl RewardService for RewardServer {
         let decode_ms = start.elapsed().as_secs_f64() * 1e3;
         let (est, segment_ms, geometry_ms) = self.run_estimate(&frames).await?;
         let t = Instant::now();
-        let (accepted, rejected) = detections_out(&est);
+        let (accepted, rejected) = detections_out(&est, req.masks);
         let mut reply = pb::EvaluateReply {
             accepted,
             rejected,
@@ -304,13 +324,16 @@ impl RewardService for RewardServer {
                     let g = goal.unwrap_or_default();
                     let x = (s.centroid - Point2::new(g.x, g.y)).norm();
                     let w = yaw_error(s.yaw_rad, g.yaw, 1);
-                    let r = chair_reward(x, w);
+                    let terms = chair_terms(x, w);
+                    let r = sum_of(&terms);
+                    reply.terms = terms_out(&terms);
                     (r, r > 1.0)
                 }
                 RewardTask::Dustpan => {
                     let threshold = self.config.handle_height_threshold_m;
-                    let r = dustpan_reward(req.last_step, Some(s.height_m), threshold);
-                    (r, req.last_step && s.height_m >= threshold)
+                    let terms = dustpan_terms(req.last_step, Some(s.height_m), threshold);
+                    reply.terms = terms_out(&terms);
+                    (sum_of(&terms), req.last_step && s.height_m >= threshold)
                 }
                 RewardTask::Sweep => {
                     let target = self.target()?;
@@ -320,7 +343,9 @@ impl RewardService for RewardServer {
                         .map(|p| target.distance(&Point2::new(p.x, p.y)))
                         .unwrap_or(d);
                     reply.distance_m = Some(d);
-                    (sweep_reward(d_prev, d), d == 0.0)
+                    let terms = sweep_terms(d_prev, d);
+                    reply.terms = terms_out(&terms);
+                    (sum_of(&terms), d == 0.0)
                 }
             };
             reply.state = Some(state);
@@ -387,7 +412,7 @@ impl RewardService for RewardServer {
         self.check_task(&req.task)?;
         let frames = self.decode_all(std::mem::take(&mut req.frames))?;
         let (est, _, _) = self.run_estimate(&frames).await?;
-        let (accepted, rejected) = detections_out(&est);
+        let (accepted, rejected) = detections_out(&est, false);
         let Some(a) = est.accepted else {
             return Err(Status::not_found(format!(
                 "no {:?} detection accepted in the goal image ({} refused: {})",

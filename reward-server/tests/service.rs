@@ -122,6 +122,7 @@ async fn evaluate_gives_the_paper_reward_from_the_rendered_chair() {
             previous: None,
             goal: Some(goal),
             last_step: false,
+            masks: false,
         })
         .await
         .unwrap()
@@ -137,9 +138,19 @@ async fn evaluate_gives_the_paper_reward_from_the_rendered_chair() {
     assert_eq!(reply.success, expected > 1.0);
     assert_eq!(reply.accepted.len(), 1);
     assert_eq!(reply.accepted[0].camera, "third_person");
+    assert!(
+        reply.accepted[0].mask.is_empty(),
+        "masks were not asked for"
+    );
+    // The appendix's five terms, summed in order, are the reward.
+    let names: Vec<&str> = reply.terms.iter().map(|t| t.name.as_str()).collect();
+    assert_eq!(names, ["-x", "e^-x", "e^-10x", "e^-w", "e^-10w"]);
+    let sum = reply.terms.iter().fold(0.0, |s, t| s + t.value);
+    assert_eq!(sum.to_bits(), reply.reward.unwrap().to_bits());
     let stages: Vec<&str> = reply.latency.iter().map(|l| l.stage.as_str()).collect();
     assert_eq!(stages, ["decode", "segment", "geometry", "reward", "total"]);
-    // At the goal the step succeeds.
+    // At the goal the step succeeds; asked for, the accepted detection
+    // comes with its mask over its box.
     w.set_object_pose("chair", Pose2::new(3.6, 2.3, 0.9))
         .unwrap();
     let at_goal = client
@@ -149,6 +160,7 @@ async fn evaluate_gives_the_paper_reward_from_the_rendered_chair() {
             previous: None,
             goal: Some(goal),
             last_step: false,
+            masks: true,
         })
         .await
         .unwrap()
@@ -156,6 +168,15 @@ async fn evaluate_gives_the_paper_reward_from_the_rendered_chair() {
     assert!(
         at_goal.success && at_goal.reward.unwrap() > 1.0,
         "{at_goal:?}"
+    );
+    let a = &at_goal.accepted[0];
+    let b = a.r#box.unwrap();
+    assert_eq!(a.mask.len() as u32, (b.x1 - b.x0) * (b.y1 - b.y0));
+    let inside = a.mask.iter().filter(|&&m| m == 1).count();
+    assert!(
+        inside > a.mask.len() / 10,
+        "{inside} of {} inside",
+        a.mask.len()
     );
     // The goal from a goal image: the chair drawn at the goal pose.
     let goal_image = shot(&w, &[(ObjectId::Chair, Pose2::new(1.4, 3.8, 1.57))], 256);
@@ -189,6 +210,7 @@ async fn no_detection_no_reward_and_the_sweep_progress_term() {
         previous,
         goal: None,
         last_step: false,
+        masks: false,
     };
     let reply = client
         .evaluate(ask(
@@ -242,6 +264,7 @@ async fn a_corpus_of_bad_input_is_refused_cheaply_naming_the_field() {
             previous: None,
             goal: Some(state(4.6, 2.5, 0.0)),
             last_step: false,
+            masks: false,
         });
         r.metadata_mut()
             .insert("authorization", "Bearer s3cret".parse().unwrap());
@@ -255,6 +278,7 @@ async fn a_corpus_of_bad_input_is_refused_cheaply_naming_the_field() {
         previous: None,
         goal: Some(state(4.6, 2.5, 0.0)),
         last_step: false,
+        masks: false,
     };
     c.refused(
         "evaluate: bearer token",
@@ -706,6 +730,7 @@ async fn the_remote_backend_forwards_and_keeps_its_deadline() {
         previous: None,
         goal: Some(state(4.4, 2.4, 0.0)),
         last_step: false,
+        masks: false,
     };
     let start = Instant::now();
     let err = client
@@ -766,6 +791,7 @@ async fn the_remote_backend_forwards_and_keeps_its_deadline() {
             previous: None,
             goal: Some(state(4.4, 2.4, 0.0)),
             last_step: false,
+            masks: false,
         })
         .await
         .expect_err("no remote");
@@ -928,6 +954,7 @@ async fn the_torchscript_backend_keeps_its_contract() {
             previous: None,
             goal: None,
             last_step: true,
+            masks: false,
         })
         .await
         .unwrap()
@@ -987,7 +1014,9 @@ async fn tls_serves_and_the_remote_backend_speaks_it() {
         previous: None,
         goal: Some(state(4.4, 2.4, 0.0)),
         last_step: false,
+        masks: false,
     };
+    protocol::auth::tls_crypto();
     let tls = tonic::transport::ClientTlsConfig::new()
         .ca_certificate(tonic::transport::Certificate::from_pem(key.cert.pem()))
         .domain_name("localhost");

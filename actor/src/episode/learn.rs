@@ -74,6 +74,11 @@ pub struct LearnLoop<'a> {
     pub pixels: Option<PixelObservation>,
     /// Where each episode's record goes (`episodes-<robot>.jsonl`).
     pub records: Option<super::record::EpisodeLog>,
+    /// The run's rerun recording (none: nothing recorded).
+    pub recorder: Option<crate::recording::Recorder>,
+    /// The run folder evaluation videos go to (`videos/` in it; none: no
+    /// videos).
+    pub videos: Option<std::path::PathBuf>,
 }
 
 /// The pixel profile on the acting side: which frames each transition
@@ -137,6 +142,9 @@ impl LearnLoop<'_> {
             );
         }
         let mut cycle = GoalCycle::new(goals.len(), self.rig.cfg.episodes_per_goal);
+        if let Some(r) = self.recorder.as_mut() {
+            r.map(&self.rig.prior_map());
+        }
         // Weights loaded from a file do not change; say which they are.
         if let Some(p) = &self.policy
             && p.weights.is_none()
@@ -202,6 +210,9 @@ impl LearnLoop<'_> {
             summary.dropped = stats.dropped;
         }
         summary.stage_s = self.rig.links.times;
+        if let Some(r) = self.recorder.as_mut() {
+            r.flush();
+        }
         if let Some(p) = &self.pacer {
             summary.learner_waits = p.waits;
             summary.stage_s.learner_wait = p.waited_s;

@@ -58,6 +58,19 @@ pub struct Seen {
     /// Why each refused detection was refused (`camera: reason`); with no
     /// state, why the object was not found (none: nothing was detected).
     pub rejected: Vec<String>,
+    /// What was looked at, kept only while [`Links::keep`] says so
+    /// (recordings, evaluation videos).
+    pub kept: Option<Looked>,
+}
+
+/// The frames the reward server was given and all it said of them.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Looked {
+    /// The frames, as sent.
+    pub frames: Vec<rpb::RgbdImage>,
+    /// The reply: accepted and refused detections (with their masks), the
+    /// reward's terms.
+    pub reply: rpb::EvaluateReply,
 }
 
 /// Seconds per stage, summed over the actor's run, written into its
@@ -123,6 +136,9 @@ pub struct Links {
     clock: Option<PlaypenClock>,
     /// Where this actor's time went, by stage.
     pub times: StageTimes,
+    /// Keep the frames and the whole reply of each evaluation (with the
+    /// detections' masks) in [`Seen::kept`].
+    pub keep: bool,
 }
 
 /// A bridge failure at `addr`, or the stop when a signal cut the call short.
@@ -225,6 +241,7 @@ impl Links {
                         backoff: Duration::from_millis(cfg.reward_backoff_ms),
                         clock,
                         times: StageTimes::default(),
+                        keep: false,
                     });
                 }
                 (Err(protocol::robot::BridgeError::Access(e)), _, _) => {
@@ -595,12 +612,14 @@ impl Links {
         let mut backoff = self.backoff;
         for attempt in 1..=self.attempts {
             let frames = self.frames(ego)?;
+            let sent = self.keep.then(|| frames.clone());
             let request = rpb::EvaluateRequest {
                 task: task.to_owned(),
                 frames,
                 previous,
                 goal,
                 last_step,
+                masks: self.keep,
             };
             let started = Instant::now();
             let reply = self.rt.block_on(self.reward.evaluate(request));
@@ -618,6 +637,7 @@ impl Links {
                         reward: r.reward,
                         success: r.success,
                         rejected,
+                        kept: sent.map(|frames| Looked { frames, reply: r }),
                     }));
                 }
                 // A malformed request or a refused token is not an outage:

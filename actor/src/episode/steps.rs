@@ -12,6 +12,7 @@ use shm_schemas::{Controller, TransitionFlags, TransitionHeader, TransitionSendE
 
 use super::action::command_of;
 use super::learn::{End, LearnLoop};
+use super::links::Seen;
 use super::links::{FrameParts, LoopError, bridge_err};
 use super::observation::{body_of, hand_of, observation};
 use super::record::{EndReason, EpisodeRecord, TdEnd, controller_name};
@@ -19,7 +20,9 @@ use super::summary::Summary;
 use super::task::{Prior, StepView};
 use crate::config::{Combine, EpisodeControl, RunMode};
 use crate::control::{PolicyMode, compose, learned_action};
+use crate::recording::StepFrame;
 use crate::safety::{BaseCommand, SafetyLayer};
+use crate::video::{EpisodeVideo, VIDEOS_DIR, video_file};
 
 /// An episode under way.
 struct Ongoing {
@@ -36,6 +39,10 @@ struct Ongoing {
     success: bool,
     /// The episode's record; its rewards are the episode's.
     record: EpisodeRecord,
+    /// The episode goes into the run's recording.
+    recorded: bool,
+    /// Its evaluation video (none: no video).
+    video: Option<EpisodeVideo>,
 }
 
 /// The pixel profile's frames of an episode.
@@ -56,6 +63,10 @@ struct Acted {
     policy_action: Vec<f32>,
     controller: Controller,
     version: Option<u64>,
+    /// The safety layer clipped the base command.
+    clipped: bool,
+    /// Where the body stood when the action was chosen.
+    body: Pose2,
 }
 
 /// What the reward server made of a step.
@@ -106,6 +117,7 @@ impl LearnLoop<'_> {
                     let sent = run.pending.is_some();
                     let end = self.truncate(run.pending.take(), summary)?;
                     let td = if sent { TdEnd::Bootstrap } else { TdEnd::None };
+                    self.end_views(&mut run, EndReason::LostDetection, false);
                     self.write_record(run.record, EndReason::LostDetection, td, false);
                     return Ok(end);
                 }
@@ -156,6 +168,9 @@ impl LearnLoop<'_> {
             self.horizon,
         );
         let frames = self.first_frames(goal)?;
+        let recorded = self.recorder.as_ref().is_some_and(|r| r.records(episode));
+        let video = self.videos.is_some().then(EpisodeVideo::new);
+        self.rig.links.keep = recorded || video.is_some();
         Ok(Ongoing {
             episode,
             object,
@@ -169,6 +184,8 @@ impl LearnLoop<'_> {
             pending: None,
             success: false,
             record,
+            recorded,
+            video,
         })
     }
 
@@ -258,7 +275,8 @@ impl LearnLoop<'_> {
                 delta_yaw_rad: command.base_dyaw_rad as f32,
             },
         );
-        if checked.clipped() {
+        let clipped = checked.clipped();
+        if clipped {
             summary.safety_clips += 1;
         }
         // Back from the layer's f32, within the per-step limits.
@@ -278,6 +296,8 @@ impl LearnLoop<'_> {
             policy_action,
             controller,
             version,
+            clipped,
+            body,
         })
     }
 
@@ -304,6 +324,7 @@ impl LearnLoop<'_> {
         let Some(seen) = seen else {
             return Ok(None);
         };
+        self.keep_step(run, goal, step, acted, &seen)?;
         let (Some(state), Some(reward)) = (seen.state, seen.reward) else {
             let why = if seen.rejected.is_empty() {
                 "nothing was detected".to_owned()
@@ -443,6 +464,14 @@ impl LearnLoop<'_> {
         }
         self.task.after_episode(&mut self.rig)?;
         let ok = self.task.episode_success(&run.record.rewards, run.success);
+        let end_reason = if ok {
+            EndReason::Success
+        } else if run.record.rewards.len() < self.horizon as usize {
+            EndReason::EarlyStop
+        } else {
+            EndReason::TimeLimit
+        };
+        self.end_views(&mut run, end_reason, ok);
         tracing::info!(
             episode = run.episode,
             steps = run.record.rewards.len(),
@@ -450,13 +479,7 @@ impl LearnLoop<'_> {
             success = ok,
             "episode done"
         );
-        let end = if ok {
-            EndReason::Success
-        } else if run.record.rewards.len() < self.horizon as usize {
-            EndReason::EarlyStop
-        } else {
-            EndReason::TimeLimit
-        };
+        let end = end_reason;
         // Every episode that reaches its end is terminal for the learner.
         let td = if self.publisher.is_some() {
             TdEnd::Terminal
@@ -465,6 +488,78 @@ impl LearnLoop<'_> {
         };
         self.write_record(run.record, end, td, ok);
         Ok(End::Done { success: ok })
+    }
+}
+
+impl LearnLoop<'_> {
+    /// A step for the recording and the video: what the reward server was
+    /// given and said, the action and who chose it, the poses.
+    fn keep_step(
+        &mut self,
+        run: &mut Ongoing,
+        goal: &rpb::ObjectState,
+        step: u32,
+        acted: &Acted,
+        seen: &Seen,
+    ) -> Result<(), LoopError> {
+        let looked = seen.kept.as_ref();
+        let goal = [goal.x, goal.y, goal.yaw];
+        if let (Some(video), Some(frame)) =
+            (run.video.as_mut(), looked.and_then(|l| l.frames.first()))
+        {
+            let shown = seen.state.unwrap_or(run.object);
+            video.push(
+                frame,
+                goal,
+                Some([shown.x, shown.y, shown.yaw]),
+                seen.state.is_some(),
+            );
+        }
+        if !run.recorded {
+            if let Some(r) = self.recorder.as_mut() {
+                r.skip();
+            }
+            return Ok(());
+        }
+        let truth = self.rig.links.truth(self.task.object())?;
+        let robot = self.rig.links.robot.name().to_owned();
+        let b = acted.body;
+        if let Some(r) = self.recorder.as_mut() {
+            r.step(&StepFrame {
+                episode: run.episode,
+                step,
+                looked,
+                goal,
+                truth: truth.as_ref(),
+                robot: (&robot, [b.x, b.y, b.yaw]),
+                action: &acted.action,
+                prior: &acted.prior_action,
+                policy: &acted.policy_action,
+                controller: controller_name(acted.controller),
+                clipped: acted.clipped,
+            });
+        }
+        Ok(())
+    }
+
+    /// The episode's end in the recording, and its video written.
+    fn end_views(&mut self, run: &mut Ongoing, end: EndReason, ok: bool) {
+        self.rig.links.keep = false;
+        if run.recorded
+            && let Some(r) = self.recorder.as_mut()
+        {
+            r.end(run.episode, &format!("{end:?}"), ok);
+        }
+        if let (Some(video), Some(dir)) = (run.video.take(), self.videos.as_ref()) {
+            let robot = self.rig.links.robot.name().to_owned();
+            let path = dir.join(VIDEOS_DIR).join(video_file(&robot, run.episode));
+            let written = std::fs::create_dir_all(path.parent().unwrap_or(dir))
+                .map_err(anyhow::Error::from)
+                .and_then(|()| video.write(&path));
+            if let Err(e) = written {
+                tracing::warn!("evaluation video: {e}");
+            }
+        }
     }
 }
 

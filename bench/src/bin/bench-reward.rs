@@ -89,6 +89,7 @@ fn main() -> anyhow::Result<()> {
                 part_height_m: 0.0,
             }),
             last_step: false,
+            masks: false,
         };
         // Over gRPC.
         let mut stages = [0.0f64; 5];

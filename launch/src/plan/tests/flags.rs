@@ -14,6 +14,33 @@ fn samples_end_the_run_and_reach_the_learner_alone() {
 }
 
 #[test]
+fn recording_reaches_the_learning_robot_alone_and_eval_can_turn_it_off() {
+    let p = plan_of(&["--record-every", "5"]);
+    assert_eq!(
+        value_of(&p, "actor-spot-1", "--record-every").as_deref(),
+        Some("5")
+    );
+    for name in ["actor-spot-2", "learner", "robot-bridge", "reward-server"] {
+        assert_eq!(value_of(&p, name, "--record-every"), None, "{name}");
+    }
+    assert_eq!(
+        value_of(&plan_of(&[]), "actor-spot-1", "--record-every"),
+        None
+    );
+    let eval = ["--eval-episodes", "3", "--mode", "only-prior"];
+    let on = line(&plan_of(&eval), "actor-spot-1");
+    assert!(!on.contains(&"--no-record".to_owned()), "{on:?}");
+    let off = line(
+        &plan_of(&[&eval[..], &["--no-record"]].concat()),
+        "actor-spot-1",
+    );
+    assert!(
+        off.contains(&"--no-record".to_owned()) && off.contains(&"--no-videos".to_owned()),
+        "{off:?}"
+    );
+}
+
+#[test]
 fn the_seed_reaches_the_playpen_the_learner_and_the_actors() {
     let p = plan_of(&["--seed", "42"]);
     for name in ["robot-bridge", "learner", "actor-spot-1", "actor-spot-2"] {
