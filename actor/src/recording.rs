@@ -317,7 +317,7 @@ impl Drop for Recorder {
 pub type Contents = std::collections::BTreeMap<String, Entity>;
 
 /// One entity of a recording.
-#[derive(Debug, Clone, Default, PartialEq, Eq)]
+#[derive(Debug, Clone, Default, PartialEq, Eq, serde::Serialize)]
 pub struct Entity {
     /// Rows logged (a static row counts too).
     pub rows: usize,

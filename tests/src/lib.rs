@@ -248,6 +248,21 @@ pub fn launch_to_end(
     )
 }
 
+/// A task file of the project (`deploy/tasks/<task>.toml`).
+pub fn task_file(task: &str) -> PathBuf {
+    repo_root()
+        .join("deploy/tasks")
+        .join(format!("{task}.toml"))
+}
+
+/// Runs launch on `task` to its end in `dir` (a fresh folder) and returns
+/// `dir`; a launch that fails fails the test with its log.
+pub fn launched(dir: PathBuf, task: &Path, args: &[&str]) -> PathBuf {
+    let (status, log) = launch_to_end(&dir, task, args);
+    assert!(status.success(), "launch exited {status}:\n{log}");
+    dir
+}
+
 /// A `/proc/<pid>/status` figure in bytes (`VmRSS`: resident now,
 /// `VmHWM`: the peak resident so far); `None` where it cannot be read.
 pub fn memory_of(pid: u32, field: &str) -> Option<u64> {

@@ -8,18 +8,16 @@
 
 use std::path::{Path, PathBuf};
 
-use autopractice_tests::{json, launch_to_end, repo_root, scratch_dir, workspace_bin};
+use autopractice_tests::{json, launched, repo_root, scratch_dir, task_file, workspace_bin};
 use runfiles::manifest::Manifest;
 
-fn chair_task() -> PathBuf {
-    repo_root().join("deploy/tasks/chair-tablecorner.toml")
+/// Launch on chair-tablecorner to its end in `dir`.
+fn launched_chair(dir: PathBuf, args: &[&str]) -> PathBuf {
+    launched(dir, &chair_task(), args)
 }
 
-/// Runs launch to its end in `dir` (a fresh folder) and returns it.
-fn launched(dir: PathBuf, args: &[&str]) -> PathBuf {
-    let (status, log) = launch_to_end(&dir, &chair_task(), args);
-    assert!(status.success(), "launch exited {status}:\n{log}");
-    dir
+fn chair_task() -> PathBuf {
+    task_file("chair-tablecorner")
 }
 
 fn bytes(dir: &Path, file: &str) -> Vec<u8> {
@@ -31,8 +29,8 @@ fn a_seed_repeats_training_and_evaluation_step_for_step() {
     // Past the learner's warm-up (256), so the policy trains (144 updates)
     // and acts in the later episodes.
     let train = ["--mode", "ours", "--samples", "400", "--seed", "7"];
-    let a = launched(scratch_dir("repeat-train-a"), &train);
-    let b = launched(scratch_dir("repeat-train-b"), &train);
+    let a = launched_chair(scratch_dir("repeat-train-a"), &train);
+    let b = launched_chair(scratch_dir("repeat-train-b"), &train);
     let records = runfiles::episode_records_file("spot-1");
     assert_eq!(
         bytes(&a, &records),
@@ -73,8 +71,8 @@ fn a_seed_repeats_training_and_evaluation_step_for_step() {
         "--weights",
         &policy,
     ];
-    let c = launched(scratch_dir("repeat-eval-a"), &eval);
-    let d = launched(scratch_dir("repeat-eval-b"), &eval);
+    let c = launched_chair(scratch_dir("repeat-eval-a"), &eval);
+    let d = launched_chair(scratch_dir("repeat-eval-b"), &eval);
     assert_eq!(
         bytes(&c, &records),
         bytes(&d, &records),

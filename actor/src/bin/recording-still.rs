@@ -3,7 +3,9 @@
 //! recording's own data, read back with the rerun crate: the camera's
 //! frame with the reward server's boxes (green accepted, red refused),
 //! twice the size. For a look without the viewer (a report, a headless
-//! machine).
+//! machine). `recording-still RECORDING.rrd --list` prints what the
+//! recording holds instead: each entity's rows, components and timelines,
+//! as JSON.
 
 use std::collections::BTreeMap;
 use std::path::PathBuf;
@@ -17,7 +19,7 @@ use rerun::external::re_log_encoding::DecoderApp;
 #[command(
     name = "recording-still",
     version,
-    after_help = "Example:\n  recording-still runs/R/eval-recording-spot-1.rrd --sample 12 --out still.png"
+    after_help = "Examples:\n  recording-still runs/R/eval-recording-spot-1.rrd --sample 12 --out still.png\n  recording-still runs/R/recording-spot-1.rrd --list"
 )]
 struct Args {
     /// The recording (RUN/recording-<robot>.rrd or eval-recording-<robot>.rrd).
@@ -29,8 +31,11 @@ struct Args {
     #[arg(long)]
     sample: Option<i64>,
     /// The PNG to write.
-    #[arg(long)]
-    out: PathBuf,
+    #[arg(long, required_unless_present = "list")]
+    out: Option<PathBuf>,
+    /// Print each entity's rows, components and timelines (JSON) instead.
+    #[arg(long, conflicts_with_all = ["out", "sample"])]
+    list: bool,
 }
 
 /// One recorded frame: its RGB pixels and size.
@@ -45,6 +50,12 @@ type Detection = ([f32; 2], [f32; 2], bool);
 
 fn main() -> anyhow::Result<()> {
     let args = Args::parse();
+    if args.list {
+        let contents = actor::recording::read_contents(&args.recording)?;
+        println!("{}", serde_json::to_string_pretty(&contents)?);
+        return Ok(());
+    }
+    let out = args.out.clone().context("--out FILE.png")?;
     let image = actor::recording::entity(&["cameras", &args.camera, "rgb"]).to_string();
     let boxes = actor::recording::entity(&["cameras", &args.camera, "rgb", "detections"]);
     let boxes = boxes.to_string();
@@ -110,11 +121,11 @@ fn main() -> anyhow::Result<()> {
         frame,
         detections.get(&sample).map_or(&[][..], Vec::as_slice),
     );
-    write_png(&args.out, &still, frame.width * 2, frame.height * 2)?;
+    write_png(&out, &still, frame.width * 2, frame.height * 2)?;
     println!(
         "recording-still: sample {sample} of {} -> {}",
         args.recording.display(),
-        args.out.display()
+        out.display()
     );
     Ok(())
 }

@@ -552,7 +552,18 @@ impl LearnLoop<'_> {
         }
         if let (Some(video), Some(dir)) = (run.video.take(), self.videos.as_ref()) {
             let robot = self.rig.links.robot.name().to_owned();
-            let path = dir.join(VIDEOS_DIR).join(video_file(&robot, run.episode));
+            // An episode cut short keeps its number for the next attempt:
+            // that one's video goes beside it.
+            let name = video_file(&robot, run.episode);
+            let stem = name.trim_end_matches(".gif");
+            let videos = dir.join(VIDEOS_DIR);
+            let path = (0..)
+                .map(|i| match i {
+                    0 => videos.join(&name),
+                    i => videos.join(format!("{stem}.{i}.gif")),
+                })
+                .find(|p| !p.exists())
+                .unwrap_or_else(|| videos.join(&name));
             let written = std::fs::create_dir_all(path.parent().unwrap_or(dir))
                 .map_err(anyhow::Error::from)
                 .and_then(|()| video.write(&path));
