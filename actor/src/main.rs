@@ -562,14 +562,8 @@ fn run_robot(config: Config) -> anyhow::Result<()> {
 /// The run's recording of this robot, in a file of its own (a restarted
 /// actor starts a new one beside the old); none when it cannot be made.
 fn recorder(config: &Config, every: u64) -> Option<actor::recording::Recorder> {
-    let name = actor::recording::recording_file(&config.robot, config.eval);
-    let stem = name.trim_end_matches(".rrd");
-    let path = (0..)
-        .map(|i| match i {
-            0 => config.run_dir.join(&name),
-            i => config.run_dir.join(format!("{stem}.{i}.rrd")),
-        })
-        .find(|p| !p.exists())?;
+    let name = runfiles::recording_file(&config.robot, config.eval);
+    let path = runfiles::unused_path(&config.run_dir, &name);
     match actor::recording::Recorder::create(&path, config.run_id.as_str(), &config.robot, every) {
         Ok(r) => {
             tracing::info!("recording one episode in {every} into {}", path.display());

@@ -26,15 +26,8 @@ use protocol::pb::reward as rpb;
 use rerun::RecordingStream;
 use rerun::datatypes::{ChannelDatatype, ImageFormat};
 
-use crate::episode::links::Looked;
+use crate::episode::links::{Looked, refusals};
 use crate::planning::CollisionMap;
-
-/// The recording file of `robot` in a run folder (its evaluation's with
-/// `eval`).
-pub fn recording_file(robot: &str, eval: bool) -> String {
-    let what = if eval { "eval-recording" } else { "recording" };
-    format!("{what}-{robot}.rrd")
-}
 
 /// One step, as the recording holds it.
 #[derive(Debug, Clone, Copy)]
@@ -126,11 +119,6 @@ impl Recorder {
         Ok(rec)
     }
 
-    /// Where it is written.
-    pub fn path(&self) -> &Path {
-        &self.path
-    }
-
     /// Whether `episode` is recorded.
     pub fn records(&self, episode: u64) -> bool {
         episode.is_multiple_of(self.every)
@@ -204,12 +192,7 @@ impl Recorder {
                 )?;
             } else {
                 rec.log("map/object/estimate", &rerun::Clear::flat())?;
-                let why: Vec<String> = l
-                    .reply
-                    .rejected
-                    .iter()
-                    .map(|d| format!("{}: {}", d.camera, d.rejected_because))
-                    .collect();
+                let why = refusals(&l.reply);
                 rec.log(
                     "log",
                     &rerun::TextLog::new(format!(

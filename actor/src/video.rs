@@ -8,14 +8,6 @@ use std::path::Path;
 use nalgebra::{Point3, Quaternion, UnitQuaternion, Vector3};
 use protocol::pb::common as cpb;
 
-/// Where the evaluation videos of a run go, and one episode's name there.
-pub const VIDEOS_DIR: &str = "videos";
-
-/// The video file of `robot`'s evaluation episode `episode`.
-pub fn video_file(robot: &str, episode: u64) -> String {
-    format!("eval-{robot}-{episode:03}.gif")
-}
-
 /// Hundredths of a second each frame is shown.
 const FRAME_DELAY_CS: u16 = 20;
 const BLUE: [u8; 3] = [60, 120, 240];
@@ -53,7 +45,7 @@ impl EpisodeVideo {
         &mut self,
         frame: &cpb::RgbdImage,
         goal: [f64; 3],
-        estimate: Option<[f64; 3]>,
+        estimate: [f64; 3],
         detected: bool,
     ) {
         let (Ok(w), Ok(h)) = (u16::try_from(frame.width), u16::try_from(frame.height)) else {
@@ -74,9 +66,7 @@ impl EpisodeVideo {
         };
         if let Some(c) = &camera {
             draw_pose(&mut canvas, c, goal, BLUE);
-            if let Some(e) = estimate {
-                draw_pose(&mut canvas, c, e, if detected { GREEN } else { RED });
-            }
+            draw_pose(&mut canvas, c, estimate, if detected { GREEN } else { RED });
         }
         self.frames.push(rgb);
     }
@@ -245,7 +235,7 @@ mod tests {
             "{u} {v}"
         );
         let mut video = EpisodeVideo::new();
-        video.push(&frame, [2.0, 1.0, 0.0], Some([2.5, 1.0, 0.0]), true);
+        video.push(&frame, [2.0, 1.0, 0.0], [2.5, 1.0, 0.0], true);
         let rgb = &video.frames[0];
         let at = |x: usize, y: usize| &rgb[(y * 65 + x) * 3..(y * 65 + x) * 3 + 3];
         // The goal's heading runs right from the middle (its ring is 5.4 px
@@ -259,9 +249,9 @@ mod tests {
     fn a_video_is_written_as_a_looping_gif_and_a_frame_of_another_size_is_left_out() {
         let mut video = EpisodeVideo::new();
         for _ in 0..3 {
-            video.push(&overhead(32), [2.0, 1.0, 0.0], None, false);
+            video.push(&overhead(32), [2.0, 1.0, 0.0], [2.0, 1.0, 0.0], false);
         }
-        video.push(&overhead(16), [2.0, 1.0, 0.0], None, false);
+        video.push(&overhead(16), [2.0, 1.0, 0.0], [2.0, 1.0, 0.0], false);
         assert_eq!(video.len(), 3);
         let dir = std::env::temp_dir().join(format!("video-test-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();

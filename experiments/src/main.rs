@@ -442,7 +442,7 @@ fn launch_run(
 
 /// The evaluation videos in `eval`/videos, in order, as paths under `out`.
 fn videos_of(out: &Path, eval: &Path) -> Vec<String> {
-    let Ok(entries) = std::fs::read_dir(eval.join("videos")) else {
+    let Ok(entries) = std::fs::read_dir(eval.join(runfiles::VIDEOS_DIR)) else {
         return Vec::new();
     };
     let mut videos: Vec<String> = entries

@@ -2,7 +2,7 @@
 //! one `metrics.csv` reader, and the plots drawn from that file.
 //!
 //! - this file: the file names, as constants (and functions for the
-//!   per-robot summaries).
+//!   per-robot summaries, recordings and videos), and [`unused_path`].
 //! - [`metrics`]: `metrics.csv` parsed by column name ([`metrics::Metrics`],
 //!   [`metrics::last_value`], [`metrics::series`]) with a typed
 //!   [`metrics::MetricsError`] naming the file, the line and the column.
@@ -25,6 +25,8 @@ pub mod metrics;
 pub mod plot;
 pub mod record;
 pub mod tensorboard;
+
+use std::path::{Path, PathBuf};
 
 /// The learner's metrics, one row per interval (`learner::metrics::MetricsCsv`).
 pub const METRICS_FILE: &str = "metrics.csv";
@@ -81,9 +83,56 @@ pub fn is_eval_summary_file(name: &str) -> bool {
     name.starts_with(EVAL_SUMMARY_PREFIX) && name.ends_with(SUMMARY_SUFFIX)
 }
 
+/// The folder of a run's evaluation videos.
+pub const VIDEOS_DIR: &str = "videos";
+
+/// `eval-<robot>-<episode>.gif`: one evaluation episode's video (in
+/// [`VIDEOS_DIR`]).
+pub fn eval_video_file(robot: &str, episode: u64) -> String {
+    format!("eval-{robot}-{episode:03}.gif")
+}
+
+/// `recording-<robot>.rrd` (training) or `eval-recording-<robot>.rrd`
+/// (evaluation): the run's rerun recording of `robot`.
+pub fn recording_file(robot: &str, eval: bool) -> String {
+    let what = if eval { "eval-recording" } else { "recording" };
+    format!("{what}-{robot}.rrd")
+}
+
+/// `dir/name` when no such file exists yet, else the first free
+/// `dir/<stem>.<i>.<ext>` beside it (`i` from 1): a file a run writes
+/// again (an actor restarted, an attempt that keeps its episode number)
+/// never replaces the one before.
+pub fn unused_path(dir: &Path, name: &str) -> PathBuf {
+    let (stem, ext) = name.rsplit_once('.').unwrap_or((name, ""));
+    let dot = if ext.is_empty() { "" } else { "." };
+    (0u64..)
+        .map(|i| match i {
+            0 => dir.join(name),
+            i => dir.join(format!("{stem}.{i}{dot}{ext}")),
+        })
+        .find(|p| !p.exists())
+        .unwrap_or_else(|| dir.join(name))
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_name_in_use_gets_the_first_free_number_beside_it() {
+        let dir = std::env::temp_dir().join(format!("unused-path-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        std::fs::create_dir_all(&dir).unwrap();
+        assert_eq!(unused_path(&dir, "a.gif"), dir.join("a.gif"));
+        std::fs::write(dir.join("a.gif"), b"").unwrap();
+        assert_eq!(unused_path(&dir, "a.gif"), dir.join("a.1.gif"));
+        std::fs::write(dir.join("a.1.gif"), b"").unwrap();
+        assert_eq!(unused_path(&dir, "a.gif"), dir.join("a.2.gif"));
+        assert_eq!(eval_video_file("spot-1", 7), "eval-spot-1-007.gif");
+        assert_eq!(recording_file("spot-1", true), "eval-recording-spot-1.rrd");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 
     #[test]
     fn the_summaries_are_named_after_their_robot() {

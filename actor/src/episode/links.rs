@@ -63,6 +63,15 @@ pub struct Seen {
     pub kept: Option<Looked>,
 }
 
+/// Why each refused detection of `reply` was refused, as `camera: reason`.
+pub fn refusals(reply: &rpb::EvaluateReply) -> Vec<String> {
+    reply
+        .rejected
+        .iter()
+        .map(|d| format!("{}: {}", d.camera, d.rejected_because))
+        .collect()
+}
+
 /// The frames the reward server was given and all it said of them.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Looked {
@@ -627,11 +636,7 @@ impl Links {
             match reply {
                 Ok(reply) => {
                     let r = reply.into_inner();
-                    let rejected = r
-                        .rejected
-                        .iter()
-                        .map(|d| format!("{}: {}", d.camera, d.rejected_because))
-                        .collect();
+                    let rejected = refusals(&r);
                     return Ok(Some(Seen {
                         state: r.state,
                         reward: r.reward,

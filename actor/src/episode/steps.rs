@@ -12,8 +12,7 @@ use shm_schemas::{Controller, TransitionFlags, TransitionHeader, TransitionSendE
 
 use super::action::command_of;
 use super::learn::{End, LearnLoop};
-use super::links::Seen;
-use super::links::{FrameParts, LoopError, bridge_err};
+use super::links::{FrameParts, LoopError, Seen, bridge_err};
 use super::observation::{body_of, hand_of, observation};
 use super::record::{EndReason, EpisodeRecord, TdEnd, controller_name};
 use super::summary::Summary;
@@ -22,7 +21,7 @@ use crate::config::{Combine, EpisodeControl, RunMode};
 use crate::control::{PolicyMode, compose, learned_action};
 use crate::recording::StepFrame;
 use crate::safety::{BaseCommand, SafetyLayer};
-use crate::video::{EpisodeVideo, VIDEOS_DIR, video_file};
+use crate::video::EpisodeVideo;
 
 /// An episode under way.
 struct Ongoing {
@@ -464,14 +463,14 @@ impl LearnLoop<'_> {
         }
         self.task.after_episode(&mut self.rig)?;
         let ok = self.task.episode_success(&run.record.rewards, run.success);
-        let end_reason = if ok {
+        let end = if ok {
             EndReason::Success
         } else if run.record.rewards.len() < self.horizon as usize {
             EndReason::EarlyStop
         } else {
             EndReason::TimeLimit
         };
-        self.end_views(&mut run, end_reason, ok);
+        self.end_views(&mut run, end, ok);
         tracing::info!(
             episode = run.episode,
             steps = run.record.rewards.len(),
@@ -479,7 +478,6 @@ impl LearnLoop<'_> {
             success = ok,
             "episode done"
         );
-        let end = end_reason;
         // Every episode that reaches its end is terminal for the learner.
         let td = if self.publisher.is_some() {
             TdEnd::Terminal
@@ -511,7 +509,7 @@ impl LearnLoop<'_> {
             video.push(
                 frame,
                 goal,
-                Some([shown.x, shown.y, shown.yaw]),
+                [shown.x, shown.y, shown.yaw],
                 seen.state.is_some(),
             );
         }
@@ -554,19 +552,13 @@ impl LearnLoop<'_> {
             let robot = self.rig.links.robot.name().to_owned();
             // An episode cut short keeps its number for the next attempt:
             // that one's video goes beside it.
-            let name = video_file(&robot, run.episode);
-            let stem = name.trim_end_matches(".gif");
-            let videos = dir.join(VIDEOS_DIR);
-            let path = (0..)
-                .map(|i| match i {
-                    0 => videos.join(&name),
-                    i => videos.join(format!("{stem}.{i}.gif")),
-                })
-                .find(|p| !p.exists())
-                .unwrap_or_else(|| videos.join(&name));
-            let written = std::fs::create_dir_all(path.parent().unwrap_or(dir))
+            let videos = dir.join(runfiles::VIDEOS_DIR);
+            let written = std::fs::create_dir_all(&videos)
                 .map_err(anyhow::Error::from)
-                .and_then(|()| video.write(&path));
+                .and_then(|()| {
+                    let name = runfiles::eval_video_file(&robot, run.episode);
+                    video.write(&runfiles::unused_path(&videos, &name))
+                });
             if let Err(e) = written {
                 tracing::warn!("evaluation video: {e}");
             }
