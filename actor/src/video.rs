@@ -267,6 +267,11 @@ mod tests {
             frames += 1;
         }
         assert_eq!(frames, 3);
+        // A folder in the file's place: the error names the path.
+        let taken = dir.join("taken.gif");
+        std::fs::create_dir_all(&taken).unwrap();
+        let e = video.write(&taken).unwrap_err().to_string();
+        assert!(e.contains(&taken.display().to_string()), "{e}");
         std::fs::remove_dir_all(&dir).unwrap();
     }
 }

@@ -168,3 +168,21 @@ fn a_recording_reads_back_with_every_entity_a_step_logs() {
     assert_eq!(has("/log", "TextLog:").rows, 4);
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+#[test]
+fn a_recording_that_cannot_be_made_names_its_path_and_a_bad_rate_its_value() {
+    let dir = std::env::temp_dir().join(format!("recording-bad-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    // A folder where the file should be: the recording cannot be created.
+    let path = dir.join("recording-spot-1.rrd");
+    std::fs::create_dir_all(&path).unwrap();
+    let e = Recorder::create(&path, "run", "spot-1", 1)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains(&path.display().to_string()), "{e}");
+    let e = Recorder::create(&dir.join("r.rrd"), "run", "spot-1", 0)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("every 0 episodes"), "{e}");
+    std::fs::remove_dir_all(&dir).unwrap();
+}
