@@ -1,9 +1,11 @@
-//! `actor --config TASK --robot NAME --role learn|reset [--mode ours|only-rl|only-prior]
-//! [--eval --episodes K]`: one robot, against the robot bridge and the
-//! reward server (`[actor]`), with the learner over shared memory.
+//! `actor --robot NAME --role learn|reset [--run-dir RUN] [--config TASK]
+//! [--mode ours|only-rl|only-prior] [--eval --episodes K]`: one robot,
+//! against the robot bridge and the reward server (`[actor]`), with the
+//! learner over shared memory. It joins a run: `--run-dir` or else
+//! `runs/latest`, on the task its manifest names, with the run's tokens.
 //! `--synthetic` streams synthetic episodes instead (no robot).
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::process::ExitCode;
 use std::time::Duration;
 
@@ -19,24 +21,34 @@ use shm_schemas::{ObservationConfig, Redelivery, RunId, Transport, TransportConf
 #[command(
     name = "actor",
     version,
-    after_help = "Example (launch starts actors like this; the run folder holds the tokens):\n  actor --config deploy/tasks/sweep.toml --robot spot-2 --role reset \\\n    --run-id R --run-dir runs/R --bridge 127.0.0.1:50061 --reward 127.0.0.1:50062 \\\n    --bridge-token-file runs/R/tokens/robot-bridge.token \\\n    --reward-token-file runs/R/tokens/reward-server.token"
+    after_help = "Examples:\n  \
+      actor --robot spot-2 --role reset        join runs/latest (its task, run id and tokens)\n  \
+      actor --robot spot-1 --role learn --run-dir runs/R\n  \
+      actor --robot spot-1 --role learn --eval --episodes 20 --weights runs/R/policy.safetensors\n  \
+      actor --config deploy/tasks/sweep.toml --robot spot-2 --role reset --run-dir runs/R \\\n    \
+      --bridge 127.0.0.1:50061 --reward 127.0.0.1:50062 \\\n    \
+      --bridge-token-file runs/R/tokens/robot-bridge.token \\\n    \
+      --reward-token-file runs/R/tokens/reward-server.token"
 )]
 struct Args {
-    /// Task file (deploy/tasks/<task>.toml).
+    /// Task file (deploy/tasks/<task>.toml). Default: the one the run's
+    /// manifest names.
     #[arg(long)]
-    config: PathBuf,
+    config: Option<PathBuf>,
     /// Robot name, one of the task's [[robots]].
     #[arg(long)]
     robot: String,
     /// What this robot does.
     #[arg(long, value_enum)]
     role: Role,
-    /// Run id shared by every process of this run.
-    #[arg(long, default_value = "local")]
-    run_id: String,
-    /// Where the actor's summary goes.
+    /// Run id shared by every process of this run (default: the
+    /// manifest's, else the run folder's name).
     #[arg(long)]
-    run_dir: PathBuf,
+    run_id: Option<String>,
+    /// The run joined: summaries, records, recordings go there
+    /// (default: runs/latest).
+    #[arg(long)]
+    run_dir: Option<PathBuf>,
     /// Stream synthetic episodes (no robot, no reward server).
     #[arg(long)]
     synthetic: bool,
@@ -54,11 +66,11 @@ struct Args {
     #[arg(long)]
     reward: Option<String>,
     /// File holding the robot bridge's bearer token (default: [actor]
-    /// bridge_token_file).
+    /// bridge_token_file, else the run's tokens/robot-bridge.token).
     #[arg(long)]
     bridge_token_file: Option<PathBuf>,
     /// File holding the reward server's bearer token (default: [actor]
-    /// reward_token_file).
+    /// reward_token_file, else the run's tokens/reward-server.token).
     #[arg(long)]
     reward_token_file: Option<PathBuf>,
     /// CA certificate (PEM) of the robot bridge's TLS (default: [actor]
@@ -129,15 +141,22 @@ struct Config {
 }
 
 fn parse(args: Args) -> anyhow::Result<Config> {
-    let file = taskfile::TaskFile::load(&args.config)?;
+    let run = runfiles::runs::join(
+        Path::new(runfiles::runs::RUNS_DIR),
+        args.run_dir,
+        args.config,
+        args.run_id,
+    )?;
+    let config_file = &run.task_file;
+    let file = taskfile::TaskFile::load(config_file)?;
     let robots = file.robots();
-    let (actor_id, entry) = robots.find(&args.robot, &args.config)?;
+    let (actor_id, entry) = robots.find(&args.robot, config_file)?;
     let role = args.role;
     if role != entry.role {
         anyhow::bail!(
             "--role {}: {} says robot {} has role {}",
             role.name(),
-            args.config.display(),
+            config_file.display(),
             entry.name,
             entry.role.name()
         );
@@ -167,6 +186,11 @@ fn parse(args: Args) -> anyhow::Result<Config> {
     if let Some(f) = args.reward_ca_file {
         actor_cfg.reward_ca_file = Some(f);
     }
+    use runfiles::runs::{REWARD_SERVER, ROBOT_BRIDGE, token_or_run_token};
+    actor_cfg.bridge_token_file =
+        token_or_run_token(actor_cfg.bridge_token_file, &run.run_dir, ROBOT_BRIDGE);
+    actor_cfg.reward_token_file =
+        token_or_run_token(actor_cfg.reward_token_file, &run.run_dir, REWARD_SERVER);
     if let Some(w) = &args.weights
         && !w.is_file()
     {
@@ -195,7 +219,7 @@ fn parse(args: Args) -> anyhow::Result<Config> {
         if actor::episode::task_for(&task.name).is_none() {
             anyhow::bail!(
                 "{}: [task] name {:?} is not a chair-*, dustpan-* or sweep task",
-                args.config.display(),
+                config_file.display(),
                 task.name
             );
         }
@@ -203,7 +227,7 @@ fn parse(args: Args) -> anyhow::Result<Config> {
             anyhow::bail!(
                 "{}: the robot loop's vector observation has {} numbers (the pixel profile \
                  adds images to the same vector); [observation] says vector_dim {}",
-                args.config.display(),
+                config_file.display(),
                 actor::episode::STATE_DIM,
                 observation.vector_dim
             );
@@ -220,8 +244,8 @@ fn parse(args: Args) -> anyhow::Result<Config> {
         actor_id,
         role,
         has_resetter: robots.has_resetter(),
-        run_id: RunId::new(&args.run_id)?,
-        run_dir: args.run_dir,
+        run_id: RunId::new(&run.run_id)?,
+        run_dir: run.run_dir,
         transport: file.transport().clone(),
         learn: SyntheticLearn {
             horizon: task.horizon,

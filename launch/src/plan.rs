@@ -255,18 +255,13 @@ fn restart_only() -> RestartPolicy {
     }
 }
 
-/// The file holding `server`'s bearer token for the run in `run_dir`:
-/// launch writes a fresh token there before it starts anything, the
-/// server requires it and the actors send it.
-pub fn token_file(run_dir: &Path, server: &str) -> PathBuf {
-    run_dir.join("tokens").join(format!("{server}.token"))
-}
-
 /// The playpen (`robot-bridge sim`) or the reward server: both announce
 /// the port they listen on, and both require the run's token.
 fn server(binary: &'static str, first: &[&str], args: &Args, facts: &Facts<'_>) -> ProcessSpec {
     let mut a: Vec<Arg> = first.iter().map(|s| Arg::Text((*s).to_owned())).collect();
-    let token = token_file(facts.run_dir, binary).display().to_string();
+    let token = runfiles::runs::token_file(facts.run_dir, binary)
+        .display()
+        .to_string();
     a.extend(text([
         "--config",
         facts.config,
@@ -371,8 +366,8 @@ fn actor(entry: &RobotEntry, args: &Args, facts: &Facts<'_>, profile: Profile) -
         a.push(Arg::AddressOf("robot-bridge".to_owned()));
         a.push(Arg::Text("--reward".to_owned()));
         a.push(Arg::AddressOf("reward-server".to_owned()));
-        let bridge_token = token_file(facts.run_dir, "robot-bridge");
-        let reward_token = token_file(facts.run_dir, "reward-server");
+        let bridge_token = runfiles::runs::token_file(facts.run_dir, runfiles::runs::ROBOT_BRIDGE);
+        let reward_token = runfiles::runs::token_file(facts.run_dir, runfiles::runs::REWARD_SERVER);
         a.extend(text([
             "--bridge-token-file",
             &bridge_token.display().to_string(),

@@ -3,7 +3,7 @@
 //! checked and built, says what it runs and hands the plan to the
 //! supervisor. The only place (with `main`) that speaks `anyhow`.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::time::{SystemTime, UNIX_EPOCH};
 
 use anyhow::Context;
@@ -29,10 +29,7 @@ pub fn run(args: Args, shutdown: supervise::StopRequested) -> anyhow::Result<boo
     plan::check_duration(args.duration)?;
     let file = taskfile::TaskFile::load(&config)?;
     let robots = file.robots().clone();
-    let task_name = config
-        .file_stem()
-        .map(|s| s.to_string_lossy().into_owned())
-        .unwrap_or_else(|| "task".to_owned());
+    let task_name = task_name(&config);
     let stamp = SystemTime::now()
         .duration_since(UNIX_EPOCH)
         .map(|d| d.as_secs())
@@ -40,12 +37,15 @@ pub fn run(args: Args, shutdown: supervise::StopRequested) -> anyhow::Result<boo
     // The pid makes two launches of one task in the same second distinct
     // (the run id names their shared memory).
     let run_id = format!("{stamp}-{task_name}-{}", std::process::id());
-    let run_dir = args
-        .run_dir
-        .clone()
-        .unwrap_or_else(|| PathBuf::from("runs").join(format!("{stamp}-{task_name}")));
-    std::fs::create_dir_all(&run_dir)
-        .with_context(|| format!("creating run dir {}", run_dir.display()))?;
+    let run_dir = match &args.run_dir {
+        Some(dir) => {
+            std::fs::create_dir_all(dir)
+                .with_context(|| format!("creating run dir {}", dir.display()))?;
+            dir.clone()
+        }
+        // A folder of its own under runs/, and runs/latest points at it.
+        None => runfiles::runs::start_run(Path::new(runfiles::runs::RUNS_DIR), &task_name, stamp)?,
+    };
     let bin_dir = match &args.bin_dir {
         Some(dir) => dir.clone(),
         None => std::env::current_exe()?
@@ -64,12 +64,12 @@ pub fn run(args: Args, shutdown: supervise::StopRequested) -> anyhow::Result<boo
         cores: std::thread::available_parallelism().map_or(1, |n| n.get()),
     };
     let plan = plan::plan(&args, &facts)?;
-    manifest(&args, &config, &file, &task_name, &plan, &bin_dir, stamp)
+    manifest(&args, &config, &file, &run_id, &plan, &bin_dir, stamp)
         .write(&run_dir)
         .context("writing the run's manifest")?;
     if !args.synthetic {
-        for server in ["robot-bridge", "reward-server"] {
-            write_token(&plan::token_file(&run_dir, server))?;
+        for server in [runfiles::runs::ROBOT_BRIDGE, runfiles::runs::REWARD_SERVER] {
+            write_token(&runfiles::runs::token_file(&run_dir, server))?;
         }
     }
     if args.synthetic {
@@ -87,13 +87,21 @@ pub fn run(args: Args, shutdown: supervise::StopRequested) -> anyhow::Result<boo
     Ok(supervise::supervise(&plan, &bin_dir, &run_dir, shutdown)?)
 }
 
+/// The task's name: its file's stem.
+fn task_name(config: &Path) -> String {
+    config
+        .file_stem()
+        .map(|s| s.to_string_lossy().into_owned())
+        .unwrap_or_else(|| "task".to_owned())
+}
+
 /// What this run is (`RUN/manifest.json`): the source, the task file and
 /// its hash, the seeds, the clock, the method and budget, the machine.
 fn manifest(
     args: &Args,
     config: &Path,
     file: &taskfile::TaskFile,
-    task_name: &str,
+    run_id: &str,
     plan: &plan::Plan,
     bin_dir: &Path,
     started_unix_s: u64,
@@ -120,7 +128,8 @@ fn manifest(
     };
     Manifest {
         source: Source::of(bin_dir),
-        task: task_name.to_owned(),
+        run_id: run_id.to_owned(),
+        task: task_name(config),
         task_file: config.display().to_string(),
         task_file_sha256: hash(config),
         mode: args.mode.as_str().to_owned(),

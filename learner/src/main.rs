@@ -1,6 +1,9 @@
-//! `learner --config TASK --run-dir DIR (--gpu N | --cpu) --run-id ID`
+//! `learner (--gpu N | --cpu) [--config TASK] [--run-dir DIR] [--run-id ID]`:
+//! with a task file and no folder it starts a run in `runs/` (and points
+//! `runs/latest` at it); with no task file it joins a run, `--run-dir` or
+//! `runs/latest`, and trains on the task its manifest names.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
 use anyhow::Context;
@@ -14,24 +17,32 @@ use shm_schemas::{ObservationConfig, RunId, Transport, TransportConfig};
 #[command(
     name = "learner",
     version,
-    after_help = "Examples:\n  learner --config deploy/tasks/sweep.toml --run-id R --run-dir runs/R --cpu\n  learner --config deploy/tasks/sweep.toml --run-id R --run-dir runs/R --gpu 0\n  learner --config deploy/tasks/sweep.toml --run-id R --run-dir runs/R --cpu --resume"
+    after_help = "Examples:\n  \
+      learner --config deploy/tasks/sweep.toml --gpu 0   start a run in runs/ (runs/latest points at it)\n  \
+      learner --gpu 0                                    join runs/latest (a run launch or a learner started)\n  \
+      learner --gpu 0 --resume                           continue runs/latest from its checkpoint\n  \
+      learner --config deploy/tasks/sweep.toml --run-dir runs/R --cpu\n\n\
+      The actors join the same run: actor --robot spot-1 --role learn; actor --robot spot-2 --role reset"
 )]
 struct Args {
-    /// Task file (deploy/tasks/<task>.toml).
+    /// Task file (deploy/tasks/<task>.toml). Default: the one the run's
+    /// manifest names. Given without --run-dir: a fresh run in runs/.
     #[arg(long)]
-    config: PathBuf,
-    /// Where metrics (and later checkpoints) go.
+    config: Option<PathBuf>,
+    /// The run folder: metrics, policy, checkpoint. Default: a fresh
+    /// runs/<time>-<task> with --config, else runs/latest.
     #[arg(long)]
-    run_dir: PathBuf,
+    run_dir: Option<PathBuf>,
     /// Train on CUDA device N.
     #[arg(long, conflicts_with = "cpu")]
     gpu: Option<usize>,
     /// Train on the CPU.
     #[arg(long)]
     cpu: bool,
-    /// Run id shared by every process of this run.
-    #[arg(long, default_value = "local")]
-    run_id: String,
+    /// Run id shared by every process of this run (default: the
+    /// manifest's, else the run folder's name).
+    #[arg(long)]
+    run_id: Option<String>,
     /// Continue from DIR/checkpoint.bin.
     #[arg(long)]
     resume: bool,
@@ -88,11 +99,26 @@ fn parse(args: Args) -> anyhow::Result<Config> {
         tch::set_num_threads(n);
     }
     let device = learner::device::select_device(args.gpu)?;
-    let file = taskfile::TaskFile::load(&args.config)?;
+    let runs = Path::new(runfiles::runs::RUNS_DIR);
+    let run = match (args.run_dir, args.config) {
+        (None, Some(config)) => {
+            // The task file is read before a folder is made for it.
+            taskfile::TaskFile::load(&config)?;
+            let task = config
+                .file_stem()
+                .map_or_else(|| "task".to_owned(), |s| s.to_string_lossy().into_owned());
+            let dir = runfiles::runs::start_run(runs, &task, unix_now())?;
+            runfiles::runs::join(runs, Some(dir), Some(config), args.run_id)?
+        }
+        (run_dir, config) => runfiles::runs::join(runs, run_dir, config, args.run_id)?,
+    };
+    let file = taskfile::TaskFile::load(&run.task_file)?;
+    let run_id = RunId::new(&run.run_id)?;
+    write_manifest_if_none(&run, &file, args.seed, args.samples)?;
     Ok(Config {
-        run_dir: args.run_dir,
+        run_dir: run.run_dir,
         device,
-        run_id: RunId::new(&args.run_id)?,
+        run_id,
         transport: file.transport().clone(),
         observation: file.observation().clone().with_profile(args.profile),
         learner: {
@@ -106,6 +132,57 @@ fn parse(args: Args) -> anyhow::Result<Config> {
         resume: args.resume,
         samples: args.samples,
     })
+}
+
+fn unix_now() -> u64 {
+    std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_secs())
+}
+
+/// A run folder that no launch prepared gets a manifest of what the
+/// learner knows (the task file and its hash, the run id, the seed, the
+/// budget, the source and the machine), so that actors can join it and
+/// its result can be traced; a launch's manifest is left as it is.
+fn write_manifest_if_none(
+    run: &runfiles::runs::Joined,
+    file: &taskfile::TaskFile,
+    seed: Option<u64>,
+    samples: Option<u64>,
+) -> anyhow::Result<()> {
+    use runfiles::manifest::{MANIFEST_FILE, Machine, Manifest, Source, sha256_file};
+    if run.run_dir.join(MANIFEST_FILE).exists() {
+        return Ok(());
+    }
+    std::fs::create_dir_all(&run.run_dir)
+        .with_context(|| format!("creating run dir {}", run.run_dir.display()))?;
+    let bin_dir = std::env::current_exe()
+        .ok()
+        .and_then(|p| p.parent().map(Path::to_owned))
+        .unwrap_or_default();
+    Manifest {
+        source: Source::of(&bin_dir),
+        run_id: run.run_id.clone(),
+        task: file.task().name.clone(),
+        task_file: run.task_file.display().to_string(),
+        task_file_sha256: sha256_file(&run.task_file)?,
+        seed,
+        samples,
+        command: std::env::args().collect(),
+        started_unix_s: unix_now(),
+        machine: Machine::this(),
+        ..Manifest::default()
+    }
+    .write(&run.run_dir)?;
+    tracing::info!(
+        run_dir = %run.run_dir.display(),
+        run_id = %run.run_id,
+        "a run of {}: actors join it with `actor --robot NAME --role learn|reset --run-dir {}` \
+         (the newest run in runs/ needs no --run-dir)",
+        run.task_file.display(),
+        run.run_dir.display()
+    );
+    Ok(())
 }
 
 fn main() -> std::process::ExitCode {

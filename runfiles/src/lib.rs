@@ -12,6 +12,8 @@
 //! - [`tensorboard`]: TensorBoard event files of the learner's scalars.
 //! - [`manifest`]: `manifest.json`, what produced a run (commit, task file
 //!   hash, seeds, clock, machine).
+//! - [`runs`]: where a run lives when nobody says (`runs/<stamp>-<task>`,
+//!   `runs/latest`) and what a process joining one reads from its folder.
 //! - [`diagnose`]: a run's diagnosis, figures and a summary, from its
 //!   records, `episodes.csv` and `metrics.csv` (`deploy/diagnose RUN`).
 //!
@@ -24,6 +26,7 @@ pub mod manifest;
 pub mod metrics;
 pub mod plot;
 pub mod record;
+pub mod runs;
 pub mod tensorboard;
 
 use std::path::{Path, PathBuf};

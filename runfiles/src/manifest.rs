@@ -19,6 +19,9 @@ pub const MANIFEST_FILE: &str = "manifest.json";
 pub struct Manifest {
     /// The source the binaries were built from.
     pub source: Source,
+    /// The run id every process of the run shares (it names the run's
+    /// shared memory; empty in manifests written before it was kept).
+    pub run_id: String,
     /// The task's name.
     pub task: String,
     /// The task file, as given.

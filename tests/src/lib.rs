@@ -255,6 +255,28 @@ pub fn task_file(task: &str) -> PathBuf {
         .join(format!("{task}.toml"))
 }
 
+/// deploy/tasks/TASK.toml with the fixture's small learner.
+#[allow(clippy::expect_used)] // a harness fails its test by panicking
+pub fn with_small_learner(task: &str, dir: &std::path::Path) -> std::path::PathBuf {
+    let real = std::fs::read_to_string(repo_root().join(format!("deploy/tasks/{task}.toml")))
+        .expect("task file");
+    let small = std::fs::read_to_string(repo_root().join("tests/fixtures/sweep-small.toml"))
+        .expect("fixture");
+    let section = |text: &str| {
+        let start = text.find("\n[learner]").expect("[learner]");
+        let end = text[start + 1..]
+            .find("\n[")
+            .map_or(text.len(), |e| start + 1 + e);
+        (start, end)
+    };
+    let (rs, re) = section(&real);
+    let (ss, se) = section(&small);
+    let text = format!("{}{}{}", &real[..rs], &small[ss..se], &real[re..]);
+    let path = dir.join(format!("{task}-e2e.toml"));
+    std::fs::write(&path, text).expect("write task");
+    path
+}
+
 /// Runs launch on `task` to its end in `dir` (a fresh folder) and returns
 /// `dir`; a launch that fails fails the test with its log.
 pub fn launched(dir: PathBuf, task: &Path, args: &[&str]) -> PathBuf {

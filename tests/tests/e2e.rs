@@ -11,7 +11,7 @@ use std::time::{Duration, Instant};
 
 use autopractice_tests::{
     json, launch_to_end, listened_on, pid_of, repo_root, scratch_dir, signal, spawn_launch,
-    spawn_logged, wait_with_timeout, workspace_bin,
+    spawn_logged, wait_with_timeout, with_small_learner, workspace_bin,
 };
 use shm_schemas::{RunId, Transport, TransportConfig};
 
@@ -328,27 +328,6 @@ fn two_runs_on_one_host_stay_apart() {
 /// learner keeps up on a loaded 2-core machine.
 fn sweep_with_small_learner(dir: &std::path::Path) -> std::path::PathBuf {
     with_small_learner("sweep", dir)
-}
-
-/// deploy/tasks/TASK.toml with the fixture's small learner.
-fn with_small_learner(task: &str, dir: &std::path::Path) -> std::path::PathBuf {
-    let real = std::fs::read_to_string(repo_root().join(format!("deploy/tasks/{task}.toml")))
-        .expect("task file");
-    let small = std::fs::read_to_string(repo_root().join("tests/fixtures/sweep-small.toml"))
-        .expect("fixture");
-    let section = |text: &str| {
-        let start = text.find("\n[learner]").expect("[learner]");
-        let end = text[start + 1..]
-            .find("\n[")
-            .map_or(text.len(), |e| start + 1 + e);
-        (start, end)
-    };
-    let (rs, re) = section(&real);
-    let (ss, se) = section(&small);
-    let text = format!("{}{}{}", &real[..rs], &small[ss..se], &real[re..]);
-    let path = dir.join(format!("{task}-e2e.toml"));
-    std::fs::write(&path, text).expect("write task");
-    path
 }
 
 /// The learner's `transitions` once it reaches `at_least`, or where it

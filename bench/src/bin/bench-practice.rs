@@ -17,6 +17,10 @@ use clap::Parser;
 use serde_json::{Value, json};
 
 #[derive(Debug, Parser)]
+#[command(
+    name = "bench-practice",
+    after_help = "Examples:\n  deploy/bench practice\n  bench-practice --samples 1500 --rounds 2 --out target/bench/practice.json"
+)]
 struct Args {
     /// Where the JSON goes.
     #[arg(long, default_value = "target/bench/practice.json")]

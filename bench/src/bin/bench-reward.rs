@@ -21,6 +21,10 @@ use robot_bridge::render::{Camera, Culling, Lighting, render};
 use robot_bridge::world::World;
 
 #[derive(Parser, Debug)]
+#[command(
+    name = "bench-reward",
+    after_help = "Examples:\n  deploy/bench reward\n  bench-reward --out target/bench/reward.json"
+)]
 struct Args {
     /// Where to write the JSON results.
     #[arg(long, default_value = "target/bench/reward.json")]

@@ -63,6 +63,10 @@ fn latency_interval(size: usize) -> Duration {
 }
 
 #[derive(Debug, Parser)]
+#[command(
+    name = "bench-transport",
+    after_help = "Examples:\n  deploy/bench transport\n  bench-transport --sizes-kib 16,1024 --pin"
+)]
 struct Args {
     /// Where the JSON goes.
     #[arg(long, default_value = "target/bench/transport.json")]

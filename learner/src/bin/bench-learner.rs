@@ -18,6 +18,10 @@ use learner::rlpd::{Batch, Rlpd, RlpdConfig};
 use tch::{Device, Kind, Tensor};
 
 #[derive(Debug, Parser)]
+#[command(
+    name = "bench-learner",
+    after_help = "Examples:\n  deploy/bench learner\n  bench-learner --task deploy/tasks/chair-tablecorner.toml --profile pixels"
+)]
 struct Args {
     /// Where the JSON goes.
     #[arg(long, default_value = "target/bench/learner.json")]

@@ -14,6 +14,10 @@ use robot_bridge::world::{Command, Gripper, HandPose, World};
 use shm_schemas::robots::{RobotEntry, Role};
 
 #[derive(Parser, Debug)]
+#[command(
+    name = "bench-sim",
+    after_help = "Examples:\n  deploy/bench sim\n  bench-sim --sim-seconds 60 --out target/bench/sim.json"
+)]
 struct Args {
     /// Where to write the JSON results.
     #[arg(long, default_value = "target/bench/sim.json")]

@@ -15,7 +15,11 @@ use autopractice_tests::{pid_of, pid_where, repo_root, signal, spawn_launch, wai
 use clap::Parser;
 
 #[derive(Parser, Debug)]
-#[command(name = "faults", about = "Fault injection into a running stack")]
+#[command(
+    name = "faults",
+    about = "Fault injection into a running stack",
+    after_help = "Examples:\n  deploy/faults\n  faults --task sweep --rounds 2 --seed 1"
+)]
 struct Args {
     /// Task (deploy/tasks/TASK.toml).
     #[arg(long, default_value = "sweep")]

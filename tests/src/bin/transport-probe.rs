@@ -12,6 +12,10 @@ use shm_schemas::{
 };
 
 #[derive(Debug, Parser)]
+#[command(
+    name = "transport-probe",
+    after_help = "Examples:\n  transport-probe publish --run-id R --actor 1 --count 100\n  transport-probe subscribe --run-id R --expect 100"
+)]
 struct Args {
     #[command(subcommand)]
     command: Cmd,
