@@ -20,6 +20,8 @@ pub fn transitions_so_far(run_dir: &Path) -> u64 {
 #[derive(Debug)]
 pub struct Progress {
     rows_shown: usize,
+    /// A line shown in place that has not ended yet.
+    line_open: bool,
     terminal: bool,
     /// When a line last went to a log.
     logged_at: Option<Duration>,
@@ -34,6 +36,7 @@ impl Progress {
         use std::io::IsTerminal;
         Self {
             rows_shown: 0,
+            line_open: false,
             terminal: std::io::stderr().is_terminal(),
             logged_at: None,
         }
@@ -51,10 +54,20 @@ impl Progress {
         self.logged_at = Some(elapsed);
         if self.terminal {
             eprint!("\r{line}   ");
+            self.line_open = true;
         } else {
             eprintln!("{line}");
         }
         let _ = std::io::stderr().flush();
+    }
+
+    /// Ends the line shown in place, before other output (in a log every
+    /// line has ended already: nothing).
+    pub fn end_line(&mut self) {
+        if self.line_open {
+            eprintln!();
+            self.line_open = false;
+        }
     }
 
     /// Shows the newest row whatever the interval (the run's last line).
@@ -137,6 +150,7 @@ mod tests {
         let dir = scratch("once");
         let mut p = Progress {
             rows_shown: 0,
+            line_open: false,
             terminal: false,
             logged_at: None,
         };
@@ -155,6 +169,7 @@ mod tests {
     fn a_log_gets_one_line_per_interval_and_a_terminal_every_row() {
         let log = Progress {
             rows_shown: 0,
+            line_open: false,
             terminal: false,
             logged_at: Some(Duration::from_secs(5)),
         };
@@ -170,6 +185,7 @@ mod tests {
             terminal: true,
             logged_at: Some(Duration::from_secs(5)),
             rows_shown: 0,
+            line_open: false,
         };
         assert!(terminal.due(Duration::from_secs(6)));
     }

@@ -125,14 +125,14 @@ pub fn supervise(
     }
     let started = Instant::now();
     let failed = s.watch(plan, started)?;
-    eprintln!();
+    s.progress.end_line();
     if let Some(why) = &failed {
         eprintln!("launch: {why}");
     }
     eprintln!("launch: stopping every process");
     let clean = s.stop_all(&plan.stop_order);
     s.progress.show_last(run_dir, started.elapsed());
-    eprintln!();
+    s.progress.end_line();
     eprintln!(
         "launch: done; logs and metrics.csv in {}",
         run_dir.display()
@@ -224,7 +224,8 @@ impl<'a> Supervisor<'a> {
             if let Some(n) = stop.samples
                 && progress::transitions_so_far(self.run_dir) >= n
             {
-                eprintln!("\nlaunch: {n} samples reached");
+                self.progress.end_line();
+                eprintln!("launch: {n} samples reached");
                 break;
             }
             for i in 0..self.procs.len() {
