@@ -7,7 +7,9 @@
 //! - [`world`]: the simulated playpen (rapier2d physics, the dustpan model);
 //! - [`render`]: RGB-D cameras by ray casting (parry3d);
 //! - [`server`]: the gRPC services over a shared [`world::World`];
-//! - [`snapshot`]: PNGs of every camera and a map, for people.
+//! - [`snapshot`]: PNGs of every camera and a map, for people;
+//! - [`spot_emulator`]: the Spot API served on loopback, to test the Spot
+//!   path without a robot.
 
 /// The `[bridge]` section; its home is the `taskfile` crate, which the
 /// actor reads without linking the simulator.
@@ -17,4 +19,5 @@ pub mod config {
 pub mod render;
 pub mod server;
 pub mod snapshot;
+pub mod spot_emulator;
 pub mod world;

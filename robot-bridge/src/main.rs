@@ -1,6 +1,7 @@
 //! `robot-bridge sim --config TASK [--listen ADDR]`: the simulated playpen
 //! served over gRPC. `robot-bridge sim snapshot --config TASK --out X.png`:
-//! PNGs of every camera and a map.
+//! PNGs of every camera and a map. `robot-bridge spot-emulator --dir DIR`:
+//! the Spot API on loopback, to test the Spot path without a robot.
 
 use std::net::SocketAddr;
 use std::path::PathBuf;
@@ -15,7 +16,7 @@ use shm_schemas::robots::Robots;
 #[command(
     name = "robot-bridge",
     about = "The robots' gRPC service",
-    after_help = "Examples:\n  robot-bridge sim --config deploy/tasks/sweep.toml --listen 127.0.0.1:50061\n  robot-bridge sim --config deploy/tasks/sweep.toml --listen 0.0.0.0:50061 \\\n    --token-file bridge.token --tls-cert cert.pem --tls-key key.pem\n  robot-bridge sim snapshot --config deploy/tasks/sweep.toml --out snap/sweep.png"
+    after_help = "Examples:\n  robot-bridge sim --config deploy/tasks/sweep.toml --listen 127.0.0.1:50061\n  robot-bridge sim --config deploy/tasks/sweep.toml --listen 0.0.0.0:50061 \\\n    --token-file bridge.token --tls-cert cert.pem --tls-key key.pem\n  robot-bridge sim snapshot --config deploy/tasks/sweep.toml --out snap/sweep.png\n  robot-bridge spot-emulator --dir runs/spot --listen 127.0.0.1:0 --clock-skew-s 2.5"
 )]
 struct Cli {
     #[command(subcommand)]
@@ -28,6 +29,28 @@ enum Backend {
     Sim(Box<SimArgs>),
     /// Real Spots (not built yet).
     Spot,
+    /// The Spot API served on loopback over TLS with its own root CA
+    /// (authentication, directory and time sync so far).
+    SpotEmulator(EmulatorArgs),
+}
+
+#[derive(Args, Debug)]
+struct EmulatorArgs {
+    /// Where its root CA (`ca.pem`) and login (`username`, `password`) go.
+    #[arg(long)]
+    dir: PathBuf,
+    /// Address to listen on (loopback only); port 0 picks one.
+    #[arg(long, default_value = "127.0.0.1:0")]
+    listen: SocketAddr,
+    /// The robot's clock minus this machine's, seconds.
+    #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
+    clock_skew_s: f64,
+    /// Time-sync samples before the estimate is OK.
+    #[arg(long, default_value_t = 3)]
+    time_sync_samples: u32,
+    /// The login's user name.
+    #[arg(long, default_value = "user")]
+    username: String,
 }
 
 #[derive(Args, Debug)]
@@ -88,6 +111,21 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         Backend::Spot => anyhow::bail!(
             "the real-Spot backend is not built yet; `robot-bridge sim` serves the same protocol"
         ),
+        Backend::SpotEmulator(e) => {
+            if !(e.clock_skew_s.is_finite() && e.clock_skew_s.abs() < 1e6) {
+                anyhow::bail!(
+                    "--clock-skew-s {}: must be a finite number of seconds under 10^6",
+                    e.clock_skew_s
+                );
+            }
+            let behaviour = robot_bridge::spot_emulator::Behaviour {
+                username: e.username,
+                password: format!("{:032x}", rand::random::<u128>()),
+                clock_skew_ns: (e.clock_skew_s * 1e9).round() as i128,
+                time_sync_samples: e.time_sync_samples,
+            };
+            return robot_bridge::spot_emulator::run(e.listen, &e.dir, behaviour);
+        }
         Backend::Sim(sim) => *sim,
     };
     if let Some(SimAction::Snapshot {

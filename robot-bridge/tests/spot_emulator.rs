@@ -1,0 +1,143 @@
+//! The Spot API from Rust against `robot-bridge spot-emulator` as a real
+//! process, over TLS on loopback with the emulator's own root CA: a wrong
+//! login is refused by name, no call but the login passes without a token
+//! the robot issued, the directory gives each service's authority, time
+//! sync converges to the emulated clock's skew only after the samples it
+//! needs, a client that trusts another CA cannot connect, and the emulator
+//! stops cleanly on SIGINT.
+
+// A failed expectation is a failed test: panicking is the point here.
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+use std::process::Command;
+
+use autopractice_tests::{ServerProcess, scratch_dir, workspace_bin};
+use robot_bridge::spot_emulator::identity::{CA_FILE, Identity, PASSWORD_FILE, USERNAME_FILE};
+use spot_api::client::{SpotError, TIME_SYNC_ROUNDS, services};
+
+fn emulator(dir: &std::path::Path, args: &[&str]) -> ServerProcess {
+    let mut command = Command::new(workspace_bin("robot-bridge"));
+    command
+        .arg("spot-emulator")
+        .arg("--dir")
+        .arg(dir)
+        .args(args);
+    ServerProcess::start(command, "spot-emulator")
+}
+
+#[test]
+fn a_client_logs_in_finds_its_services_and_syncs_to_the_robots_clock() {
+    let dir = scratch_dir("spot-emulator");
+    let robot = emulator(
+        &dir,
+        &["--clock-skew-s", "-2.5", "--time-sync-samples", "4"],
+    );
+    let ca = std::fs::read(dir.join(CA_FILE)).unwrap();
+    let user = std::fs::read_to_string(dir.join(USERNAME_FILE)).unwrap();
+    let password = std::fs::read_to_string(dir.join(PASSWORD_FILE)).unwrap();
+    let mode = std::os::unix::fs::PermissionsExt::mode(
+        &std::fs::metadata(dir.join(PASSWORD_FILE))
+            .unwrap()
+            .permissions(),
+    );
+    assert_eq!(
+        mode & 0o077,
+        0,
+        "the password is readable by its owner alone"
+    );
+
+    let rt = tokio::runtime::Runtime::new().unwrap();
+    rt.block_on(async {
+        let mut spot = spot_api::client::Spot::new(robot.addr(), ca.clone(), "autopractice-test");
+        let err = spot.list_services().await.unwrap_err();
+        assert!(matches!(err, SpotError::NoToken { .. }), "{err}");
+        let err = spot.authenticate(&user, "wrong").await.unwrap_err();
+        assert_eq!(err.to_string(), "AuthService: STATUS_INVALID_LOGIN");
+
+        // A token the robot did not issue is refused by the services.
+        let mut forged = spot_api::client::Spot::new(robot.addr(), ca.clone(), "forger");
+        let channel = protocol::auth::Bearer::token("0123")
+            .unwrap()
+            .on(forged.channel(spot_api::client::API_AUTHORITY).unwrap());
+        let status =
+            spot_api::bosdyn::api::directory_service_client::DirectoryServiceClient::new(channel)
+                .list_service_entries(spot_api::bosdyn::api::ListServiceEntriesRequest {
+                    header: Some(forged.header()),
+                })
+                .await
+                .unwrap_err();
+        assert_eq!(status.code(), tonic::Code::Unauthenticated, "{status:?}");
+        assert!(
+            forged.sync_time(1).await.is_err(),
+            "no directory, no time sync"
+        );
+
+        spot.authenticate(&user, &password).await.unwrap();
+        let entries = spot.list_services().await.unwrap();
+        let names: Vec<&str> = entries.iter().map(|e| e.name.as_str()).collect();
+        assert_eq!(
+            names,
+            [services::AUTH, services::DIRECTORY, services::TIME_SYNC]
+        );
+        assert_eq!(
+            spot.authority(services::TIME_SYNC).unwrap(),
+            "api.spot.robot"
+        );
+        let err = spot.authority(services::ROBOT_COMMAND).unwrap_err();
+        assert!(err.to_string().contains("robot-command"), "{err}");
+
+        // Four samples are needed: three rounds are not enough.
+        let err = spot.sync_time(3).await.unwrap_err();
+        assert!(
+            err.to_string().contains("STATUS_MORE_SAMPLES_NEEDED"),
+            "{err}"
+        );
+        let skew = spot.sync_time(TIME_SYNC_ROUNDS).await.unwrap();
+        let off_ms = (skew.skew_ns + 2_500_000_000).abs() as f64 / 1e6;
+        assert!(
+            off_ms < 50.0,
+            "skew {} ns, {off_ms} ms off -2.5 s",
+            skew.skew_ns
+        );
+        assert!(skew.round_trip_ns >= 0 && skew.round_trip_ns < 1_000_000_000);
+        let robot_now = skew.robot_time(std::time::SystemTime::now());
+        let local_now = spot_api::time::timestamp(std::time::SystemTime::now());
+        assert!((local_now.seconds - robot_now.seconds - 2).abs() <= 1);
+
+        // A client that trusts another root CA does not get through.
+        let other = Identity::generate().unwrap();
+        let mut stranger =
+            spot_api::client::Spot::new(robot.addr(), other.ca_pem.into_bytes(), "stranger");
+        let err = stranger.authenticate(&user, &password).await.unwrap_err();
+        assert!(matches!(err, SpotError::Rpc { .. }), "{err}");
+    });
+    assert!(robot.stop(libc::SIGINT).success());
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn the_emulator_refuses_to_listen_beyond_loopback() {
+    let dir = scratch_dir("spot-emulator-open");
+    let out = Command::new(workspace_bin("robot-bridge"))
+        .args(["spot-emulator", "--listen", "0.0.0.0:0", "--dir"])
+        .arg(&dir)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success());
+    assert!(
+        err.contains("0.0.0.0:0") && err.contains("loopback only"),
+        "{err}"
+    );
+    let out = Command::new(workspace_bin("robot-bridge"))
+        .args(["spot-emulator", "--clock-skew-s", "inf", "--dir"])
+        .arg(&dir)
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        !out.status.success() && err.contains("--clock-skew-s inf"),
+        "{err}"
+    );
+    std::fs::remove_dir_all(&dir).ok();
+}

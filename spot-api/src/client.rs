@@ -1,0 +1,369 @@
+//! One robot's connection, as the Spot SDK makes it: every service on one
+//! address over TLS, told apart by its authority (the HTTP/2 `:authority`
+//! and the TLS server name, checked against the robot's root CA), each
+//! call stamped `authorization: Bearer <token>` once authenticated,
+//! messages up to the SDK's 100 MB, and the robot's answer header checked
+//! on every reply. What a service says is wrong comes back as
+//! [`SpotError`] naming the service.
+
+use std::collections::HashMap;
+use std::time::{Duration, SystemTime};
+
+use protocol::auth::Bearer;
+use tonic::service::interceptor::InterceptedService;
+use tonic::transport::Channel;
+
+use crate::bosdyn::api;
+use crate::time::{self, ClockSkew, RoundTrip};
+
+/// The largest message either side takes: the SDK's limit.
+pub const MAX_MESSAGE_BYTES: usize = 100 * 1024 * 1024;
+
+/// The authentication service's authority (known before the directory).
+pub const AUTH_AUTHORITY: &str = "auth.spot.robot";
+/// The directory's authority.
+pub const API_AUTHORITY: &str = "api.spot.robot";
+
+/// The directory's names of the services the bridge uses.
+pub mod services {
+    /// `AuthService`.
+    pub const AUTH: &str = "auth";
+    /// `DirectoryService`.
+    pub const DIRECTORY: &str = "directory";
+    /// `TimeSyncService`.
+    pub const TIME_SYNC: &str = "time-sync";
+    /// `RobotStateService`.
+    pub const ROBOT_STATE: &str = "robot-state";
+    /// `RobotCommandService`.
+    pub const ROBOT_COMMAND: &str = "robot-command";
+    /// `ManipulationApiService`.
+    pub const MANIPULATION: &str = "manipulation";
+    /// `ImageService`.
+    pub const IMAGE: &str = "image";
+    /// `LeaseService`.
+    pub const LEASE: &str = "lease";
+    /// `EstopService`.
+    pub const ESTOP: &str = "estop";
+    /// `PowerService`.
+    pub const POWER: &str = "power";
+    /// `GraphNavService`.
+    pub const GRAPH_NAV: &str = "graph-nav-service";
+}
+
+/// Rounds of time sync after which an estimate that has not converged is
+/// an error.
+pub const TIME_SYNC_ROUNDS: u32 = 30;
+
+/// What went wrong talking to a robot.
+#[derive(Debug, thiserror::Error)]
+pub enum SpotError {
+    /// The call failed in gRPC (unreachable, refused, timed out).
+    #[error("{service}: {} ({:?})", status.message(), status.code())]
+    Rpc {
+        /// The service.
+        service: &'static str,
+        /// What gRPC said.
+        status: tonic::Status,
+    },
+    /// The robot's answer header names an error.
+    #[error("{service}: {code}: {message}")]
+    Robot {
+        /// The service.
+        service: &'static str,
+        /// The header's code, by name.
+        code: String,
+        /// The robot's message.
+        message: String,
+    },
+    /// The service answered with a status other than OK.
+    #[error("{service}: {status}")]
+    Refused {
+        /// The service.
+        service: &'static str,
+        /// The answer's status, by name.
+        status: String,
+    },
+    /// The address or the TLS settings cannot be used.
+    #[error("the robot at {addr}: {reason}")]
+    Endpoint {
+        /// The address.
+        addr: String,
+        /// What is wrong.
+        reason: String,
+    },
+    /// The directory lists no such service.
+    #[error("the robot's directory lists no {service:?} service")]
+    NoService {
+        /// The name looked for.
+        service: String,
+    },
+    /// A call that needs the token came before [`Spot::authenticate`].
+    #[error("{service}: not authenticated (authenticate first)")]
+    NoToken {
+        /// The service.
+        service: &'static str,
+    },
+    /// Time sync did not converge.
+    #[error("TimeSyncService: no converged estimate after {rounds} rounds (last status {status})")]
+    TimeSync {
+        /// Rounds tried.
+        rounds: u32,
+        /// The last status, by name.
+        status: String,
+    },
+}
+
+/// Checks an answer's header: an error code other than OK is the
+/// service's error.
+pub fn check_header(
+    service: &'static str,
+    header: Option<&api::ResponseHeader>,
+) -> Result<(), SpotError> {
+    use api::common_error::Code;
+    let Some(error) = header.and_then(|h| h.error.as_ref()) else {
+        return Ok(());
+    };
+    match Code::try_from(error.code) {
+        Ok(Code::Ok) | Ok(Code::Unspecified) => Ok(()),
+        code => Err(SpotError::Robot {
+            service,
+            code: code.map_or_else(
+                |_| format!("code {}", error.code),
+                |c| c.as_str_name().to_owned(),
+            ),
+            message: error.message.clone(),
+        }),
+    }
+}
+
+/// A channel with the token on every call.
+pub type Authed = InterceptedService<Channel, Bearer>;
+
+/// One robot.
+#[derive(Debug)]
+pub struct Spot {
+    addr: String,
+    root_ca_pem: Vec<u8>,
+    client_name: String,
+    token: Option<Bearer>,
+    authorities: HashMap<String, String>,
+    clock: Option<ClockSkew>,
+}
+
+impl Spot {
+    /// The robot at `addr` (`host:port`; the SDK's is port 443), whose
+    /// certificates `root_ca_pem` signed; `client_name` goes into every
+    /// request header.
+    pub fn new(addr: &str, root_ca_pem: Vec<u8>, client_name: &str) -> Self {
+        Self {
+            addr: addr.to_owned(),
+            root_ca_pem,
+            client_name: client_name.to_owned(),
+            token: None,
+            authorities: HashMap::new(),
+            clock: None,
+        }
+    }
+
+    /// A channel to the service at `authority` (connects on first use).
+    pub fn channel(&self, authority: &str) -> Result<Channel, SpotError> {
+        let fail = |reason: String| SpotError::Endpoint {
+            addr: self.addr.clone(),
+            reason,
+        };
+        protocol::auth::tls_crypto();
+        let tls = tonic::transport::ClientTlsConfig::new()
+            .ca_certificate(tonic::transport::Certificate::from_pem(&self.root_ca_pem))
+            .domain_name(authority);
+        let origin: tonic::codegen::http::Uri = format!("https://{authority}")
+            .parse()
+            .map_err(|e| fail(format!("authority {authority:?}: {e}")))?;
+        Ok(protocol::channel::endpoint(&self.addr, "https")
+            .map_err(|e| fail(e.source.to_string()))?
+            .origin(origin)
+            .tls_config(tls)
+            .map_err(|e| fail(format!("unusable TLS settings: {e}")))?
+            .connect_lazy())
+    }
+
+    /// The header every request carries.
+    pub fn header(&self) -> api::RequestHeader {
+        api::RequestHeader {
+            request_timestamp: Some(time::timestamp(SystemTime::now())),
+            client_name: self.client_name.clone(),
+            disable_rpc_logging: false,
+        }
+    }
+
+    /// Logs in: the token every later call carries.
+    pub async fn authenticate(&mut self, username: &str, password: &str) -> Result<(), SpotError> {
+        const SERVICE: &str = "AuthService";
+        let mut client =
+            api::auth_service_client::AuthServiceClient::new(self.channel(AUTH_AUTHORITY)?)
+                .max_decoding_message_size(MAX_MESSAGE_BYTES)
+                .max_encoding_message_size(MAX_MESSAGE_BYTES);
+        let reply = client
+            .get_auth_token(api::GetAuthTokenRequest {
+                header: Some(self.header()),
+                username: username.to_owned(),
+                password: password.to_owned(),
+                token: String::new(),
+            })
+            .await
+            .map_err(|status| SpotError::Rpc {
+                service: SERVICE,
+                status,
+            })?
+            .into_inner();
+        check_header(SERVICE, reply.header.as_ref())?;
+        use api::get_auth_token_response::Status;
+        match Status::try_from(reply.status) {
+            Ok(Status::Ok) => {}
+            other => {
+                return Err(SpotError::Refused {
+                    service: SERVICE,
+                    status: other.map_or_else(
+                        |_| format!("status {}", reply.status),
+                        |s| s.as_str_name().to_owned(),
+                    ),
+                });
+            }
+        }
+        self.token = Some(Bearer::token(&reply.token).map_err(|_| SpotError::Refused {
+            service: SERVICE,
+            status: "a token that is no valid header value".to_owned(),
+        })?);
+        Ok(())
+    }
+
+    /// `authority`'s channel with the token on every call.
+    pub fn authed(&self, service: &'static str, authority: &str) -> Result<Authed, SpotError> {
+        let token = self.token.as_ref().ok_or(SpotError::NoToken { service })?;
+        Ok(token.on(self.channel(authority)?))
+    }
+
+    /// The directory's services; their authorities are kept for
+    /// [`Spot::authority`].
+    pub async fn list_services(&mut self) -> Result<Vec<api::ServiceEntry>, SpotError> {
+        const SERVICE: &str = "DirectoryService";
+        let mut client = api::directory_service_client::DirectoryServiceClient::new(
+            self.authed(SERVICE, API_AUTHORITY)?,
+        )
+        .max_decoding_message_size(MAX_MESSAGE_BYTES);
+        let reply = client
+            .list_service_entries(api::ListServiceEntriesRequest {
+                header: Some(self.header()),
+            })
+            .await
+            .map_err(|status| SpotError::Rpc {
+                service: SERVICE,
+                status,
+            })?
+            .into_inner();
+        check_header(SERVICE, reply.header.as_ref())?;
+        self.authorities = reply
+            .service_entries
+            .iter()
+            .map(|e| (e.name.clone(), e.authority.clone()))
+            .collect();
+        Ok(reply.service_entries)
+    }
+
+    /// The authority the directory gives `service`.
+    pub fn authority(&self, service: &str) -> Result<&str, SpotError> {
+        self.authorities
+            .get(service)
+            .map(String::as_str)
+            .ok_or_else(|| SpotError::NoService {
+                service: service.to_owned(),
+            })
+    }
+
+    /// Exchanges time-sync rounds until the robot says its estimate has
+    /// converged (`STATUS_MORE_SAMPLES_NEEDED` and a service not ready yet
+    /// mean another round), at most `max_rounds`; keeps the estimate.
+    pub async fn sync_time(&mut self, max_rounds: u32) -> Result<ClockSkew, SpotError> {
+        const SERVICE: &str = "TimeSyncService";
+        use api::time_sync_state::Status;
+        let authority = self.authority(services::TIME_SYNC)?.to_owned();
+        let mut client = api::time_sync_service_client::TimeSyncServiceClient::new(
+            self.authed(SERVICE, &authority)?,
+        );
+        let mut previous = None;
+        let mut clock_identifier = String::new();
+        let mut last = String::from("none");
+        for _ in 0..max_rounds {
+            let client_tx = time::timestamp(SystemTime::now());
+            let reply = client
+                .time_sync_update(api::TimeSyncUpdateRequest {
+                    header: Some(self.header()),
+                    previous_round_trip: previous.take(),
+                    clock_identifier: clock_identifier.clone(),
+                })
+                .await
+                .map_err(|status| SpotError::Rpc {
+                    service: SERVICE,
+                    status,
+                })?
+                .into_inner();
+            let client_rx = time::timestamp(SystemTime::now());
+            check_header(SERVICE, reply.header.as_ref())?;
+            clock_identifier = reply.clock_identifier.clone();
+            let state = reply.state.unwrap_or_default();
+            let status = Status::try_from(state.status);
+            last = status.map_or_else(
+                |_| format!("status {}", state.status),
+                |s| s.as_str_name().to_owned(),
+            );
+            match status {
+                Ok(Status::Ok) => {
+                    let estimate = state.best_estimate.unwrap_or_default();
+                    let skew = ClockSkew {
+                        skew_ns: estimate.clock_skew.as_ref().map_or(0, time::duration_nanos),
+                        round_trip_ns: estimate
+                            .round_trip_time
+                            .as_ref()
+                            .map_or(0, time::duration_nanos),
+                    };
+                    self.clock = Some(skew);
+                    return Ok(skew);
+                }
+                Ok(Status::MoreSamplesNeeded) => {}
+                Ok(Status::ServiceNotReady) => tokio::time::sleep(Duration::from_millis(100)).await,
+                _ => {
+                    return Err(SpotError::Refused {
+                        service: SERVICE,
+                        status: last,
+                    });
+                }
+            }
+            let header = reply.header.unwrap_or_default();
+            previous = Some(api::TimeSyncRoundTrip {
+                client_tx: Some(client_tx),
+                server_rx: header.request_received_timestamp,
+                server_tx: header.response_timestamp,
+                client_rx: Some(client_rx),
+            });
+        }
+        Err(SpotError::TimeSync {
+            rounds: max_rounds,
+            status: last,
+        })
+    }
+
+    /// The converged clock estimate ([`Spot::sync_time`]), if any.
+    pub fn clock(&self) -> Option<ClockSkew> {
+        self.clock
+    }
+}
+
+/// The four timestamps of a round trip a client reported, in nanoseconds
+/// (`None` when one is missing).
+pub fn round_trip(r: &api::TimeSyncRoundTrip) -> Option<RoundTrip> {
+    Some(RoundTrip {
+        client_tx: time::nanos(r.client_tx.as_ref()?),
+        server_rx: time::nanos(r.server_rx.as_ref()?),
+        server_tx: time::nanos(r.server_tx.as_ref()?),
+        client_rx: time::nanos(r.client_rx.as_ref()?),
+    })
+}
