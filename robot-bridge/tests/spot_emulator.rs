@@ -77,7 +77,15 @@ fn a_client_logs_in_finds_its_services_and_syncs_to_the_robots_clock() {
         let names: Vec<&str> = entries.iter().map(|e| e.name.as_str()).collect();
         assert_eq!(
             names,
-            [services::AUTH, services::DIRECTORY, services::TIME_SYNC]
+            [
+                services::AUTH,
+                services::DIRECTORY,
+                services::TIME_SYNC,
+                services::LEASE,
+                services::ESTOP,
+                services::POWER,
+                services::ROBOT_STATE
+            ]
         );
         assert_eq!(
             spot.authority(services::TIME_SYNC).unwrap(),
@@ -139,5 +147,108 @@ fn the_emulator_refuses_to_listen_beyond_loopback() {
         !out.status.success() && err.contains("--clock-skew-s inf"),
         "{err}"
     );
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+/// Logged in, with the directory read and the clock synced.
+async fn logged_in(
+    robot: &ServerProcess,
+    dir: &std::path::Path,
+    name: &str,
+) -> spot_api::client::Spot {
+    let ca = std::fs::read(dir.join(CA_FILE)).unwrap();
+    let user = std::fs::read_to_string(dir.join(USERNAME_FILE)).unwrap();
+    let password = std::fs::read_to_string(dir.join(PASSWORD_FILE)).unwrap();
+    let mut spot = spot_api::client::Spot::new(robot.addr(), ca, name);
+    spot.authenticate(&user, &password).await.unwrap();
+    spot.list_services().await.unwrap();
+    spot.sync_time(TIME_SYNC_ROUNDS).await.unwrap();
+    spot
+}
+
+async fn motors(spot: &spot_api::client::Spot) -> (bool, String) {
+    spot_api::power::motors(&spot_api::power::robot_state(spot).await.unwrap())
+}
+
+#[test]
+fn the_lease_is_kept_lost_to_a_taker_and_given_back_and_a_missed_estop_cuts_the_motors() {
+    use spot_api::estop::EstopKeeper;
+    use spot_api::lease::{LeaseKeeper, acquire};
+    use std::time::Duration;
+    let dir = scratch_dir("spot-emulator-lease");
+    let robot = emulator(&dir, &[]);
+    let rt = tokio::runtime::Runtime::new().unwrap();
+    rt.block_on(async {
+        let bridge = logged_in(&robot, &dir, "bridge").await;
+        let tablet = logged_in(&robot, &dir, "tablet").await;
+        let retain = Duration::from_millis(200);
+        let keeper = LeaseKeeper::start(&bridge, false, retain).await.unwrap();
+
+        // No e-stop endpoint: no power.
+        let lease = keeper.lease().unwrap();
+        let err = spot_api::power::power(&bridge, &lease, true)
+            .await
+            .unwrap_err();
+        assert_eq!(err.to_string(), "PowerService: STATUS_ESTOPPED");
+        let estop_timeout = Duration::from_millis(1500);
+        let estop = EstopKeeper::start(&bridge, "bridge", estop_timeout)
+            .await
+            .unwrap();
+        spot_api::power::power(&bridge, &lease, true).await.unwrap();
+        assert!(motors(&bridge).await.0, "powered on");
+        // Check-ins keep it on past the timeout.
+        tokio::time::sleep(estop_timeout * 2).await;
+        assert!(
+            motors(&bridge).await.0,
+            "the keeper's check-ins hold the e-stop off"
+        );
+
+        // The tablet is told who holds the lease, then takes it.
+        let err = acquire(&tablet, false).await.unwrap_err();
+        assert!(err.to_string().contains("held by bridge"), "{err}");
+        let taken = acquire(&tablet, true).await.unwrap();
+        tokio::time::sleep(retain * 4).await;
+        let err = keeper.lease().unwrap_err();
+        assert!(
+            matches!(&err, SpotError::LeaseLost { owner, .. } if owner == "tablet"),
+            "{err}"
+        );
+        let err = spot_api::power::power(&bridge, &lease, false)
+            .await
+            .unwrap_err();
+        assert!(err.to_string().contains("STATUS_OLDER"), "{err}");
+        keeper.finish().await.unwrap();
+        spot_api::lease::give_back(&tablet, &taken).await.unwrap();
+
+        // Acquired again, the bridge commands again.
+        let keeper = LeaseKeeper::start(&bridge, false, retain).await.unwrap();
+        let lease = keeper.lease().unwrap();
+        spot_api::power::power(&bridge, &lease, true).await.unwrap();
+
+        // Check-ins stop (a hung bridge): the motors are cut.
+        estop.abandon();
+        tokio::time::sleep(estop_timeout * 2).await;
+        let (on, why) = motors(&bridge).await;
+        assert!(!on, "a missed check-in cuts the motors");
+        assert!(why.contains("missed its check-in"), "{why}");
+        let err = spot_api::power::power(&bridge, &lease, true)
+            .await
+            .unwrap_err();
+        assert_eq!(err.to_string(), "PowerService: STATUS_ESTOPPED");
+
+        // A fresh endpoint; on the way out it asks for a settle-then-cut.
+        let estop = EstopKeeper::start(&bridge, "bridge", estop_timeout)
+            .await
+            .unwrap();
+        spot_api::power::power(&bridge, &lease, true).await.unwrap();
+        estop.finish().await.unwrap();
+        let (on, why) = motors(&bridge).await;
+        assert!(!on && why.contains("SETTLE_THEN_CUT"), "{on} {why}");
+
+        // Given back, the lease is free for the tablet.
+        keeper.finish().await.unwrap();
+        acquire(&tablet, false).await.unwrap();
+    });
+    assert!(robot.stop(libc::SIGTERM).success());
     std::fs::remove_dir_all(&dir).ok();
 }

@@ -103,6 +103,24 @@ pub enum SpotError {
         /// The service.
         service: &'static str,
     },
+    /// Someone else holds the lease.
+    #[error(
+        "LeaseService: the body's lease is held by {owner} (take it only on purpose: --take-lease)"
+    )]
+    LeaseHeld {
+        /// Who holds it.
+        owner: String,
+    },
+    /// The lease this bridge held is no longer the one in force.
+    #[error(
+        "LeaseService: the lease was lost ({status}; now held by {owner}); commands refused until it is acquired again"
+    )]
+    LeaseLost {
+        /// Who holds it now.
+        owner: String,
+        /// The lease-use status, by name.
+        status: String,
+    },
     /// Time sync did not converge.
     #[error("TimeSyncService: no converged estimate after {rounds} rounds (last status {status})")]
     TimeSync {
@@ -139,8 +157,9 @@ pub fn check_header(
 /// A channel with the token on every call.
 pub type Authed = InterceptedService<Channel, Bearer>;
 
-/// One robot.
-#[derive(Debug)]
+/// One robot (cloning it shares nothing but what it knows: the token,
+/// the authorities, the clock estimate).
+#[derive(Debug, Clone)]
 pub struct Spot {
     addr: String,
     root_ca_pem: Vec<u8>,
@@ -240,6 +259,14 @@ impl Spot {
     pub fn authed(&self, service: &'static str, authority: &str) -> Result<Authed, SpotError> {
         let token = self.token.as_ref().ok_or(SpotError::NoToken { service })?;
         Ok(token.on(self.channel(authority)?))
+    }
+
+    /// A channel to the directory's `name` service (its authority from
+    /// [`Spot::list_services`]) with the token; `service` names it in
+    /// errors.
+    pub fn service(&self, service: &'static str, name: &str) -> Result<Authed, SpotError> {
+        let authority = self.authority(name)?.to_owned();
+        self.authed(service, &authority)
     }
 
     /// The directory's services; their authorities are kept for
@@ -355,6 +382,16 @@ impl Spot {
     pub fn clock(&self) -> Option<ClockSkew> {
         self.clock
     }
+}
+
+/// A gRPC failure of `service`.
+pub fn rpc(service: &'static str) -> impl FnOnce(tonic::Status) -> SpotError {
+    move |status| SpotError::Rpc { service, status }
+}
+
+/// An enum value's proto name, or its number.
+pub fn status_name<E: TryFrom<i32>>(value: i32, name: impl Fn(&E) -> &'static str) -> String {
+    E::try_from(value).map_or_else(|_| format!("status {value}"), |e| name(&e).to_owned())
 }
 
 /// The four timestamps of a round trip a client reported, in nanoseconds

@@ -3,9 +3,13 @@
 //! descriptors into `OUT_DIR` only (Boston Dynamics' licence forbids
 //! redistributing them; `tests/untracked.rs` checks nothing of them is
 //! committed), and the client side a bridge needs ([`client::Spot`]:
-//! TLS by authority, the token, the answer headers, time sync).
+//! TLS by authority, the token, the answer headers, time sync; the
+//! lease kept, our e-stop endpoint checked in, motor power).
 
 pub mod client;
+pub mod estop;
+pub mod lease;
+pub mod power;
 pub mod time;
 
 /// The generated code: `bosdyn::api::*` as the Spot SDK names it.
@@ -23,3 +27,5 @@ mod generated {
 }
 
 pub use generated::bosdyn;
+/// The well-known types the generated code uses.
+pub use prost_types;

@@ -26,7 +26,19 @@ pub const SERVED: &[(&str, &str, &str)] = &[
         "bosdyn.api.TimeSyncService",
         API_AUTHORITY,
     ),
+    (services::LEASE, "bosdyn.api.LeaseService", API_AUTHORITY),
+    (services::ESTOP, "bosdyn.api.EstopService", ESTOP_AUTHORITY),
+    (services::POWER, "bosdyn.api.PowerService", API_AUTHORITY),
+    (
+        services::ROBOT_STATE,
+        "bosdyn.api.RobotStateService",
+        API_AUTHORITY,
+    ),
 ];
+
+/// The e-stop's authority (a name of its own, as on the robot: the
+/// client must route by the directory).
+pub const ESTOP_AUTHORITY: &str = "estop.spot.robot";
 
 fn entries() -> Vec<api::ServiceEntry> {
     SERVED

@@ -3,23 +3,35 @@
 //! Spot path can be tested end to end without a robot.
 //!
 //! Served so far: `AuthService` (a user name and password give a token),
-//! `DirectoryService` (the services below, by authority) and
+//! `DirectoryService` (the services below, by authority),
 //! `TimeSyncService` (the robot's clock, skewed by a knob, converging
-//! after a number of samples). Every service but authentication refuses a
-//! call without a token it issued. The directory lists only what is
-//! served.
+//! after a number of samples), `LeaseService` (the body's lease, which
+//! another client may take), `EstopService` (endpoints, challenges,
+//! timeouts that cut the motors), `PowerService` (motor power under the
+//! lease and the e-stop) and `RobotStateService` (power and e-stop
+//! state). Every service but authentication refuses a call without a
+//! token it issued. The directory lists only what is served.
 //!
 //! - [`identity`]: the emulator's root CA and the robot's certificate;
-//! - [`auth`], [`directory`], [`time_sync`]: the services.
+//! - [`body`]: the lease, the e-stop and the motors, which the services
+//!   share;
+//! - [`auth`], [`directory`], [`time_sync`], [`lease`], [`estop`],
+//!   [`power`], [`robot_state`]: the services.
 
 pub mod auth;
+pub mod body;
 pub mod directory;
+pub mod estop;
 pub mod identity;
+pub mod lease;
+pub mod power;
+pub mod robot_state;
 pub mod time_sync;
 
 use std::collections::HashSet;
 use std::net::SocketAddr;
 use std::path::Path;
+use std::sync::atomic::{AtomicU32, Ordering};
 use std::sync::{Arc, Mutex, PoisonError};
 
 use spot_api::bosdyn::api;
@@ -46,6 +58,8 @@ pub struct Robot {
     pub behaviour: Behaviour,
     tokens: Mutex<HashSet<String>>,
     clocks: time_sync::Clocks,
+    body: Mutex<body::Body>,
+    commands: AtomicU32,
 }
 
 impl Robot {
@@ -55,7 +69,24 @@ impl Robot {
             behaviour,
             tokens: Mutex::new(HashSet::new()),
             clocks: time_sync::Clocks::default(),
+            body: Mutex::new(body::Body::default()),
+            commands: AtomicU32::new(0),
         })
+    }
+
+    /// The body, locked.
+    pub fn body(&self) -> std::sync::MutexGuard<'_, body::Body> {
+        self.body.lock().unwrap_or_else(PoisonError::into_inner)
+    }
+
+    /// A fresh command id (from 1).
+    pub fn next_command_id(&self) -> u32 {
+        self.commands.fetch_add(1, Ordering::Relaxed) + 1
+    }
+
+    /// The last command id given (0: none).
+    pub fn last_command_id(&self) -> u32 {
+        self.commands.load(Ordering::Relaxed)
     }
 
     /// This machine's time on the robot's clock, nanoseconds since 1970.
@@ -132,11 +163,27 @@ pub async fn serve(
 ) -> Result<(), tonic::transport::Error> {
     use api::auth_service_server::AuthServiceServer;
     use api::directory_service_server::DirectoryServiceServer;
+    use api::estop_service_server::EstopServiceServer;
+    use api::lease_service_server::LeaseServiceServer;
+    use api::power_service_server::PowerServiceServer;
+    use api::robot_state_service_server::RobotStateServiceServer;
     use api::time_sync_service_server::TimeSyncServiceServer;
     use spot_api::client::MAX_MESSAGE_BYTES;
     use tonic::service::interceptor::InterceptedService;
     let check = IssuedToken(robot.clone());
-    protocol::channel::server()
+    // The e-stop acts on its own, as on the robot: a missed check-in cuts
+    // the motors within a tick, whether or not anyone calls.
+    let judge = {
+        let robot = robot.clone();
+        tokio::spawn(async move {
+            let mut tick = tokio::time::interval(ESTOP_TICK);
+            loop {
+                tick.tick().await;
+                robot.body().judge();
+            }
+        })
+    };
+    let served = protocol::channel::server()
         .tls_config(tls)?
         .add_service(
             AuthServiceServer::new(auth::Auth(robot.clone()))
@@ -148,13 +195,39 @@ pub async fn serve(
             check.clone(),
         ))
         .add_service(InterceptedService::new(
-            TimeSyncServiceServer::new(time_sync::TimeSync(robot))
+            TimeSyncServiceServer::new(time_sync::TimeSync(robot.clone()))
                 .max_decoding_message_size(MAX_MESSAGE_BYTES),
+            check.clone(),
+        ))
+        .add_service(InterceptedService::new(
+            LeaseServiceServer::new(lease::Lease(robot.clone()))
+                .max_decoding_message_size(MAX_MESSAGE_BYTES),
+            check.clone(),
+        ))
+        .add_service(InterceptedService::new(
+            EstopServiceServer::new(estop::Estop(robot.clone()))
+                .max_decoding_message_size(MAX_MESSAGE_BYTES),
+            check.clone(),
+        ))
+        .add_service(InterceptedService::new(
+            PowerServiceServer::new(power::Power(robot.clone()))
+                .max_decoding_message_size(MAX_MESSAGE_BYTES),
+            check.clone(),
+        ))
+        .add_service(InterceptedService::new(
+            RobotStateServiceServer::new(robot_state::RobotState(robot))
+                .max_decoding_message_size(MAX_MESSAGE_BYTES)
+                .max_encoding_message_size(MAX_MESSAGE_BYTES),
             check,
         ))
         .serve_with_incoming_shutdown(protocol::incoming::guarded(listener), shutdown)
-        .await
+        .await;
+    judge.abort();
+    served
 }
+
+/// How often the emulated robot judges its e-stop.
+pub const ESTOP_TICK: std::time::Duration = std::time::Duration::from_millis(50);
 
 /// Runs `robot-bridge spot-emulator` on `listen` (loopback only) until
 /// SIGINT/SIGTERM: writes its root CA and the login into `dir`
