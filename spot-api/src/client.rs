@@ -404,3 +404,104 @@ pub fn round_trip(r: &api::TimeSyncRoundTrip) -> Option<RoundTrip> {
         client_rx: time::nanos(r.client_rx.as_ref()?),
     })
 }
+
+/// How a Spot error reaches the actor over the robots' protocol: the
+/// status code that says what to do about it, with the Spot service and
+/// its message named.
+impl From<SpotError> for tonic::Status {
+    fn from(e: SpotError) -> Self {
+        use tonic::Code;
+        let code = match &e {
+            // gRPC's own code says it best (unavailable, deadline, ...).
+            SpotError::Rpc { status, .. } => status.code(),
+            SpotError::Robot { code, .. } if code == "CODE_INVALID_REQUEST" => {
+                Code::InvalidArgument
+            }
+            SpotError::Robot { .. } => Code::Internal,
+            // The robot is there but will not do it now: an e-stop, the
+            // motors off, the lease elsewhere.
+            SpotError::Refused { .. }
+            | SpotError::LeaseHeld { .. }
+            | SpotError::LeaseLost { .. } => Code::FailedPrecondition,
+            SpotError::Endpoint { .. } | SpotError::TimeSync { .. } => Code::Unavailable,
+            SpotError::NoService { .. } => Code::Unimplemented,
+            SpotError::NoToken { .. } => Code::Unauthenticated,
+        };
+        tonic::Status::new(code, e.to_string())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn spot_errors_become_statuses_that_name_the_service() {
+        let cases = [
+            (
+                SpotError::Rpc {
+                    service: "ImageService",
+                    status: tonic::Status::deadline_exceeded("slow"),
+                },
+                tonic::Code::DeadlineExceeded,
+                "ImageService: slow",
+            ),
+            (
+                SpotError::Refused {
+                    service: "PowerService",
+                    status: "STATUS_ESTOPPED".to_owned(),
+                },
+                tonic::Code::FailedPrecondition,
+                "PowerService: STATUS_ESTOPPED",
+            ),
+            (
+                SpotError::LeaseLost {
+                    owner: "tablet".to_owned(),
+                    status: "STATUS_OLDER".to_owned(),
+                },
+                tonic::Code::FailedPrecondition,
+                "now held by tablet",
+            ),
+            (
+                SpotError::Robot {
+                    service: "RobotCommandService",
+                    code: "CODE_INVALID_REQUEST".to_owned(),
+                    message: "no end time".to_owned(),
+                },
+                tonic::Code::InvalidArgument,
+                "RobotCommandService: CODE_INVALID_REQUEST: no end time",
+            ),
+            (
+                SpotError::TimeSync {
+                    rounds: 3,
+                    status: "STATUS_MORE_SAMPLES_NEEDED".to_owned(),
+                },
+                tonic::Code::Unavailable,
+                "TimeSyncService",
+            ),
+        ];
+        for (e, code, says) in cases {
+            let s = tonic::Status::from(e);
+            assert_eq!(s.code(), code, "{s:?}");
+            assert!(s.message().contains(says), "{s:?}");
+        }
+    }
+
+    #[test]
+    fn an_answer_header_with_an_error_is_the_services_error() {
+        assert!(check_header("X", None).is_ok());
+        let header = api::ResponseHeader {
+            error: Some(api::CommonError {
+                code: api::common_error::Code::InternalServerError as i32,
+                message: "boom".to_owned(),
+                data: None,
+            }),
+            ..Default::default()
+        };
+        let e = check_header("LeaseService", Some(&header)).unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            "LeaseService: CODE_INTERNAL_SERVER_ERROR: boom"
+        );
+    }
+}
