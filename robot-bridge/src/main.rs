@@ -1,7 +1,8 @@
 //! `robot-bridge sim --config TASK [--listen ADDR]`: the simulated playpen
 //! served over gRPC. `robot-bridge sim snapshot --config TASK --out X.png`:
-//! PNGs of every camera and a map. `robot-bridge spot-emulator --dir DIR`:
-//! the Spot API on loopback, to test the Spot path without a robot.
+//! PNGs of every camera and a map. `robot-bridge spot-emulator --config
+//! TASK --dir DIR`: the task's robots as Spots on loopback, to test the
+//! Spot path without a robot.
 
 use std::net::SocketAddr;
 use std::path::PathBuf;
@@ -16,7 +17,7 @@ use shm_schemas::robots::Robots;
 #[command(
     name = "robot-bridge",
     about = "The robots' gRPC service",
-    after_help = "Examples:\n  robot-bridge sim --config deploy/tasks/sweep.toml --listen 127.0.0.1:50061\n  robot-bridge sim --config deploy/tasks/sweep.toml --listen 0.0.0.0:50061 \\\n    --token-file bridge.token --tls-cert cert.pem --tls-key key.pem\n  robot-bridge sim snapshot --config deploy/tasks/sweep.toml --out snap/sweep.png\n  robot-bridge spot-emulator --dir runs/spot --listen 127.0.0.1:0 --clock-skew-s 2.5"
+    after_help = "Examples:\n  robot-bridge sim --config deploy/tasks/sweep.toml --listen 127.0.0.1:50061\n  robot-bridge sim --config deploy/tasks/sweep.toml --listen 0.0.0.0:50061 \\\n    --token-file bridge.token --tls-cert cert.pem --tls-key key.pem\n  robot-bridge sim snapshot --config deploy/tasks/sweep.toml --out snap/sweep.png\n  robot-bridge spot-emulator --config deploy/tasks/sweep.toml --dir runs/spot --clock-skew-s 2.5"
 )]
 struct Cli {
     #[command(subcommand)]
@@ -29,19 +30,24 @@ enum Backend {
     Sim(Box<SimArgs>),
     /// Real Spots (not built yet).
     Spot,
-    /// The Spot API served on loopback over TLS with its own root CA
-    /// (authentication, directory and time sync so far).
+    /// The task's robots as Spots on loopback over TLS with its own root
+    /// CA (authentication, directory, time sync, lease, e-stop, power,
+    /// body velocity and robot state so far), the playpen behind them.
     SpotEmulator(EmulatorArgs),
 }
 
 #[derive(Args, Debug)]
 struct EmulatorArgs {
+    /// Task file: its playpen stands behind the robots, each of its
+    /// robots a Spot on a port of its own.
+    #[arg(long)]
+    config: PathBuf,
     /// Where its root CA (`ca.pem`) and login (`username`, `password`) go.
     #[arg(long)]
     dir: PathBuf,
-    /// Address to listen on (loopback only); port 0 picks one.
-    #[arg(long, default_value = "127.0.0.1:0")]
-    listen: SocketAddr,
+    /// Host to listen on (loopback only); each robot gets a free port.
+    #[arg(long, default_value = "127.0.0.1")]
+    host: std::net::IpAddr,
     /// The robot's clock minus this machine's, seconds.
     #[arg(long, default_value_t = 0.0, allow_negative_numbers = true)]
     clock_skew_s: f64,
@@ -124,7 +130,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                 clock_skew_ns: (e.clock_skew_s * 1e9).round() as i128,
                 time_sync_samples: e.time_sync_samples,
             };
-            return robot_bridge::spot_emulator::run(e.listen, &e.dir, behaviour);
+            return robot_bridge::spot_emulator::run(&e.config, e.host, &e.dir, behaviour);
         }
         Backend::Sim(sim) => *sim,
     };

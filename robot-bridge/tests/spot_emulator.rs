@@ -9,20 +9,73 @@
 // A failed expectation is a failed test: panicking is the point here.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
-use std::process::Command;
+use std::io::BufRead;
+use std::process::{Child, Command, Stdio};
+use std::time::Duration;
 
-use autopractice_tests::{ServerProcess, scratch_dir, workspace_bin};
+use autopractice_tests::{scratch_dir, signal, task_file, wait_with_timeout, workspace_bin};
 use robot_bridge::spot_emulator::identity::{CA_FILE, Identity, PASSWORD_FILE, USERNAME_FILE};
 use spot_api::client::{SpotError, TIME_SYNC_ROUNDS, services};
 
-fn emulator(dir: &std::path::Path, args: &[&str]) -> ServerProcess {
-    let mut command = Command::new(workspace_bin("robot-bridge"));
-    command
+/// `robot-bridge spot-emulator` on sweep's playpen: spot-1 and spot-2,
+/// each on its own port.
+struct Emulator {
+    child: Child,
+    addrs: Vec<(String, String)>,
+}
+
+impl Emulator {
+    /// spot-1's address.
+    fn addr(&self) -> &str {
+        self.addr_of("spot-1")
+    }
+
+    fn addr_of(&self, robot: &str) -> &str {
+        &self
+            .addrs
+            .iter()
+            .find(|(n, _)| n == robot)
+            .expect("a robot of sweep")
+            .1
+    }
+
+    fn stop(mut self, sig: libc::c_int) -> std::process::ExitStatus {
+        signal(&self.child, sig);
+        wait_with_timeout(&mut self.child, Duration::from_secs(10)).expect("it stops")
+    }
+}
+
+impl Drop for Emulator {
+    fn drop(&mut self) {
+        let _ = self.child.kill();
+        let _ = self.child.wait();
+    }
+}
+
+fn emulator(dir: &std::path::Path, args: &[&str]) -> Emulator {
+    let mut child = Command::new(workspace_bin("robot-bridge"))
         .arg("spot-emulator")
+        .arg("--config")
+        .arg(task_file("sweep"))
         .arg("--dir")
         .arg(dir)
-        .args(args);
-    ServerProcess::start(command, "spot-emulator")
+        .args(args)
+        .stdout(Stdio::piped())
+        .spawn()
+        .expect("robot-bridge starts");
+    let mut lines = std::io::BufReader::new(child.stdout.take().expect("piped")).lines();
+    let addrs = ["spot-1", "spot-2"]
+        .iter()
+        .map(|robot| {
+            let line = lines.next().expect("a line").expect("text");
+            let prefix = format!("spot-emulator: {robot} listening on ");
+            let addr = line
+                .strip_prefix(&prefix)
+                .unwrap_or_else(|| panic!("{line:?}"));
+            ((*robot).to_owned(), addr.to_owned())
+        })
+        .collect();
+    Emulator { child, addrs }
 }
 
 #[test]
@@ -84,6 +137,7 @@ fn a_client_logs_in_finds_its_services_and_syncs_to_the_robots_clock() {
                 services::LEASE,
                 services::ESTOP,
                 services::POWER,
+                services::ROBOT_COMMAND,
                 services::ROBOT_STATE
             ]
         );
@@ -91,8 +145,8 @@ fn a_client_logs_in_finds_its_services_and_syncs_to_the_robots_clock() {
             spot.authority(services::TIME_SYNC).unwrap(),
             "api.spot.robot"
         );
-        let err = spot.authority(services::ROBOT_COMMAND).unwrap_err();
-        assert!(err.to_string().contains("robot-command"), "{err}");
+        let err = spot.authority(services::IMAGE).unwrap_err();
+        assert!(err.to_string().contains("\"image\""), "{err}");
 
         // Four samples are needed: three rounds are not enough.
         let err = spot.sync_time(3).await.unwrap_err();
@@ -127,19 +181,23 @@ fn a_client_logs_in_finds_its_services_and_syncs_to_the_robots_clock() {
 fn the_emulator_refuses_to_listen_beyond_loopback() {
     let dir = scratch_dir("spot-emulator-open");
     let out = Command::new(workspace_bin("robot-bridge"))
-        .args(["spot-emulator", "--listen", "0.0.0.0:0", "--dir"])
+        .args(["spot-emulator", "--host", "0.0.0.0", "--dir"])
         .arg(&dir)
+        .arg("--config")
+        .arg(task_file("sweep"))
         .output()
         .unwrap();
     let err = String::from_utf8_lossy(&out.stderr);
     assert!(!out.status.success());
     assert!(
-        err.contains("0.0.0.0:0") && err.contains("loopback only"),
+        err.contains("--host 0.0.0.0") && err.contains("loopback only"),
         "{err}"
     );
     let out = Command::new(workspace_bin("robot-bridge"))
         .args(["spot-emulator", "--clock-skew-s", "inf", "--dir"])
         .arg(&dir)
+        .arg("--config")
+        .arg(task_file("sweep"))
         .output()
         .unwrap();
     let err = String::from_utf8_lossy(&out.stderr);
@@ -151,15 +209,11 @@ fn the_emulator_refuses_to_listen_beyond_loopback() {
 }
 
 /// Logged in, with the directory read and the clock synced.
-async fn logged_in(
-    robot: &ServerProcess,
-    dir: &std::path::Path,
-    name: &str,
-) -> spot_api::client::Spot {
+async fn logged_in(addr: &str, dir: &std::path::Path, name: &str) -> spot_api::client::Spot {
     let ca = std::fs::read(dir.join(CA_FILE)).unwrap();
     let user = std::fs::read_to_string(dir.join(USERNAME_FILE)).unwrap();
     let password = std::fs::read_to_string(dir.join(PASSWORD_FILE)).unwrap();
-    let mut spot = spot_api::client::Spot::new(robot.addr(), ca, name);
+    let mut spot = spot_api::client::Spot::new(addr, ca, name);
     spot.authenticate(&user, &password).await.unwrap();
     spot.list_services().await.unwrap();
     spot.sync_time(TIME_SYNC_ROUNDS).await.unwrap();
@@ -179,8 +233,8 @@ fn the_lease_is_kept_lost_to_a_taker_and_given_back_and_a_missed_estop_cuts_the_
     let robot = emulator(&dir, &[]);
     let rt = tokio::runtime::Runtime::new().unwrap();
     rt.block_on(async {
-        let bridge = logged_in(&robot, &dir, "bridge").await;
-        let tablet = logged_in(&robot, &dir, "tablet").await;
+        let bridge = logged_in(robot.addr(), &dir, "bridge").await;
+        let tablet = logged_in(robot.addr(), &dir, "tablet").await;
         let retain = Duration::from_millis(200);
         let keeper = LeaseKeeper::start(&bridge, false, retain).await.unwrap();
 
@@ -250,5 +304,101 @@ fn the_lease_is_kept_lost_to_a_taker_and_given_back_and_a_missed_estop_cuts_the_
         acquire(&tablet, false).await.unwrap();
     });
     assert!(robot.stop(libc::SIGTERM).success());
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn a_velocity_until_an_end_time_on_the_robots_clock_moves_the_playpens_robot() {
+    use spot_api::command::{body_pose, stop, velocity};
+    use spot_api::estop::EstopKeeper;
+    use spot_api::lease::LeaseKeeper;
+    let dir = scratch_dir("spot-emulator-move");
+    // The robot's clock 30 s ahead: end times must be on its clock.
+    let robot = emulator(&dir, &["--clock-skew-s", "30"]);
+    let rt = tokio::runtime::Runtime::new().unwrap();
+    rt.block_on(async {
+        let ca = std::fs::read(dir.join(CA_FILE)).unwrap();
+        let user = std::fs::read_to_string(dir.join(USERNAME_FILE)).unwrap();
+        let password = std::fs::read_to_string(dir.join(PASSWORD_FILE)).unwrap();
+        let mut unsynced = spot_api::client::Spot::new(robot.addr(), ca, "unsynced");
+        unsynced.authenticate(&user, &password).await.unwrap();
+        unsynced.list_services().await.unwrap();
+        let spot = logged_in(robot.addr(), &dir, "bridge").await;
+        let lease = LeaseKeeper::start(&spot, false, Duration::from_secs(2))
+            .await
+            .unwrap();
+        let l = lease.lease().unwrap();
+        let err = velocity(&spot, &l, [0.3, 0.0, 0.0], Duration::from_secs(1))
+            .await
+            .unwrap_err();
+        assert!(err.to_string().contains("STATUS_NOT_POWERED_ON"), "{err}");
+        let estop = EstopKeeper::start(&spot, "bridge", Duration::from_secs(2))
+            .await
+            .unwrap();
+        spot_api::power::power(&spot, &l, true).await.unwrap();
+        let err = velocity(&unsynced, &l, [0.3, 0.0, 0.0], Duration::from_secs(1))
+            .await
+            .unwrap_err();
+        assert!(err.to_string().contains("before time sync"), "{err}");
+
+        let state = spot_api::power::robot_state(&spot).await.unwrap();
+        let start = body_pose(&state, "vision").expect("the body in vision");
+        velocity(&spot, &l, [0.3, 0.0, 0.0], Duration::from_secs(1))
+            .await
+            .unwrap();
+        // Until it stands still (the end time passed), 5 s at most.
+        let pose = || async {
+            body_pose(
+                &spot_api::power::robot_state(&spot).await.unwrap(),
+                "vision",
+            )
+            .unwrap()
+        };
+        let mut end = pose().await;
+        for _ in 0..25 {
+            tokio::time::sleep(Duration::from_millis(200)).await;
+            let now = pose().await;
+            let still = (now[0] - end[0]).abs() + (now[1] - end[1]).abs() < 1e-6;
+            end = now;
+            if still {
+                break;
+            }
+        }
+        let moved = ((end[0] - start[0]).powi(2) + (end[1] - start[1]).powi(2)).sqrt();
+        assert!(
+            (0.27..0.33).contains(&moved),
+            "moved {moved} m for 0.3 m/s held 1 s, then stopped"
+        );
+        let along = (end[0] - start[0]) * start[2].cos() + (end[1] - start[1]) * start[2].sin();
+        assert!(
+            along > 0.99 * moved,
+            "forward in the body frame: {along} of {moved}"
+        );
+
+        // spot-2 is another robot of the same playpen, with a lease of its own.
+        let other = logged_in(robot.addr_of("spot-2"), &dir, "bridge-2").await;
+        let err = velocity(&other, &l, [0.3, 0.0, 0.0], Duration::from_secs(1))
+            .await
+            .unwrap_err();
+        assert!(
+            err.to_string().contains("lease"),
+            "spot-1's lease is not spot-2's: {err}"
+        );
+
+        // Too far ahead, and too fast for the robot.
+        let err = velocity(&spot, &l, [0.3, 0.0, 0.0], Duration::from_secs(60))
+            .await
+            .unwrap_err();
+        assert!(err.to_string().contains("STATUS_TOO_DISTANT"), "{err}");
+        let err = velocity(&spot, &l, [50.0, 0.0, 0.0], Duration::from_secs(1))
+            .await
+            .unwrap_err();
+        assert!(err.to_string().contains("v_x"), "{err}");
+        stop(&spot, &l).await.unwrap();
+        spot_api::power::power(&spot, &l, false).await.unwrap();
+        estop.finish().await.unwrap();
+        lease.finish().await.unwrap();
+    });
+    assert!(robot.stop(libc::SIGINT).success());
     std::fs::remove_dir_all(&dir).ok();
 }

@@ -4,9 +4,11 @@
 //! redistributing them; `tests/untracked.rs` checks nothing of them is
 //! committed), and the client side a bridge needs ([`client::Spot`]:
 //! TLS by authority, the token, the answer headers, time sync; the
-//! lease kept, our e-stop endpoint checked in, motor power).
+//! lease kept, our e-stop endpoint checked in, motor power, body
+//! velocity until an end time on the robot's clock).
 
 pub mod client;
+pub mod command;
 pub mod estop;
 pub mod lease;
 pub mod power;

@@ -30,6 +30,11 @@ pub const SERVED: &[(&str, &str, &str)] = &[
     (services::ESTOP, "bosdyn.api.EstopService", ESTOP_AUTHORITY),
     (services::POWER, "bosdyn.api.PowerService", API_AUTHORITY),
     (
+        services::ROBOT_COMMAND,
+        "bosdyn.api.RobotCommandService",
+        API_AUTHORITY,
+    ),
+    (
         services::ROBOT_STATE,
         "bosdyn.api.RobotStateService",
         API_AUTHORITY,

@@ -8,18 +8,23 @@
 //! after a number of samples), `LeaseService` (the body's lease, which
 //! another client may take), `EstopService` (endpoints, challenges,
 //! timeouts that cut the motors), `PowerService` (motor power under the
-//! lease and the e-stop) and `RobotStateService` (power and e-stop
-//! state). Every service but authentication refuses a call without a
+//! lease and the e-stop), `RobotCommandService` (body velocity until an
+//! end time on the robot's clock, and stop) and `RobotStateService`
+//! (power, e-stop, the body's pose). Behind the robots stands the
+//! playpen of a task file, on a real-time clock; its frame is the
+//! robots' `vision` frame (GraphNav's calibration to it is not served
+//! yet). Every service but authentication refuses a call without a
 //! token it issued. The directory lists only what is served.
 //!
 //! - [`identity`]: the emulator's root CA and the robot's certificate;
 //! - [`body`]: the lease, the e-stop and the motors, which the services
 //!   share;
 //! - [`auth`], [`directory`], [`time_sync`], [`lease`], [`estop`],
-//!   [`power`], [`robot_state`]: the services.
+//!   [`power`], [`command`], [`robot_state`]: the services.
 
 pub mod auth;
 pub mod body;
+pub mod command;
 pub mod directory;
 pub mod estop;
 pub mod identity;
@@ -29,7 +34,6 @@ pub mod robot_state;
 pub mod time_sync;
 
 use std::collections::HashSet;
-use std::net::SocketAddr;
 use std::path::Path;
 use std::sync::atomic::{AtomicU32, Ordering};
 use std::sync::{Arc, Mutex, PoisonError};
@@ -51,11 +55,25 @@ pub struct Behaviour {
     pub time_sync_samples: u32,
 }
 
-/// What every service shares: the behaviour and the tokens issued.
+/// Where an emulated robot stands: its index in the playpen's world.
+#[derive(Debug, Clone)]
+pub struct Place {
+    /// The playpen, on its real-time clock.
+    pub sim: Arc<crate::server::Sim>,
+    /// The robot's index in it.
+    pub index: usize,
+    /// Its name in the task file.
+    pub name: String,
+}
+
+/// What every service of one robot shares: the behaviour, the tokens
+/// issued, the body's lease and e-stop, and where it stands.
 #[derive(Debug)]
 pub struct Robot {
     /// How it behaves.
     pub behaviour: Behaviour,
+    /// Where it stands in the playpen.
+    pub place: Place,
     tokens: Mutex<HashSet<String>>,
     clocks: time_sync::Clocks,
     body: Mutex<body::Body>,
@@ -63,10 +81,11 @@ pub struct Robot {
 }
 
 impl Robot {
-    /// A robot behaving as `behaviour` says.
-    pub fn new(behaviour: Behaviour) -> Arc<Self> {
+    /// A robot behaving as `behaviour` says, standing at `place`.
+    pub fn new(behaviour: Behaviour, place: Place) -> Arc<Self> {
         Arc::new(Self {
             behaviour,
+            place,
             tokens: Mutex::new(HashSet::new()),
             clocks: time_sync::Clocks::default(),
             body: Mutex::new(body::Body::default()),
@@ -77,6 +96,21 @@ impl Robot {
     /// The body, locked.
     pub fn body(&self) -> std::sync::MutexGuard<'_, body::Body> {
         self.body.lock().unwrap_or_else(PoisonError::into_inner)
+    }
+
+    /// Judges the e-stop ([`body::Body::judge`]); with the motors off the
+    /// body stands still.
+    pub fn judge(&self) {
+        let on = {
+            let mut body = self.body();
+            body.judge();
+            body.motors_on
+        };
+        if !on {
+            let mut world = self.place.sim.world();
+            let now = world.time_s();
+            let _ = world.hold_velocity(self.place.index, [0.0; 3], now);
+        }
     }
 
     /// A fresh command id (from 1).
@@ -166,6 +200,7 @@ pub async fn serve(
     use api::estop_service_server::EstopServiceServer;
     use api::lease_service_server::LeaseServiceServer;
     use api::power_service_server::PowerServiceServer;
+    use api::robot_command_service_server::RobotCommandServiceServer;
     use api::robot_state_service_server::RobotStateServiceServer;
     use api::time_sync_service_server::TimeSyncServiceServer;
     use spot_api::client::MAX_MESSAGE_BYTES;
@@ -179,7 +214,7 @@ pub async fn serve(
             let mut tick = tokio::time::interval(ESTOP_TICK);
             loop {
                 tick.tick().await;
-                robot.body().judge();
+                robot.judge();
             }
         })
     };
@@ -215,6 +250,11 @@ pub async fn serve(
             check.clone(),
         ))
         .add_service(InterceptedService::new(
+            RobotCommandServiceServer::new(command::Command(robot.clone()))
+                .max_decoding_message_size(MAX_MESSAGE_BYTES),
+            check.clone(),
+        ))
+        .add_service(InterceptedService::new(
             RobotStateServiceServer::new(robot_state::RobotState(robot))
                 .max_decoding_message_size(MAX_MESSAGE_BYTES)
                 .max_encoding_message_size(MAX_MESSAGE_BYTES),
@@ -229,14 +269,29 @@ pub async fn serve(
 /// How often the emulated robot judges its e-stop.
 pub const ESTOP_TICK: std::time::Duration = std::time::Duration::from_millis(50);
 
-/// Runs `robot-bridge spot-emulator` on `listen` (loopback only) until
-/// SIGINT/SIGTERM: writes its root CA and the login into `dir`
-/// (`ca.pem`, `username`, `password`; the last readable by this user
-/// alone), binds, prints `spot-emulator: listening on ADDR`, serves.
-pub fn run(listen: SocketAddr, dir: &Path, behaviour: Behaviour) -> anyhow::Result<()> {
-    if !listen.ip().is_loopback() {
-        anyhow::bail!("--listen {listen}: the Spot emulator serves loopback only");
+/// Runs `robot-bridge spot-emulator` until SIGINT/SIGTERM: the playpen of
+/// `task` on a real-time clock (a robot's time is the wall's), each of its
+/// robots a Spot on a port of its own on `host` (loopback only). Writes
+/// the root CA and the login every robot takes into `dir` (`ca.pem`,
+/// `username`, `password`; the last readable by this user alone), then
+/// prints `spot-emulator: <robot> listening on ADDR` per robot, in the
+/// task file's order.
+pub fn run(
+    task: &Path,
+    host: std::net::IpAddr,
+    dir: &Path,
+    behaviour: Behaviour,
+) -> anyhow::Result<()> {
+    if !host.is_loopback() {
+        anyhow::bail!("--host {host}: the Spot emulator serves loopback only");
     }
+    let file = taskfile::TaskFile::load(task)?;
+    let mut cfg = file.bridge()?.clone();
+    cfg.mode = taskfile::bridge::StepMode::Realtime;
+    cfg.speedup = 1.0;
+    cfg.validate(task)?;
+    let robots = file.robots().entries().to_vec();
+    let sim = crate::server::Sim::new(crate::world::World::new(cfg, &robots));
     let identity = identity::Identity::generate()?;
     identity.write(dir, &behaviour)?;
     protocol::auth::tls_crypto();
@@ -246,23 +301,55 @@ pub fn run(listen: SocketAddr, dir: &Path, behaviour: Behaviour) -> anyhow::Resu
             &identity.robot_key_pem,
         ))
         .timeout(protocol::incoming::HANDSHAKE_TIMEOUT);
+    let clock = {
+        let sim = sim.clone();
+        std::thread::Builder::new()
+            .name("sim-clock".into())
+            .spawn(move || sim.run_clock())?
+    };
     let runtime = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
         .enable_all()
         .build()?;
-    runtime.block_on(async {
-        let listener = tokio::net::TcpListener::bind(listen)
-            .await
-            .map_err(|e| anyhow::anyhow!("cannot listen on {listen}: {e}"))?;
-        let addr = listener.local_addr()?;
-        println!("spot-emulator: listening on {addr}");
+    let result = runtime.block_on(async {
+        let (stop_tx, stop_rx) = tokio::sync::watch::channel(false);
+        let mut served = Vec::new();
+        for (index, entry) in robots.iter().enumerate() {
+            let listener = tokio::net::TcpListener::bind((host, 0))
+                .await
+                .map_err(|e| anyhow::anyhow!("cannot listen on {host}: {e}"))?;
+            println!(
+                "spot-emulator: {} listening on {}",
+                entry.name,
+                listener.local_addr()?
+            );
+            let place = Place {
+                sim: sim.clone(),
+                index,
+                name: entry.name.clone(),
+            };
+            let mut stop = stop_rx.clone();
+            let shutdown = async move {
+                let _ = stop.wait_for(|s| *s).await;
+            };
+            served.push(tokio::spawn(serve(
+                Robot::new(behaviour.clone(), place),
+                listener,
+                tls.clone(),
+                shutdown,
+            )));
+        }
         use std::io::Write;
         std::io::stdout().flush()?;
-        let shutdown = async {
-            shm_schemas::signal::terminated().await;
-            tracing::info!("stopping");
-        };
-        serve(Robot::new(behaviour), listener, tls, shutdown).await?;
+        shm_schemas::signal::terminated().await;
+        tracing::info!("stopping");
+        stop_tx.send_replace(true);
+        for s in served {
+            s.await??;
+        }
         anyhow::Ok(())
-    })
+    });
+    sim.shutdown();
+    let _ = clock.join();
+    result
 }

@@ -1,5 +1,6 @@
-//! `RobotStateService`: the motors' power and the e-stop's state (so far;
-//! the kinematic state comes with the playpen behind the emulator).
+//! `RobotStateService`: the motors' power, the e-stop's state and the
+//! body's pose in the `vision` and `odom` frames (both the playpen's in
+//! the emulator), with the acquisition time on the robot's clock.
 
 use std::sync::Arc;
 
@@ -51,6 +52,7 @@ impl api::robot_state_service_server::RobotStateService for RobotState {
                 } as i32,
                 state_description: reason.unwrap_or_default(),
             }],
+            kinematic_state: Some(kinematics(&self.0, now)),
             ..Default::default()
         };
         drop(body);
@@ -81,5 +83,48 @@ impl api::robot_state_service_server::RobotStateService for RobotState {
         _: Request<api::RobotLinkModelRequest>,
     ) -> Result<Response<api::RobotLinkModelResponse>, Status> {
         Err(Status::unimplemented("the emulator has no link models"))
+    }
+}
+
+/// The body's pose in the playpen as the frame tree a Spot reports:
+/// `vision` at the root, `body` and `odom` under it.
+fn kinematics(robot: &Robot, at: Option<spot_api::prost_types::Timestamp>) -> api::KinematicState {
+    let pose = robot.place.sim.world().robot_pose(robot.place.index);
+    let (s, c) = (pose.yaw / 2.0).sin_cos();
+    let body = api::Se3Pose {
+        position: Some(api::Vec3 {
+            x: pose.x,
+            y: pose.y,
+            z: 0.0,
+        }),
+        rotation: Some(api::Quaternion {
+            x: 0.0,
+            y: 0.0,
+            z: s,
+            w: c,
+        }),
+    };
+    let identity = api::Se3Pose {
+        position: Some(api::Vec3::default()),
+        rotation: Some(api::Quaternion {
+            w: 1.0,
+            ..Default::default()
+        }),
+    };
+    let edge = |parent: &str, pose: api::Se3Pose| api::frame_tree_snapshot::ParentEdge {
+        parent_frame_name: parent.to_owned(),
+        parent_tform_child: Some(pose),
+    };
+    let edges = [
+        ("vision".to_owned(), edge("", identity)),
+        ("odom".to_owned(), edge("vision", identity)),
+        ("body".to_owned(), edge("vision", body)),
+    ];
+    api::KinematicState {
+        acquisition_timestamp: at,
+        transforms_snapshot: Some(api::FrameTreeSnapshot {
+            child_to_parent_edge_map: edges.into_iter().collect(),
+        }),
+        ..Default::default()
     }
 }

@@ -131,6 +131,40 @@ impl World {
         })
     }
 
+    /// Holds robot `index`'s body twist `vel` (forward and leftward m/s,
+    /// rad/s, body frame) until simulated time `until_s`, as a Spot holds
+    /// a velocity command until its end time; cancels a navigation under
+    /// way. A twist beyond the robot's limits is refused naming the field.
+    pub fn hold_velocity(
+        &mut self,
+        index: usize,
+        vel: [f64; 3],
+        until_s: f64,
+    ) -> Result<(), WorldError> {
+        let lin = self.cfg.max_speed_mps * (1.0 + 1e-6);
+        let ang = self.cfg.max_yaw_rate_rps * (1.0 + 1e-6);
+        let checks = [
+            ("v_x", vel[0], lin),
+            ("v_y", vel[1], lin),
+            ("v_rot", vel[2], ang),
+        ];
+        for (field, value, limit) in checks {
+            if !value.is_finite() || value.abs() > limit {
+                return Err(invalid_arg(
+                    field,
+                    value,
+                    format!("must be within -{limit:.4}..={limit:.4}"),
+                ));
+            }
+        }
+        let r = &mut self.robots[index];
+        if r.nav.take().is_some() {
+            r.nav_status = NavStatus::Cancelled;
+        }
+        r.command = Some(ActiveCommand { vel, until_s });
+        Ok(())
+    }
+
     /// The largest fraction of a constant body twist held for `dt` that
     /// keeps the footprint `railing_margin_m` inside the pen (1: all).
     fn allowed_fraction(&self, start: Pose2, vel: [f64; 3], dt: f64) -> f64 {

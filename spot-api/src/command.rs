@@ -1,0 +1,148 @@
+//! Body commands: a velocity held until an end time on the robot's
+//! clock, and stop. No command goes out before time sync has converged
+//! ([`crate::client::Spot::sync_time`]); an end time the robot finds
+//! already past (`STATUS_EXPIRED`) is retried with a fresh one at most
+//! [`COMMAND_ATTEMPTS`] times and then named in the error.
+
+use std::time::Duration;
+
+use crate::bosdyn::api;
+use crate::client::{Spot, SpotError, check_header, rpc, services, status_name};
+
+const SERVICE: &str = "RobotCommandService";
+
+/// Tries of a command whose end time the robot finds expired.
+pub const COMMAND_ATTEMPTS: u32 = 3;
+
+async fn send(
+    spot: &Spot,
+    lease: &api::Lease,
+    command: api::RobotCommand,
+) -> Result<api::RobotCommandResponse, SpotError> {
+    let r = api::robot_command_service_client::RobotCommandServiceClient::new(
+        spot.service(SERVICE, services::ROBOT_COMMAND)?,
+    )
+    .robot_command(api::RobotCommandRequest {
+        header: Some(spot.header()),
+        lease: Some(lease.clone()),
+        command: Some(command),
+        clock_identifier: String::new(),
+    })
+    .await
+    .map_err(rpc(SERVICE))?
+    .into_inner();
+    check_header(SERVICE, r.header.as_ref())?;
+    crate::lease::lease_use(r.lease_use_result.as_ref())?;
+    Ok(r)
+}
+
+fn refused(r: &api::RobotCommandResponse) -> SpotError {
+    let name = status_name(r.status, api::robot_command_response::Status::as_str_name);
+    SpotError::Refused {
+        service: SERVICE,
+        status: if r.message.is_empty() {
+            name
+        } else {
+            format!("{name}: {}", r.message)
+        },
+    }
+}
+
+/// Holds the body twist `v` (forward and leftward m/s, rad/s, body frame)
+/// for `hold`; the command's id.
+pub async fn velocity(
+    spot: &Spot,
+    lease: &api::Lease,
+    v: [f64; 3],
+    hold: Duration,
+) -> Result<u32, SpotError> {
+    use api::robot_command_response::Status;
+    let clock = spot.clock().ok_or_else(|| SpotError::TimeSync {
+        rounds: 0,
+        status: "no estimate yet: no command goes out before time sync".to_owned(),
+    })?;
+    let mut last = None;
+    for _ in 0..COMMAND_ATTEMPTS {
+        let request = api::se2_velocity_command::Request {
+            end_time: Some(clock.robot_deadline(hold)),
+            se2_frame_name: "body".to_owned(),
+            velocity: Some(api::Se2Velocity {
+                linear: Some(api::Vec2 { x: v[0], y: v[1] }),
+                angular: v[2],
+            }),
+            slew_rate_limit: None,
+        };
+        let command = api::RobotCommand {
+            command: Some(api::robot_command::Command::SynchronizedCommand(
+                api::synchronized_command::Request {
+                    mobility_command: Some(api::mobility_command::Request {
+                        params: None,
+                        command: Some(api::mobility_command::request::Command::Se2VelocityRequest(
+                            request,
+                        )),
+                    }),
+                    ..Default::default()
+                },
+            )),
+        };
+        let r = send(spot, lease, command).await?;
+        match Status::try_from(r.status) {
+            Ok(Status::Ok) => return Ok(r.robot_command_id),
+            Ok(Status::Expired) => {
+                tracing::warn!(
+                    "{SERVICE}: {}; trying again with a fresh end time",
+                    refused(&r)
+                );
+                last = Some(r);
+            }
+            _ => return Err(refused(&r)),
+        }
+    }
+    Err(last.map_or(
+        SpotError::Refused {
+            service: SERVICE,
+            status: "no attempt".to_owned(),
+        },
+        |r| refused(&r),
+    ))
+}
+
+/// Stops the body.
+pub async fn stop(spot: &Spot, lease: &api::Lease) -> Result<(), SpotError> {
+    let command = api::RobotCommand {
+        command: Some(api::robot_command::Command::FullBodyCommand(
+            api::full_body_command::Request {
+                params: None,
+                command: Some(api::full_body_command::request::Command::StopRequest(
+                    api::stop_command::Request {},
+                )),
+            },
+        )),
+    };
+    let r = send(spot, lease, command).await?;
+    if r.status == api::robot_command_response::Status::Ok as i32 {
+        Ok(())
+    } else {
+        Err(refused(&r))
+    }
+}
+
+/// The body's pose in `frame` (x, y, yaw) from a robot state's frame tree,
+/// where `frame` is the body's parent (the emulator's `vision`).
+pub fn body_pose(state: &api::RobotState, frame: &str) -> Option<[f64; 3]> {
+    let edge = state
+        .kinematic_state
+        .as_ref()?
+        .transforms_snapshot
+        .as_ref()?
+        .child_to_parent_edge_map
+        .get("body")?;
+    if edge.parent_frame_name != frame {
+        return None;
+    }
+    let pose = edge.parent_tform_child.as_ref()?;
+    let p = pose.position.unwrap_or_default();
+    let q = pose.rotation.unwrap_or_default();
+    let yaw = (2.0 * (q.w * q.z + q.x * q.y)).atan2(1.0 - 2.0 * (q.y * q.y + q.z * q.z));
+    Some([p.x, p.y, yaw])
+}
