@@ -9,7 +9,8 @@
 //! - [`server`]: the gRPC services over a shared [`world::World`];
 //! - [`snapshot`]: PNGs of every camera and a map, for people;
 //! - [`spot_emulator`]: the Spot API served on loopback, to test the Spot
-//!   path without a robot.
+//!   path without a robot;
+//! - [`spot_check`]: `robot-bridge spot check`, a Spot's report before practice.
 
 /// The `[bridge]` section; its home is the `taskfile` crate, which the
 /// actor reads without linking the simulator.
@@ -19,5 +20,6 @@ pub mod config {
 pub mod render;
 pub mod server;
 pub mod snapshot;
+pub mod spot_check;
 pub mod spot_emulator;
 pub mod world;

@@ -17,7 +17,7 @@ use shm_schemas::robots::Robots;
 #[command(
     name = "robot-bridge",
     about = "The robots' gRPC service",
-    after_help = "Examples:\n  robot-bridge sim --config deploy/tasks/sweep.toml --listen 127.0.0.1:50061\n  robot-bridge sim --config deploy/tasks/sweep.toml --listen 0.0.0.0:50061 \\\n    --token-file bridge.token --tls-cert cert.pem --tls-key key.pem\n  robot-bridge sim snapshot --config deploy/tasks/sweep.toml --out snap/sweep.png\n  robot-bridge spot-emulator --config deploy/tasks/sweep.toml --dir runs/spot --clock-skew-s 2.5"
+    after_help = "Examples:\n  robot-bridge sim --config deploy/tasks/sweep.toml --listen 127.0.0.1:50061\n  robot-bridge sim --config deploy/tasks/sweep.toml --listen 0.0.0.0:50061 \\\n    --token-file bridge.token --tls-cert cert.pem --tls-key key.pem\n  robot-bridge sim snapshot --config deploy/tasks/sweep.toml --out snap/sweep.png\n  robot-bridge spot-emulator --config deploy/tasks/sweep.toml --dir runs/spot --clock-skew-s 2.5\n  BOSDYN_CLIENT_USERNAME=user BOSDYN_CLIENT_PASSWORD=... robot-bridge spot check --robot 192.168.80.3:443 --ca robot-ca.pem --readonly"
 )]
 struct Cli {
     #[command(subcommand)]
@@ -28,12 +28,53 @@ struct Cli {
 enum Backend {
     /// The simulated playpen.
     Sim(Box<SimArgs>),
-    /// Real Spots (not built yet).
-    Spot,
+    /// Real Spots: `spot check` so far (the bridge itself is not built
+    /// yet).
+    Spot(SpotArgs),
     /// The task's robots as Spots on loopback over TLS with its own root
     /// CA (authentication, directory, time sync, lease, e-stop, power,
     /// body velocity and robot state so far), the playpen behind them.
     SpotEmulator(EmulatorArgs),
+}
+
+#[derive(Args, Debug)]
+struct SpotArgs {
+    #[command(subcommand)]
+    action: Option<SpotAction>,
+}
+
+#[derive(Subcommand, Debug)]
+enum SpotAction {
+    /// Report a Spot's state before practice (JSON report); moves nothing
+    /// with --readonly, one small motion after GO with --dry-run.
+    Check(CheckArgs),
+}
+
+#[derive(Args, Debug)]
+#[command(group(clap::ArgGroup::new("how").required(true).args(["readonly", "dry_run"])))]
+struct CheckArgs {
+    /// The robot, `host:port` (a Spot listens on 443).
+    #[arg(long)]
+    robot: String,
+    /// The robot's root CA (PEM).
+    #[arg(long)]
+    ca: PathBuf,
+    /// The login (default: $BOSDYN_CLIENT_USERNAME, as the SDK reads it).
+    #[arg(long)]
+    username: Option<String>,
+    /// File holding the password (default: $BOSDYN_CLIENT_PASSWORD).
+    #[arg(long)]
+    password_file: Option<PathBuf>,
+    /// Look only: acquire nothing, move nothing.
+    #[arg(long)]
+    readonly: bool,
+    /// Take the lease if free, power on and, once GO is typed, move the
+    /// base forward a little; then power off and give the lease back.
+    #[arg(long)]
+    dry_run: bool,
+    /// Where the report goes.
+    #[arg(long, default_value = "spot-check.json")]
+    report: PathBuf,
 }
 
 #[derive(Args, Debug)]
@@ -114,8 +155,12 @@ fn load(path: &std::path::Path) -> anyhow::Result<(BridgeConfig, Robots)> {
 
 fn run(cli: Cli) -> anyhow::Result<()> {
     let sim = match cli.backend {
-        Backend::Spot => anyhow::bail!(
-            "the real-Spot backend is not built yet; `robot-bridge sim` serves the same protocol"
+        Backend::Spot(SpotArgs {
+            action: Some(SpotAction::Check(c)),
+        }) => return spot_check(c),
+        Backend::Spot(SpotArgs { action: None }) => anyhow::bail!(
+            "the real-Spot bridge is not built yet (`robot-bridge spot check` is); `robot-bridge sim` \
+             serves the same protocol"
         ),
         Backend::SpotEmulator(e) => {
             if !(e.clock_skew_s.is_finite() && e.clock_skew_s.abs() < 1e6) {
@@ -185,6 +230,63 @@ fn run(cli: Cli) -> anyhow::Result<()> {
     };
     let access = robot_bridge::server::Access { token, tls };
     robot_bridge::server::run_sim(cfg, robots.entries(), listen, access)
+}
+
+/// `robot-bridge spot check`: the report, written and summed up; an error
+/// when the check found a problem.
+fn spot_check(c: CheckArgs) -> anyhow::Result<()> {
+    use anyhow::Context;
+    use robot_bridge::spot_check::{Mode, Target, check};
+    let username = match c.username {
+        Some(u) => u,
+        None => std::env::var("BOSDYN_CLIENT_USERNAME")
+            .context("no login: pass --username or set BOSDYN_CLIENT_USERNAME")?,
+    };
+    let password = match &c.password_file {
+        Some(f) => std::fs::read_to_string(f)
+            .with_context(|| format!("--password-file {}", f.display()))?
+            .trim()
+            .to_owned(),
+        None => std::env::var("BOSDYN_CLIENT_PASSWORD")
+            .context("no password: pass --password-file or set BOSDYN_CLIENT_PASSWORD")?,
+    };
+    let ca_pem = std::fs::read(&c.ca).with_context(|| format!("--ca {}", c.ca.display()))?;
+    let target = Target {
+        addr: c.robot,
+        ca_pem,
+        username,
+        password,
+    };
+    let mode = if c.dry_run {
+        Mode::DryRun
+    } else {
+        Mode::Readonly
+    };
+    let go = || {
+        eprint!("spot check: the robot will power on and walk forward 0.1 m; type GO to go on: ");
+        let mut line = String::new();
+        std::io::stdin().read_line(&mut line).is_ok() && line.trim() == "GO"
+    };
+    let runtime = tokio::runtime::Builder::new_multi_thread()
+        .worker_threads(2)
+        .enable_all()
+        .build()?;
+    let report = runtime.block_on(check(&target, mode, go));
+    std::fs::write(&c.report, serde_json::to_string_pretty(&report)? + "\n")
+        .with_context(|| format!("writing the report {}", c.report.display()))?;
+    println!("spot check: report in {}", c.report.display());
+    for p in &report.problems {
+        println!("spot check: problem: {p}");
+    }
+    if report.problems.is_empty() {
+        Ok(())
+    } else {
+        anyhow::bail!(
+            "{} problem(s); see {}",
+            report.problems.len(),
+            c.report.display()
+        )
+    }
 }
 
 fn main() -> ExitCode {

@@ -402,3 +402,111 @@ fn a_velocity_until_an_end_time_on_the_robots_clock_moves_the_playpens_robot() {
     assert!(robot.stop(libc::SIGINT).success());
     std::fs::remove_dir_all(&dir).ok();
 }
+
+/// `robot-bridge spot check` against `robot`, with `stdin` typed; its
+/// exit status and report.
+fn spot_check(
+    robot: &Emulator,
+    dir: &std::path::Path,
+    how: &str,
+    stdin: &str,
+) -> (std::process::ExitStatus, serde_json::Value) {
+    use std::io::Write;
+    let report = dir.join(format!("check{how}.json"));
+    let mut child = Command::new(workspace_bin("robot-bridge"))
+        .args(["spot", "check", "--robot", robot.addr(), how, "--ca"])
+        .arg(dir.join(CA_FILE))
+        .arg("--report")
+        .arg(&report)
+        .env(
+            "BOSDYN_CLIENT_USERNAME",
+            std::fs::read_to_string(dir.join(USERNAME_FILE)).unwrap(),
+        )
+        .env(
+            "BOSDYN_CLIENT_PASSWORD",
+            std::fs::read_to_string(dir.join(PASSWORD_FILE)).unwrap(),
+        )
+        .stdin(Stdio::piped())
+        .stdout(Stdio::null())
+        .spawn()
+        .unwrap();
+    child
+        .stdin
+        .take()
+        .unwrap()
+        .write_all(stdin.as_bytes())
+        .unwrap();
+    let status = wait_with_timeout(&mut child, Duration::from_secs(60)).expect("it ends");
+    let text = std::fs::read_to_string(&report).unwrap();
+    (status, serde_json::from_str(&text).unwrap())
+}
+
+#[test]
+fn the_check_reports_the_robot_and_moves_it_only_after_go() {
+    use spot_api::command::body_pose;
+    let dir = scratch_dir("spot-emulator-check");
+    let robot = emulator(&dir, &[]);
+    let rt = tokio::runtime::Runtime::new().unwrap();
+    let watcher = rt.block_on(logged_in(robot.addr(), &dir, "watcher"));
+    let pose = || {
+        rt.block_on(async {
+            body_pose(
+                &spot_api::power::robot_state(&watcher).await.unwrap(),
+                "vision",
+            )
+            .unwrap()
+        })
+    };
+    let holder = || rt.block_on(spot_api::lease::holder(&watcher)).unwrap();
+    let start = pose();
+
+    // Read only: a report, nothing taken, nothing moved; the emulator's
+    // missing cameras and localisation fail the check by name.
+    let (status, r) = spot_check(&robot, &dir, "--readonly", "");
+    assert!(!status.success(), "{r}");
+    assert_eq!(r["authenticated"], true, "{r}");
+    assert!(
+        r["services"]
+            .as_array()
+            .unwrap()
+            .contains(&"robot-command".into())
+    );
+    assert_eq!(r["lease_holder"], serde_json::Value::Null);
+    assert_eq!(r["estop"][0], "ESTOP_LEVEL_CUT", "{r}");
+    assert_eq!(r["motors"][0], false);
+    assert_eq!(r["battery_percent"][0], 100.0);
+    assert!(r["clock_skew_s"].as_f64().unwrap().abs() < 0.05, "{r}");
+    let problems = r["problems"].to_string();
+    assert!(
+        problems.contains("localisation") && problems.contains("cameras"),
+        "{r}"
+    );
+    assert_eq!(r["problems"].as_array().unwrap().len(), 2, "{r}");
+    assert_eq!(r["motion"], serde_json::Value::Null);
+    assert_eq!(holder(), None);
+
+    // A dry run the operator does not confirm moves nothing.
+    let (_, r) = spot_check(&robot, &dir, "--dry-run", "no\n");
+    assert!(
+        r["motion"].as_str().unwrap().contains("did not type GO"),
+        "{r}"
+    );
+    assert_eq!(pose(), start);
+    assert_eq!(holder(), None, "the lease is given back");
+
+    // After GO it moves the base a little, then stops, powers off and
+    // gives the lease back.
+    let (_, r) = spot_check(&robot, &dir, "--dry-run", "GO\n");
+    let motion = r["motion"].as_str().unwrap();
+    assert!(motion.contains("moved 0.1"), "{r}");
+    let end = pose();
+    let moved = ((end[0] - start[0]).powi(2) + (end[1] - start[1]).powi(2)).sqrt();
+    assert!((0.08..0.12).contains(&moved), "moved {moved} m");
+    assert_eq!(holder(), None, "the lease is given back");
+    let state = rt.block_on(spot_api::power::robot_state(&watcher)).unwrap();
+    assert!(!spot_api::power::motors(&state).0, "powered off");
+    assert_eq!(r["problems"].as_array().unwrap().len(), 2, "{r}");
+    drop(watcher);
+    assert!(robot.stop(libc::SIGINT).success());
+    std::fs::remove_dir_all(&dir).ok();
+}

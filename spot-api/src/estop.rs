@@ -211,3 +211,20 @@ async fn check_in_loop(
         }
     }
 }
+
+/// The e-stop system's stop level, by name, and the robot's word on it.
+pub async fn system_status(spot: &Spot) -> Result<(String, String), SpotError> {
+    let r = client(spot)?
+        .get_estop_system_status(api::GetEstopSystemStatusRequest {
+            header: Some(spot.header()),
+        })
+        .await
+        .map_err(rpc(SERVICE))?
+        .into_inner();
+    check_header(SERVICE, r.header.as_ref())?;
+    let status = r.status.unwrap_or_default();
+    Ok((
+        status_name(status.stop_level, api::EstopStopLevel::as_str_name),
+        status.stop_level_details,
+    ))
+}

@@ -216,3 +216,22 @@ async fn retain_loop(spot: Spot, held: Arc<Mutex<Held>>, every: Duration) {
         }
     }
 }
+
+/// Who holds the body's lease now (`None`: nobody).
+pub async fn holder(spot: &Spot) -> Result<Option<String>, SpotError> {
+    let r = client(spot)?
+        .list_leases(api::ListLeasesRequest {
+            header: Some(spot.header()),
+            include_full_lease_info: false,
+        })
+        .await
+        .map_err(rpc(SERVICE))?
+        .into_inner();
+    check_header(SERVICE, r.header.as_ref())?;
+    Ok(r.resources
+        .iter()
+        .find(|l| l.resource == BODY)
+        .and_then(|l| l.lease_owner.as_ref())
+        .filter(|o| !o.client_name.is_empty())
+        .map(|o| owner_name(Some(o))))
+}

@@ -1,4 +1,5 @@
-//! `RobotStateService`: the motors' power, the e-stop's state and the
+//! `RobotStateService`: the motors' power, the e-stop's state, a battery
+//! that never runs down and the
 //! body's pose in the `vision` and `odom` frames (both the playpen's in
 //! the emulator), with the acquisition time on the robot's clock.
 
@@ -53,6 +54,13 @@ impl api::robot_state_service_server::RobotStateService for RobotState {
                 state_description: reason.unwrap_or_default(),
             }],
             kinematic_state: Some(kinematics(&self.0, now)),
+            // The emulated battery never runs down.
+            battery_states: vec![api::BatteryState {
+                timestamp: now,
+                identifier: "emulated".to_owned(),
+                charge_percentage: Some(100.0),
+                ..Default::default()
+            }],
             ..Default::default()
         };
         drop(body);
