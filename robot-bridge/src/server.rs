@@ -240,7 +240,7 @@ pub fn camera(world: &World, robot: Option<usize>, name: &str, px: u32) -> Resul
 
 /// What a render needs, taken from the world under its lock so that the
 /// ray casting runs without it.
-struct RenderJob {
+pub(crate) struct RenderJob {
     cameras: Vec<Camera>,
     boxes: Vec<crate::world::DrawBox>,
     lighting: Lighting,
@@ -250,7 +250,11 @@ struct RenderJob {
 }
 
 impl RenderJob {
-    fn new(world: &World, cameras: Vec<Camera>, overrides: &[(ObjectId, Pose2)]) -> Self {
+    pub(crate) fn new(
+        world: &World,
+        cameras: Vec<Camera>,
+        overrides: &[(ObjectId, Pose2)],
+    ) -> Self {
         let noise = &world.config().noise;
         Self {
             cameras,
@@ -269,7 +273,7 @@ impl RenderJob {
         }
     }
 
-    fn run(&self) -> Vec<RgbdFrame> {
+    pub(crate) fn run(&self) -> Vec<RgbdFrame> {
         self.cameras
             .iter()
             .enumerate()

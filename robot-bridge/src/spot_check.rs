@@ -1,7 +1,7 @@
 //! `robot-bridge spot check`: what a lab looks at before it lets a Spot
 //! practise. It logs in, reads the directory, syncs the clock, and reports
 //! the lease's holder, the e-stop, the motors' power, the battery,
-//! localisation and the cameras, then writes the report (JSON). With
+//! localisation and the cameras (each colour source's rate), then writes the report (JSON). With
 //! `--readonly` nothing is acquired or moved. With `--dry-run` it takes
 //! the lease (only if free), registers its e-stop endpoint, powers on and,
 //! once the operator types GO, holds a small forward velocity
@@ -68,6 +68,8 @@ pub struct Report {
     pub localisation: Option<String>,
     /// The cameras' image sources.
     pub cameras: Vec<String>,
+    /// Frames a second of each colour source, fetched one after another.
+    pub camera_rates_hz: Vec<(String, f64)>,
     /// The dry run: what moved.
     pub motion: Option<String>,
     /// What is wrong, each named; empty: the check passed.
@@ -130,13 +132,15 @@ pub async fn check(target: &Target, mode: Mode, go: impl FnOnce() -> bool) -> Re
         }
         Err(e) => note(&mut report, e),
     }
-    for (name, what) in [
-        (services::GRAPH_NAV, "localisation"),
-        (services::IMAGE, "cameras"),
-    ] {
-        if let Err(e) = spot.authority(name) {
-            report.problems.push(format!("{what}: {e}"));
+    if let Err(e) = spot.authority(services::GRAPH_NAV) {
+        report.problems.push(format!("localisation: {e}"));
+    }
+    match cameras(&spot).await {
+        Ok((names, rates)) => {
+            report.cameras = names;
+            report.camera_rates_hz = rates;
         }
+        Err(e) => report.problems.push(format!("cameras: {e}")),
     }
     if mode == Mode::DryRun {
         report.motion = Some(dry_run(&spot, go).await.unwrap_or_else(|e| {
@@ -145,6 +149,34 @@ pub async fn check(target: &Target, mode: Mode, go: impl FnOnce() -> bool) -> Re
         }));
     }
     report
+}
+
+/// Frames fetched from each colour source to time its rate.
+pub const RATE_FRAMES: u32 = 5;
+
+/// The image sources, and each colour source's rate over
+/// [`RATE_FRAMES`] frames (none older than a second).
+async fn cameras(spot: &Spot) -> Result<(Vec<String>, Vec<(String, f64)>), SpotError> {
+    use spot_api::bosdyn::api::image_source::ImageType;
+    let sources = spot_api::image::sources(spot).await?;
+    if sources.is_empty() {
+        return Err(SpotError::NoService {
+            service: "image source".to_owned(),
+        });
+    }
+    let mut rates = Vec::new();
+    for s in sources
+        .iter()
+        .filter(|s| s.image_type == ImageType::Visual as i32)
+    {
+        let started = std::time::Instant::now();
+        for _ in 0..RATE_FRAMES {
+            spot_api::image::get(spot, &[s.name.as_str()], Duration::from_secs(1)).await?;
+        }
+        let hz = f64::from(RATE_FRAMES) / started.elapsed().as_secs_f64();
+        rates.push((s.name.clone(), (hz * 10.0).round() / 10.0));
+    }
+    Ok((sources.into_iter().map(|s| s.name).collect(), rates))
 }
 
 /// The dry run's motion; the robot is stopped, powered off and its lease

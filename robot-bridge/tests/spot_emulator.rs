@@ -137,6 +137,7 @@ fn a_client_logs_in_finds_its_services_and_syncs_to_the_robots_clock() {
                 services::LEASE,
                 services::ESTOP,
                 services::POWER,
+                services::IMAGE,
                 services::ROBOT_COMMAND,
                 services::ROBOT_STATE
             ]
@@ -145,8 +146,8 @@ fn a_client_logs_in_finds_its_services_and_syncs_to_the_robots_clock() {
             spot.authority(services::TIME_SYNC).unwrap(),
             "api.spot.robot"
         );
-        let err = spot.authority(services::IMAGE).unwrap_err();
-        assert!(err.to_string().contains("\"image\""), "{err}");
+        let err = spot.authority(services::GRAPH_NAV).unwrap_err();
+        assert!(err.to_string().contains("\"graph-nav-service\""), "{err}");
 
         // Four samples are needed: three rounds are not enough.
         let err = spot.sync_time(3).await.unwrap_err();
@@ -461,7 +462,7 @@ fn the_check_reports_the_robot_and_moves_it_only_after_go() {
     let start = pose();
 
     // Read only: a report, nothing taken, nothing moved; the emulator's
-    // missing cameras and localisation fail the check by name.
+    // missing localisation fails the check by name.
     let (status, r) = spot_check(&robot, &dir, "--readonly", "");
     assert!(!status.success(), "{r}");
     assert_eq!(r["authenticated"], true, "{r}");
@@ -477,11 +478,12 @@ fn the_check_reports_the_robot_and_moves_it_only_after_go() {
     assert_eq!(r["battery_percent"][0], 100.0);
     assert!(r["clock_skew_s"].as_f64().unwrap().abs() < 0.05, "{r}");
     let problems = r["problems"].to_string();
-    assert!(
-        problems.contains("localisation") && problems.contains("cameras"),
-        "{r}"
-    );
-    assert_eq!(r["problems"].as_array().unwrap().len(), 2, "{r}");
+    assert!(problems.contains("localisation"), "{r}");
+    assert_eq!(r["problems"].as_array().unwrap().len(), 1, "{r}");
+    assert_eq!(r["cameras"].as_array().unwrap().len(), 10, "{r}");
+    let rates = r["camera_rates_hz"].as_array().unwrap();
+    assert_eq!(rates.len(), 5, "{r}");
+    assert!(rates.iter().all(|x| x[1].as_f64().unwrap() > 0.0), "{r}");
     assert_eq!(r["motion"], serde_json::Value::Null);
     assert_eq!(holder(), None);
 
@@ -505,8 +507,57 @@ fn the_check_reports_the_robot_and_moves_it_only_after_go() {
     assert_eq!(holder(), None, "the lease is given back");
     let state = rt.block_on(spot_api::power::robot_state(&watcher)).unwrap();
     assert!(!spot_api::power::motors(&state).0, "powered off");
-    assert_eq!(r["problems"].as_array().unwrap().len(), 2, "{r}");
+    assert_eq!(r["problems"].as_array().unwrap().len(), 1, "{r}");
     drop(watcher);
+    assert!(robot.stop(libc::SIGINT).success());
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn the_body_cameras_come_as_jpeg_colour_and_u16_depth_and_stale_frames_are_refused() {
+    let dir = scratch_dir("spot-emulator-images");
+    let robot = emulator(&dir, &["--clock-skew-s", "-4"]);
+    let rt = tokio::runtime::Runtime::new().unwrap();
+    rt.block_on(async {
+        let spot = logged_in(robot.addr(), &dir, "bridge").await;
+        let sources = spot_api::image::sources(&spot).await.unwrap();
+        let names: Vec<&str> = sources.iter().map(|s| s.name.as_str()).collect();
+        assert!(names.contains(&"frontleft_fisheye_image"), "{names:?}");
+        assert!(names.contains(&"back_depth_in_visual_frame"), "{names:?}");
+        let wanted = ["frontleft_fisheye_image", "frontleft_depth_in_visual_frame"];
+        let shots = spot_api::image::get(&spot, &wanted, Duration::from_secs(1))
+            .await
+            .unwrap();
+        let (colour, depth) = (&shots[0], &shots[1]);
+        assert_eq!((colour.width, colour.height), (128, 128));
+        let rgb = colour.rgb.as_ref().expect("colour decoded from JPEG");
+        assert_eq!(rgb.len(), 128 * 128 * 3);
+        assert!(rgb.iter().any(|&b| b > 20), "not a black frame");
+        let d = depth.depth_m.as_ref().expect("depth from U16");
+        assert_eq!(d.len(), 128 * 128);
+        let seen: Vec<f32> = d.iter().copied().filter(|m| *m > 0.0).collect();
+        assert!(!seen.is_empty(), "the camera sees something");
+        assert!(
+            seen.iter().all(|m| *m < 20.0),
+            "depth in metres, inside the pen"
+        );
+        assert!(colour.intrinsics.unwrap()[0] > 0.0);
+        assert!(colour.age < Duration::from_secs(1), "{:?}", colour.age);
+
+        // Nothing is fresh enough for no age at all; an unknown source is named.
+        let err = spot_api::image::get(&spot, &wanted[..1], Duration::ZERO)
+            .await
+            .unwrap_err();
+        assert!(err.to_string().contains("stale frame"), "{err}");
+        let err = spot_api::image::get(&spot, &["hand_color_image"], Duration::from_secs(1))
+            .await
+            .unwrap_err();
+        assert!(
+            err.to_string()
+                .contains("hand_color_image: STATUS_UNKNOWN_CAMERA"),
+            "{err}"
+        );
+    });
     assert!(robot.stop(libc::SIGINT).success());
     std::fs::remove_dir_all(&dir).ok();
 }

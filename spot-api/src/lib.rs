@@ -5,11 +5,12 @@
 //! committed), and the client side a bridge needs ([`client::Spot`]:
 //! TLS by authority, the token, the answer headers, time sync; the
 //! lease kept, our e-stop endpoint checked in, motor power, body
-//! velocity until an end time on the robot's clock).
+//! velocity until an end time on the robot's clock, camera frames).
 
 pub mod client;
 pub mod command;
 pub mod estop;
+pub mod image;
 pub mod lease;
 pub mod power;
 pub mod time;

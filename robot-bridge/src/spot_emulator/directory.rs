@@ -29,6 +29,7 @@ pub const SERVED: &[(&str, &str, &str)] = &[
     (services::LEASE, "bosdyn.api.LeaseService", API_AUTHORITY),
     (services::ESTOP, "bosdyn.api.EstopService", ESTOP_AUTHORITY),
     (services::POWER, "bosdyn.api.PowerService", API_AUTHORITY),
+    (services::IMAGE, "bosdyn.api.ImageService", API_AUTHORITY),
     (
         services::ROBOT_COMMAND,
         "bosdyn.api.RobotCommandService",

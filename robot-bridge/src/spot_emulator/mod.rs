@@ -10,7 +10,8 @@
 //! timeouts that cut the motors), `PowerService` (motor power under the
 //! lease and the e-stop), `RobotCommandService` (body velocity until an
 //! end time on the robot's clock, and stop) and `RobotStateService`
-//! (power, e-stop, the body's pose). Behind the robots stands the
+//! (power, e-stop, the body's pose), `ImageService` (the five body
+//! cameras, colour as JPEG and depth as U16). Behind the robots stands the
 //! playpen of a task file, on a real-time clock; its frame is the
 //! robots' `vision` frame (GraphNav's calibration to it is not served
 //! yet). Every service but authentication refuses a call without a
@@ -20,7 +21,7 @@
 //! - [`body`]: the lease, the e-stop and the motors, which the services
 //!   share;
 //! - [`auth`], [`directory`], [`time_sync`], [`lease`], [`estop`],
-//!   [`power`], [`command`], [`robot_state`]: the services.
+//!   [`power`], [`command`], [`robot_state`], [`image`]: the services.
 
 pub mod auth;
 pub mod body;
@@ -28,6 +29,7 @@ pub mod command;
 pub mod directory;
 pub mod estop;
 pub mod identity;
+pub mod image;
 pub mod lease;
 pub mod power;
 pub mod robot_state;
@@ -198,6 +200,7 @@ pub async fn serve(
     use api::auth_service_server::AuthServiceServer;
     use api::directory_service_server::DirectoryServiceServer;
     use api::estop_service_server::EstopServiceServer;
+    use api::image_service_server::ImageServiceServer;
     use api::lease_service_server::LeaseServiceServer;
     use api::power_service_server::PowerServiceServer;
     use api::robot_command_service_server::RobotCommandServiceServer;
@@ -247,6 +250,12 @@ pub async fn serve(
         .add_service(InterceptedService::new(
             PowerServiceServer::new(power::Power(robot.clone()))
                 .max_decoding_message_size(MAX_MESSAGE_BYTES),
+            check.clone(),
+        ))
+        .add_service(InterceptedService::new(
+            ImageServiceServer::new(image::Image(robot.clone()))
+                .max_decoding_message_size(MAX_MESSAGE_BYTES)
+                .max_encoding_message_size(MAX_MESSAGE_BYTES),
             check.clone(),
         ))
         .add_service(InterceptedService::new(
