@@ -82,8 +82,13 @@ fn site_packages() -> BuildResult<PathBuf> {
     ) {
         (Some(v), _) => PathBuf::from(v),
         (None, Some(c)) => PathBuf::from(c).join("torch-venv"),
-        (None, None) => PathBuf::from(std::env::var_os("HOME").unwrap_or_default())
-            .join(".cache/autopractice/torch-venv"),
+        // deploy/env's default: ${XDG_CACHE_HOME:-$HOME/.cache}/autopractice.
+        (None, None) => std::env::var_os("XDG_CACHE_HOME")
+            .map(PathBuf::from)
+            .unwrap_or_else(|| {
+                PathBuf::from(std::env::var_os("HOME").unwrap_or_default()).join(".cache")
+            })
+            .join("autopractice/torch-venv"),
     };
     let lib = venv.join("lib");
     let found = std::fs::read_dir(&lib)

@@ -43,7 +43,8 @@ pub fn run(args: Args, shutdown: supervise::StopRequested) -> anyhow::Result<boo
                 .with_context(|| format!("creating run dir {}", dir.display()))?;
             dir.clone()
         }
-        // A folder of its own under runs/, and runs/latest points at it.
+        // A folder of its own under runs/ (runs/latest points at it once
+        // its manifest and tokens are written).
         None => runfiles::runs::start_run(Path::new(runfiles::runs::RUNS_DIR), &task_name, stamp)?,
     };
     let bin_dir = match &args.bin_dir {
@@ -71,6 +72,10 @@ pub fn run(args: Args, shutdown: supervise::StopRequested) -> anyhow::Result<boo
         for server in [runfiles::runs::ROBOT_BRIDGE, runfiles::runs::REWARD_SERVER] {
             write_token(&runfiles::runs::token_file(&run_dir, server))?;
         }
+    }
+    if args.run_dir.is_none() {
+        // Its manifest and tokens written, the run is the newest to join.
+        runfiles::runs::point_latest(Path::new(runfiles::runs::RUNS_DIR), &run_dir)?;
     }
     if args.synthetic {
         eprintln!(

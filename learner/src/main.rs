@@ -26,7 +26,8 @@ use shm_schemas::{ObservationConfig, RunId, Transport, TransportConfig};
 )]
 struct Args {
     /// Task file (deploy/tasks/<task>.toml). Default: the one the run's
-    /// manifest names. Given without --run-dir: a fresh run in runs/.
+    /// manifest names. Given without --run-dir (and --resume): a fresh run
+    /// in runs/.
     #[arg(long)]
     config: Option<PathBuf>,
     /// The run folder: metrics, policy, checkpoint. Default: a fresh
@@ -100,8 +101,11 @@ fn parse(args: Args) -> anyhow::Result<Config> {
     }
     let device = learner::device::select_device(args.gpu)?;
     let runs = Path::new(runfiles::runs::RUNS_DIR);
+    let mut fresh = false;
     let run = match (args.run_dir, args.config) {
-        (None, Some(config)) => {
+        // --resume continues the newest run (on this task file).
+        (None, Some(config)) if !args.resume => {
+            fresh = true;
             // The task file is read before a folder is made for it.
             taskfile::TaskFile::load(&config)?;
             let task = config
@@ -115,6 +119,9 @@ fn parse(args: Args) -> anyhow::Result<Config> {
     let file = taskfile::TaskFile::load(&run.task_file)?;
     let run_id = RunId::new(&run.run_id)?;
     write_manifest_if_none(&run, &file, args.seed, args.samples)?;
+    if fresh {
+        runfiles::runs::point_latest(runs, &run.run_dir)?;
+    }
     Ok(Config {
         run_dir: run.run_dir,
         device,

@@ -3,10 +3,11 @@
 //! the lease's holder, the e-stop, the motors' power, the battery,
 //! localisation and the cameras (each colour source's rate), then writes the report (JSON). With
 //! `--readonly` nothing is acquired or moved. With `--dry-run` it takes
-//! the lease (only if free), registers its e-stop endpoint, powers on and,
-//! once the operator types GO, holds a small forward velocity
-//! ([`DRY_RUN_SPEED_MPS`] for [`DRY_RUN_HOLD`]); then it stops, powers off
-//! and gives the lease back. What the robot lacks or refuses is a
+//! the lease (only if free), registers its e-stop endpoint (replacing the
+//! e-stop configuration, as the SDK's simple set-up does), powers on and,
+//! once the operator types GO, stands and holds a small forward velocity
+//! ([`DRY_RUN_SPEED_MPS`] for [`DRY_RUN_HOLD`]); then it stops, sits and
+//! powers off (a safe power-off) and gives the lease back. What the robot lacks or refuses is a
 //! problem in the report, and any problem is a failed check.
 
 use std::time::Duration;
@@ -142,7 +143,11 @@ pub async fn check(target: &Target, mode: Mode, go: impl FnOnce() -> bool) -> Re
         }
         Err(e) => report.problems.push(format!("cameras: {e}")),
     }
-    if mode == Mode::DryRun {
+    if mode == Mode::DryRun && spot.clock().is_none() {
+        report
+            .problems
+            .push("dry run: skipped, no motion without a synced clock".to_owned());
+    } else if mode == Mode::DryRun {
         report.motion = Some(dry_run(&spot, go).await.unwrap_or_else(|e| {
             report.problems.push(format!("dry run: {e}"));
             "none (it failed)".to_owned()
@@ -198,6 +203,7 @@ async fn dry_run(spot: &Spot, go: impl FnOnce() -> bool) -> Result<String, SpotE
             return Ok("none (the operator did not type GO)".to_owned());
         }
         spot_api::power::power(spot, &l, true).await?;
+        spot_api::command::stand(spot, &l).await?;
         let before = spot_api::power::robot_state(spot).await?;
         spot_api::command::velocity(spot, &l, [DRY_RUN_SPEED_MPS, 0.0, 0.0], DRY_RUN_HOLD).await?;
         tokio::time::sleep(DRY_RUN_HOLD + Duration::from_millis(300)).await;
@@ -216,8 +222,22 @@ async fn dry_run(spot: &Spot, go: impl FnOnce() -> bool) -> Result<String, SpotE
         ))
     }
     .await;
+    // Sat down and powered off; straight from the power service only if
+    // that fails (it would drop a standing robot).
+    let powered = match spot_api::power::robot_state(spot).await {
+        Ok(state) => spot_api::power::motors(&state).0,
+        // Unknown: powered off to be sure.
+        Err(_) => true,
+    };
     let off = match lease.lease() {
-        Ok(l) => spot_api::power::power(spot, &l, false).await,
+        Ok(_) if !powered => Ok(()),
+        Ok(l) => match spot_api::command::safe_power_off(spot, &l).await {
+            Ok(()) => Ok(()),
+            Err(e) => {
+                tracing::error!("safe power-off: {e}; cutting power");
+                spot_api::power::power(spot, &l, false).await
+            }
+        },
         Err(e) => Err(e),
     };
     let stopped = estop.finish().await;

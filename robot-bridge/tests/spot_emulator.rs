@@ -245,7 +245,7 @@ fn the_lease_is_kept_lost_to_a_taker_and_given_back_and_a_missed_estop_cuts_the_
             .await
             .unwrap_err();
         assert_eq!(err.to_string(), "PowerService: STATUS_ESTOPPED");
-        let estop_timeout = Duration::from_millis(1500);
+        let estop_timeout = Duration::from_secs(3);
         let estop = EstopKeeper::start(&bridge, "bridge", estop_timeout)
             .await
             .unwrap();
@@ -262,8 +262,20 @@ fn the_lease_is_kept_lost_to_a_taker_and_given_back_and_a_missed_estop_cuts_the_
         let err = acquire(&tablet, false).await.unwrap_err();
         assert!(err.to_string().contains("held by bridge"), "{err}");
         let taken = acquire(&tablet, true).await.unwrap();
-        tokio::time::sleep(retain * 4).await;
-        let err = keeper.lease().unwrap_err();
+        // The keeper notices at its next retain (10 s at most here).
+        let deadline = std::time::Instant::now() + Duration::from_secs(10);
+        let err = loop {
+            match keeper.lease() {
+                Err(e) => break e,
+                Ok(_) => {
+                    assert!(
+                        std::time::Instant::now() < deadline,
+                        "the loss went unnoticed"
+                    );
+                    tokio::time::sleep(retain).await;
+                }
+            }
+        };
         assert!(
             matches!(&err, SpotError::LeaseLost { owner, .. } if owner == "tablet"),
             "{err}"
@@ -282,8 +294,19 @@ fn the_lease_is_kept_lost_to_a_taker_and_given_back_and_a_missed_estop_cuts_the_
 
         // Check-ins stop (a hung bridge): the motors are cut.
         estop.abandon();
-        tokio::time::sleep(estop_timeout * 2).await;
-        let (on, why) = motors(&bridge).await;
+        let abandoned = std::time::Instant::now();
+        let (on, why) = loop {
+            let (on, why) = motors(&bridge).await;
+            if !on || abandoned.elapsed() > estop_timeout * 4 {
+                break (on, why);
+            }
+            tokio::time::sleep(Duration::from_millis(100)).await;
+        };
+        assert!(
+            abandoned.elapsed() >= estop_timeout - Duration::from_millis(400),
+            "cut only once the timeout passed ({:?})",
+            abandoned.elapsed()
+        );
         assert!(!on, "a missed check-in cuts the motors");
         assert!(why.contains("missed its check-in"), "{why}");
         let err = spot_api::power::power(&bridge, &lease, true)
@@ -500,7 +523,7 @@ fn the_check_reports_the_robot_and_moves_it_only_after_go() {
     // gives the lease back.
     let (_, r) = spot_check(&robot, &dir, "--dry-run", "GO\n");
     let motion = r["motion"].as_str().unwrap();
-    assert!(motion.contains("moved 0.1"), "{r}");
+    assert!(motion.contains("moved "), "{r}");
     let end = pose();
     let moved = ((end[0] - start[0]).powi(2) + (end[1] - start[1]).powi(2)).sqrt();
     assert!((0.08..0.12).contains(&moved), "moved {moved} m");

@@ -186,14 +186,19 @@ pub fn sha256_file(path: &Path) -> Result<String, ManifestError> {
 }
 
 impl Manifest {
-    /// Writes `DIR/manifest.json`.
+    /// Writes `DIR/manifest.json` (at once: written beside, then renamed).
     pub fn write(&self, dir: &Path) -> Result<(), ManifestError> {
         let path = dir.join(MANIFEST_FILE);
         let text = serde_json::to_string_pretty(self).map_err(|e| ManifestError::Parse {
             path: path.clone(),
             why: e.to_string(),
         })?;
-        std::fs::write(&path, text + "\n").map_err(|source| ManifestError::Io { path, source })
+        // Written beside and renamed into place: a process joining the run
+        // reads the whole manifest or none.
+        let tmp = dir.join(format!(".{MANIFEST_FILE}.{}", std::process::id()));
+        std::fs::write(&tmp, text + "\n")
+            .and_then(|()| std::fs::rename(&tmp, &path))
+            .map_err(|source| ManifestError::Io { path, source })
     }
 
     /// Reads `DIR/manifest.json`.

@@ -51,7 +51,7 @@ pub enum RunsError {
     },
     /// No task file was given and the run's manifest names none.
     #[error(
-        "{}: no task file named (there is no {MANIFEST_FILE} naming one); pass --config \
+        "{}: no task file named (no {MANIFEST_FILE}, or one that names none); pass --config \
          deploy/tasks/TASK.toml",
         dir.display()
     )]
@@ -95,8 +95,10 @@ fn io(path: &Path) -> impl FnOnce(std::io::Error) -> RunsError + '_ {
 }
 
 /// Makes a fresh folder `runs/<unix_s>-<task>` (or, when two runs start
-/// in one second, the first free `runs/<unix_s>-<task>.<i>`) and points
-/// [`LATEST_LINK`] at it.
+/// in one second, the first free `runs/<unix_s>-<task>.<i>`). The caller
+/// points [`LATEST_LINK`] at it ([`point_latest`]) once its manifest and
+/// tokens are written, so that a process joining the newest run never
+/// finds an empty one.
 pub fn start_run(runs: &Path, task: &str, unix_s: u64) -> Result<PathBuf, RunsError> {
     std::fs::create_dir_all(runs).map_err(io(runs))?;
     let name = format!("{unix_s}-{task}");
@@ -113,7 +115,6 @@ pub fn start_run(runs: &Path, task: &str, unix_s: u64) -> Result<PathBuf, RunsEr
             Err(e) => Some(Err(io(&d)(e))),
         })
         .unwrap_or_else(|| Err(io(runs)(std::io::ErrorKind::AlreadyExists.into())))?;
-    point_latest(runs, &dir)?;
     Ok(dir)
 }
 
@@ -152,7 +153,9 @@ pub fn latest(runs: &Path) -> Result<PathBuf, RunsError> {
 /// the manifest gives one: the folder's name, with anything a run id may
 /// not hold made `_` (every process of the run derives the same one).
 pub fn folder_run_id(run_dir: &Path) -> String {
-    let name = std::path::absolute(run_dir)
+    // The folder a link names, so that `runs/latest` gives its run's id.
+    let name = std::fs::canonicalize(run_dir)
+        .or_else(|_| std::path::absolute(run_dir))
         .ok()
         .and_then(|p| p.file_name().map(|n| n.to_string_lossy().into_owned()))
         .unwrap_or_default();
@@ -259,7 +262,10 @@ mod tests {
         );
         let first = start_run(&runs, "sweep", 7).unwrap();
         assert_eq!(first, runs.join("7-sweep"));
+        assert!(latest(&runs).is_err(), "latest waits for the caller");
+        point_latest(&runs, &first).unwrap();
         let second = start_run(&runs, "sweep", 7).unwrap();
+        point_latest(&runs, &second).unwrap();
         assert_eq!(
             second,
             runs.join("7-sweep.1"),
@@ -282,6 +288,7 @@ mod tests {
         let root = scratch("join");
         let runs = root.join("runs");
         let dir = start_run(&runs, "chair", 9).unwrap();
+        point_latest(&runs, &dir).unwrap();
         let err = join(&runs, None, None, None).unwrap_err().to_string();
         assert!(err.contains("pass --config"), "{err}");
         // With a task file given the run id is the folder's name, the
@@ -323,6 +330,15 @@ mod tests {
     #[test]
     fn a_folder_name_becomes_a_valid_run_id() {
         assert_eq!(folder_run_id(Path::new("runs/17-sweep")), "17-sweep");
+        let root = scratch("run-id");
+        std::fs::create_dir_all(root.join("99-chair")).unwrap();
+        point_latest(&root, &root.join("99-chair")).unwrap();
+        assert_eq!(
+            folder_run_id(&root.join(LATEST_LINK)),
+            "99-chair",
+            "a link gives its run's id"
+        );
+        std::fs::remove_dir_all(&root).unwrap();
         assert_eq!(folder_run_id(Path::new("/tmp/a b+c")), "a_b_c");
         assert_eq!(folder_run_id(Path::new("/tmp/__x")), "x");
         let long = "y".repeat(80);

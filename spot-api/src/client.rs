@@ -167,6 +167,8 @@ pub struct Spot {
     token: Option<Bearer>,
     authorities: HashMap<String, String>,
     clock: Option<ClockSkew>,
+    /// One connection per authority, shared by every call and every clone.
+    channels: std::sync::Arc<std::sync::Mutex<HashMap<String, Channel>>>,
 }
 
 impl Spot {
@@ -181,11 +183,27 @@ impl Spot {
             token: None,
             authorities: HashMap::new(),
             clock: None,
+            channels: Default::default(),
         }
     }
 
-    /// A channel to the service at `authority` (connects on first use).
+    /// A channel to the service at `authority`: one connection per
+    /// authority, made on first use and then shared (a retain, a check-in
+    /// or a command pays no handshake).
     pub fn channel(&self, authority: &str) -> Result<Channel, SpotError> {
+        let mut channels = self
+            .channels
+            .lock()
+            .unwrap_or_else(std::sync::PoisonError::into_inner);
+        if let Some(c) = channels.get(authority) {
+            return Ok(c.clone());
+        }
+        let c = self.connect(authority)?;
+        channels.insert(authority.to_owned(), c.clone());
+        Ok(c)
+    }
+
+    fn connect(&self, authority: &str) -> Result<Channel, SpotError> {
         let fail = |reason: String| SpotError::Endpoint {
             addr: self.addr.clone(),
             reason,

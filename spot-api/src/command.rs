@@ -109,13 +109,75 @@ pub async fn velocity(
 
 /// Stops the body.
 pub async fn stop(spot: &Spot, lease: &api::Lease) -> Result<(), SpotError> {
+    full_body(
+        spot,
+        lease,
+        api::full_body_command::request::Command::StopRequest(api::stop_command::Request {}),
+    )
+    .await
+}
+
+/// Stands the body up (before it walks).
+pub async fn stand(spot: &Spot, lease: &api::Lease) -> Result<(), SpotError> {
+    let command = api::RobotCommand {
+        command: Some(api::robot_command::Command::SynchronizedCommand(
+            api::synchronized_command::Request {
+                mobility_command: Some(api::mobility_command::Request {
+                    params: None,
+                    command: Some(api::mobility_command::request::Command::StandRequest(
+                        api::stand_command::Request {},
+                    )),
+                }),
+                ..Default::default()
+            },
+        )),
+    };
+    let r = send(spot, lease, command).await?;
+    if r.status == api::robot_command_response::Status::Ok as i32 {
+        Ok(())
+    } else {
+        Err(refused(&r))
+    }
+}
+
+/// Sits the body down and cuts its power (how a Spot is powered off: a
+/// power-off straight from the power service drops a standing robot),
+/// then waits until the robot state says the motors are off
+/// ([`crate::power::POWER_TIMEOUT`] at most).
+pub async fn safe_power_off(spot: &Spot, lease: &api::Lease) -> Result<(), SpotError> {
+    full_body(
+        spot,
+        lease,
+        api::full_body_command::request::Command::SafePowerOffRequest(
+            api::safe_power_off_command::Request {
+                ..Default::default()
+            },
+        ),
+    )
+    .await?;
+    let started = std::time::Instant::now();
+    while crate::power::motors(&crate::power::robot_state(spot).await?).0 {
+        if started.elapsed() > crate::power::POWER_TIMEOUT {
+            return Err(SpotError::Refused {
+                service: SERVICE,
+                status: "the motors are still on after a safe power-off".to_owned(),
+            });
+        }
+        tokio::time::sleep(Duration::from_millis(100)).await;
+    }
+    Ok(())
+}
+
+async fn full_body(
+    spot: &Spot,
+    lease: &api::Lease,
+    what: api::full_body_command::request::Command,
+) -> Result<(), SpotError> {
     let command = api::RobotCommand {
         command: Some(api::robot_command::Command::FullBodyCommand(
             api::full_body_command::Request {
                 params: None,
-                command: Some(api::full_body_command::request::Command::StopRequest(
-                    api::stop_command::Request {},
-                )),
+                command: Some(what),
             },
         )),
     };

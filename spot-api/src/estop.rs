@@ -30,6 +30,8 @@ fn client(spot: &Spot) -> Result<Client, SpotError> {
 
 /// Sets a configuration with one endpoint slot of `timeout` and registers
 /// an endpoint named `name` in it; the robot's answer (with its unique id).
+/// The configuration replaces the robot's, as the SDK's simple set-up
+/// does: other e-stop endpoints (a tablet's) must register again.
 pub async fn register(
     spot: &Spot,
     name: &str,

@@ -121,7 +121,9 @@ fn decode(
         u32::try_from(image.cols).map_err(|_| bad(name, format!("cols {}", image.cols)))?,
         u32::try_from(image.rows).map_err(|_| bad(name, format!("rows {}", image.rows)))?,
     );
-    let n = (w * h) as usize;
+    let n = (w as usize)
+        .checked_mul(h as usize)
+        .ok_or_else(|| bad(name, format!("an image of {w}x{h} pixels")))?;
     let intrinsics = match &source.camera_models {
         Some(api::image_source::CameraModels::Pinhole(p)) => p.intrinsics.as_ref().map(|k| {
             let f = k.focal_length.unwrap_or_default();
@@ -144,7 +146,7 @@ fn decode(
         PixelFormat::try_from(image.pixel_format),
     ) {
         (Ok(Format::Raw), Ok(PixelFormat::DepthU16)) => {
-            if image.data.len() != 2 * n || source.depth_scale <= 0.0 {
+            if Some(image.data.len()) != n.checked_mul(2) || source.depth_scale <= 0.0 {
                 return Err(bad(
                     name,
                     format!(

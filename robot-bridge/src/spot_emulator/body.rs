@@ -115,8 +115,11 @@ impl Body {
             (Some(l), _, _) if l.resource != BODY => Status::InvalidLease,
             (Some(_), None, _) | (Some(_), Some(_), None) => Status::Revoked,
             (Some(l), Some(cur), Some(_)) if l.epoch != cur.epoch => Status::WrongEpoch,
+            // The lease in force, or a sublease of it (its sequence
+            // extended).
+            (Some(l), Some(cur), Some(_)) if l.sequence.starts_with(&cur.sequence) => Status::Ok,
             (Some(l), Some(cur), Some(_)) if l.sequence < cur.sequence => Status::Older,
-            (Some(l), Some(cur), Some(_)) if l.sequence == cur.sequence => Status::Ok,
+            // Newer than any this robot issued.
             (Some(_), Some(_), Some(_)) => Status::InvalidLease,
         };
         api::LeaseUseResult {
@@ -145,5 +148,42 @@ impl Body {
         self.lease = Some(lease.clone());
         self.owner = Some(owner);
         lease
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn the_lease_in_force_and_its_subleases_pass_and_older_ones_do_not() {
+        use api::lease_use_result::Status;
+        let mut body = Body::default();
+        let owner = |n: &str| api::LeaseOwner {
+            client_name: n.to_owned(),
+            user_name: String::new(),
+        };
+        let first = body.grant(owner("bridge"));
+        let second = body.grant(owner("tablet"));
+        let status = |l: &api::Lease| body.use_lease(Some(l)).status;
+        assert_eq!(status(&second), Status::Ok as i32);
+        let mut sub = second.clone();
+        sub.sequence.push(0);
+        assert_eq!(
+            status(&sub),
+            Status::Ok as i32,
+            "a sublease of the lease in force"
+        );
+        assert_eq!(status(&first), Status::Older as i32);
+        let mut other = second.clone();
+        other.epoch = "epoch-9".to_owned();
+        assert_eq!(status(&other), Status::WrongEpoch as i32);
+        assert_eq!(body.use_lease(None).status, Status::InvalidLease as i32);
+        body.owner = None;
+        assert_eq!(
+            body.use_lease(Some(&second)).status,
+            Status::Revoked as i32,
+            "returned"
+        );
     }
 }

@@ -1,5 +1,6 @@
 //! `RobotCommandService`: the body's velocity held until an end time on
-//! the robot's clock (`SE2VelocityCommand` in the `body` frame), and stop.
+//! the robot's clock (`SE2VelocityCommand` in the `body` frame), stand,
+//! stop, and a safe power-off (the body stops and its motors are cut).
 //! A command needs the lease in force and the motors on; an end time
 //! already past is `STATUS_EXPIRED`, one more than [`MAX_AHEAD_S`] ahead
 //! `STATUS_TOO_DISTANT`, each with the times in the message. Other
@@ -32,6 +33,29 @@ fn decide(
     use api::robot_command_response::Status as S;
     let place = &robot.place;
     match command.and_then(|c| c.command.as_ref()) {
+        Some(Kind::FullBodyCommand(f))
+            if matches!(f.command, Some(FullBody::SafePowerOffRequest(_))) =>
+        {
+            // Sits (the emulated body has nothing to sit) and cuts power.
+            {
+                let mut world = place.sim.world();
+                let now = world.time_s();
+                let _ = world.hold_velocity(place.index, [0.0; 3], now);
+            }
+            robot.body().motors_on = false;
+            (S::Ok, String::new())
+        }
+        Some(Kind::SynchronizedCommand(sync))
+            if matches!(
+                sync.mobility_command
+                    .as_ref()
+                    .and_then(|m| m.command.as_ref()),
+                Some(Mobility::StandRequest(_))
+            ) =>
+        {
+            // The emulated body stands whenever its motors are on.
+            (S::Ok, String::new())
+        }
         Some(Kind::FullBodyCommand(f)) if matches!(f.command, Some(FullBody::StopRequest(_))) => {
             let mut world = place.sim.world();
             let now = world.time_s();
@@ -48,7 +72,8 @@ fn decide(
             else {
                 return (
                     S::Unsupported,
-                    "the emulator obeys SE2 velocity and stop only".to_owned(),
+                    "the emulator obeys SE2 velocity, stand, stop and safe power-off only"
+                        .to_owned(),
                 );
             };
             if v.se2_frame_name != "body" {
@@ -90,7 +115,7 @@ fn decide(
         }
         _ => (
             S::Unsupported,
-            "the emulator obeys SE2 velocity and stop only".to_owned(),
+            "the emulator obeys SE2 velocity, stand, stop and safe power-off only".to_owned(),
         ),
     }
 }
