@@ -29,7 +29,7 @@ pub fn run(args: Args, shutdown: supervise::StopRequested) -> anyhow::Result<boo
     plan::check_duration(args.duration)?;
     let file = taskfile::TaskFile::load(&config)?;
     let robots = file.robots().clone();
-    let task_name = task_name(&config);
+    let task_name = runfiles::runs::task_name(&config);
     let stamp = SystemTime::now()
         .duration_since(UNIX_EPOCH)
         .map(|d| d.as_secs())
@@ -92,14 +92,6 @@ pub fn run(args: Args, shutdown: supervise::StopRequested) -> anyhow::Result<boo
     Ok(supervise::supervise(&plan, &bin_dir, &run_dir, shutdown)?)
 }
 
-/// The task's name: its file's stem.
-fn task_name(config: &Path) -> String {
-    config
-        .file_stem()
-        .map(|s| s.to_string_lossy().into_owned())
-        .unwrap_or_else(|| "task".to_owned())
-}
-
 /// What this run is (`RUN/manifest.json`): the source, the task file and
 /// its hash, the seeds, the clock, the method and budget, the machine.
 fn manifest(
@@ -134,7 +126,7 @@ fn manifest(
     Manifest {
         source: Source::of(bin_dir),
         run_id: run_id.to_owned(),
-        task: task_name(config),
+        task: runfiles::runs::task_name(config),
         task_file: config.display().to_string(),
         task_file_sha256: hash(config),
         mode: args.mode.as_str().to_owned(),

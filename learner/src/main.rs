@@ -108,9 +108,7 @@ fn parse(args: Args) -> anyhow::Result<Config> {
             fresh = true;
             // The task file is read before a folder is made for it.
             taskfile::TaskFile::load(&config)?;
-            let task = config
-                .file_stem()
-                .map_or_else(|| "task".to_owned(), |s| s.to_string_lossy().into_owned());
+            let task = runfiles::runs::task_name(&config);
             let dir = runfiles::runs::start_run(runs, &task, unix_now())?;
             runfiles::runs::join(runs, Some(dir), Some(config), args.run_id)?
         }

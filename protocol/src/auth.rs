@@ -95,12 +95,23 @@ pub fn server_tls(
             source,
         })
     };
+    Ok(server_tls_pem(
+        read("certificate", cert)?,
+        read("key", key)?,
+    ))
+}
+
+/// A server's TLS settings from its PEM certificate and key in memory
+/// (a certificate made at start, as the Spot emulator's), with the
+/// handshake bounded as [`server_tls`]'s.
+pub fn server_tls_pem(
+    cert: impl AsRef<[u8]>,
+    key: impl AsRef<[u8]>,
+) -> tonic::transport::ServerTlsConfig {
     tls_crypto();
-    let identity =
-        tonic::transport::Identity::from_pem(read("certificate", cert)?, read("key", key)?);
-    Ok(tonic::transport::ServerTlsConfig::new()
-        .identity(identity)
-        .timeout(crate::incoming::HANDSHAKE_TIMEOUT))
+    tonic::transport::ServerTlsConfig::new()
+        .identity(tonic::transport::Identity::from_pem(cert, key))
+        .timeout(crate::incoming::HANDSHAKE_TIMEOUT)
 }
 
 /// The client side: stamps `authorization: Bearer <token>` on every call

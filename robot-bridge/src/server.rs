@@ -117,6 +117,15 @@ impl Sim {
         }
     }
 
+    /// Runs [`Sim::run_clock`] on a thread of its own (`sim-clock`); it
+    /// ends after [`Sim::shutdown`].
+    pub fn spawn_clock(sim: &Arc<Self>) -> std::io::Result<std::thread::JoinHandle<()>> {
+        let sim = sim.clone();
+        std::thread::Builder::new()
+            .name("sim-clock".into())
+            .spawn(move || sim.run_clock())
+    }
+
     /// Stops the clock thread.
     pub fn shutdown(&self) {
         self.stop.store(true, Ordering::Relaxed);
@@ -784,12 +793,7 @@ pub fn run_sim(
             .map_err(|e| anyhow::anyhow!("the TLS certificate or key is unusable: {e}"))?;
     }
     let sim = Sim::new(World::new(cfg, robots));
-    let clock = {
-        let sim = sim.clone();
-        std::thread::Builder::new()
-            .name("sim-clock".into())
-            .spawn(move || sim.run_clock())?
-    };
+    let clock = Sim::spawn_clock(&sim)?;
     let runtime = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
         .enable_all()

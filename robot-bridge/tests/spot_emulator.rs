@@ -78,6 +78,15 @@ fn emulator(dir: &std::path::Path, args: &[&str]) -> Emulator {
     Emulator { child, addrs }
 }
 
+/// What the emulator wrote into `dir`: its root CA, user name, password.
+fn login(dir: &std::path::Path) -> (Vec<u8>, String, String) {
+    (
+        std::fs::read(dir.join(CA_FILE)).unwrap(),
+        std::fs::read_to_string(dir.join(USERNAME_FILE)).unwrap(),
+        std::fs::read_to_string(dir.join(PASSWORD_FILE)).unwrap(),
+    )
+}
+
 #[test]
 fn a_client_logs_in_finds_its_services_and_syncs_to_the_robots_clock() {
     let dir = scratch_dir("spot-emulator");
@@ -85,9 +94,7 @@ fn a_client_logs_in_finds_its_services_and_syncs_to_the_robots_clock() {
         &dir,
         &["--clock-skew-s", "-2.5", "--time-sync-samples", "4"],
     );
-    let ca = std::fs::read(dir.join(CA_FILE)).unwrap();
-    let user = std::fs::read_to_string(dir.join(USERNAME_FILE)).unwrap();
-    let password = std::fs::read_to_string(dir.join(PASSWORD_FILE)).unwrap();
+    let (ca, user, password) = login(&dir);
     let mode = std::os::unix::fs::PermissionsExt::mode(
         &std::fs::metadata(dir.join(PASSWORD_FILE))
             .unwrap()
@@ -211,9 +218,7 @@ fn the_emulator_refuses_to_listen_beyond_loopback() {
 
 /// Logged in, with the directory read and the clock synced.
 async fn logged_in(addr: &str, dir: &std::path::Path, name: &str) -> spot_api::client::Spot {
-    let ca = std::fs::read(dir.join(CA_FILE)).unwrap();
-    let user = std::fs::read_to_string(dir.join(USERNAME_FILE)).unwrap();
-    let password = std::fs::read_to_string(dir.join(PASSWORD_FILE)).unwrap();
+    let (ca, user, password) = login(dir);
     let mut spot = spot_api::client::Spot::new(addr, ca, name);
     spot.authenticate(&user, &password).await.unwrap();
     spot.list_services().await.unwrap();
@@ -341,9 +346,7 @@ fn a_velocity_until_an_end_time_on_the_robots_clock_moves_the_playpens_robot() {
     let robot = emulator(&dir, &["--clock-skew-s", "30"]);
     let rt = tokio::runtime::Runtime::new().unwrap();
     rt.block_on(async {
-        let ca = std::fs::read(dir.join(CA_FILE)).unwrap();
-        let user = std::fs::read_to_string(dir.join(USERNAME_FILE)).unwrap();
-        let password = std::fs::read_to_string(dir.join(PASSWORD_FILE)).unwrap();
+        let (ca, user, password) = login(&dir);
         let mut unsynced = spot_api::client::Spot::new(robot.addr(), ca, "unsynced");
         unsynced.authenticate(&user, &password).await.unwrap();
         unsynced.list_services().await.unwrap();
@@ -437,19 +440,14 @@ fn spot_check(
 ) -> (std::process::ExitStatus, serde_json::Value) {
     use std::io::Write;
     let report = dir.join(format!("check{how}.json"));
+    let (_, user, password) = login(dir);
     let mut child = Command::new(workspace_bin("robot-bridge"))
         .args(["spot", "check", "--robot", robot.addr(), how, "--ca"])
         .arg(dir.join(CA_FILE))
         .arg("--report")
         .arg(&report)
-        .env(
-            "BOSDYN_CLIENT_USERNAME",
-            std::fs::read_to_string(dir.join(USERNAME_FILE)).unwrap(),
-        )
-        .env(
-            "BOSDYN_CLIENT_PASSWORD",
-            std::fs::read_to_string(dir.join(PASSWORD_FILE)).unwrap(),
-        )
+        .env("BOSDYN_CLIENT_USERNAME", &user)
+        .env("BOSDYN_CLIENT_PASSWORD", &password)
         .stdin(Stdio::piped())
         .stdout(Stdio::null())
         .spawn()

@@ -94,6 +94,13 @@ fn io(path: &Path) -> impl FnOnce(std::io::Error) -> RunsError + '_ {
     }
 }
 
+/// A task's name as run folders spell it: its task file's stem.
+pub fn task_name(task_file: &Path) -> String {
+    task_file
+        .file_stem()
+        .map_or_else(|| "task".to_owned(), |s| s.to_string_lossy().into_owned())
+}
+
 /// Makes a fresh folder `runs/<unix_s>-<task>` (or, when two runs start
 /// in one second, the first free `runs/<unix_s>-<task>.<i>`). The caller
 /// points [`LATEST_LINK`] at it ([`point_latest`]) once its manifest and
@@ -330,6 +337,7 @@ mod tests {
     #[test]
     fn a_folder_name_becomes_a_valid_run_id() {
         assert_eq!(folder_run_id(Path::new("runs/17-sweep")), "17-sweep");
+        assert_eq!(task_name(Path::new("deploy/tasks/sweep.toml")), "sweep");
         let root = scratch("run-id");
         std::fs::create_dir_all(root.join("99-chair")).unwrap();
         point_latest(&root, &root.join("99-chair")).unwrap();

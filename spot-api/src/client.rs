@@ -143,12 +143,9 @@ pub fn check_header(
     };
     match Code::try_from(error.code) {
         Ok(Code::Ok) | Ok(Code::Unspecified) => Ok(()),
-        code => Err(SpotError::Robot {
+        _ => Err(SpotError::Robot {
             service,
-            code: code.map_or_else(
-                |_| format!("code {}", error.code),
-                |c| c.as_str_name().to_owned(),
-            ),
+            code: status_name(error.code, Code::as_str_name),
             message: error.message.clone(),
         }),
     }
@@ -247,24 +244,15 @@ impl Spot {
                 token: String::new(),
             })
             .await
-            .map_err(|status| SpotError::Rpc {
-                service: SERVICE,
-                status,
-            })?
+            .map_err(rpc(SERVICE))?
             .into_inner();
         check_header(SERVICE, reply.header.as_ref())?;
         use api::get_auth_token_response::Status;
-        match Status::try_from(reply.status) {
-            Ok(Status::Ok) => {}
-            other => {
-                return Err(SpotError::Refused {
-                    service: SERVICE,
-                    status: other.map_or_else(
-                        |_| format!("status {}", reply.status),
-                        |s| s.as_str_name().to_owned(),
-                    ),
-                });
-            }
+        if reply.status != Status::Ok as i32 {
+            return Err(SpotError::Refused {
+                service: SERVICE,
+                status: status_name(reply.status, Status::as_str_name),
+            });
         }
         self.token = Some(Bearer::token(&reply.token).map_err(|_| SpotError::Refused {
             service: SERVICE,
@@ -300,10 +288,7 @@ impl Spot {
                 header: Some(self.header()),
             })
             .await
-            .map_err(|status| SpotError::Rpc {
-                service: SERVICE,
-                status,
-            })?
+            .map_err(rpc(SERVICE))?
             .into_inner();
         check_header(SERVICE, reply.header.as_ref())?;
         self.authorities = reply
@@ -346,21 +331,14 @@ impl Spot {
                     clock_identifier: clock_identifier.clone(),
                 })
                 .await
-                .map_err(|status| SpotError::Rpc {
-                    service: SERVICE,
-                    status,
-                })?
+                .map_err(rpc(SERVICE))?
                 .into_inner();
             let client_rx = time::timestamp(SystemTime::now());
             check_header(SERVICE, reply.header.as_ref())?;
             clock_identifier = reply.clock_identifier.clone();
             let state = reply.state.unwrap_or_default();
-            let status = Status::try_from(state.status);
-            last = status.map_or_else(
-                |_| format!("status {}", state.status),
-                |s| s.as_str_name().to_owned(),
-            );
-            match status {
+            last = status_name(state.status, Status::as_str_name);
+            match Status::try_from(state.status) {
                 Ok(Status::Ok) => {
                     let estimate = state.best_estimate.unwrap_or_default();
                     let skew = ClockSkew {

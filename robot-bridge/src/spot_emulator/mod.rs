@@ -303,19 +303,8 @@ pub fn run(
     let sim = crate::server::Sim::new(crate::world::World::new(cfg, &robots));
     let identity = identity::Identity::generate()?;
     identity.write(dir, &behaviour)?;
-    protocol::auth::tls_crypto();
-    let tls = tonic::transport::ServerTlsConfig::new()
-        .identity(tonic::transport::Identity::from_pem(
-            &identity.robot_cert_pem,
-            &identity.robot_key_pem,
-        ))
-        .timeout(protocol::incoming::HANDSHAKE_TIMEOUT);
-    let clock = {
-        let sim = sim.clone();
-        std::thread::Builder::new()
-            .name("sim-clock".into())
-            .spawn(move || sim.run_clock())?
-    };
+    let tls = protocol::auth::server_tls_pem(&identity.robot_cert_pem, &identity.robot_key_pem);
+    let clock = crate::server::Sim::spawn_clock(&sim)?;
     let runtime = tokio::runtime::Builder::new_multi_thread()
         .worker_threads(2)
         .enable_all()
