@@ -55,6 +55,9 @@ fn main() -> BuildResult<()> {
     tonic_prost_build::configure()
         .build_client(true)
         .build_server(true)
+        // A service implements what it serves; the rest answer
+        // UNIMPLEMENTED (the emulator serves part of GraphNav, say).
+        .generate_default_stubs(true)
         .include_file("spot_api.rs")
         .compile_fds(compiler.file_descriptor_set())?;
     Ok(())

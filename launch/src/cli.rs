@@ -16,7 +16,7 @@ use clap::{Parser, ValueEnum};
 #[command(
     name = "launch",
     version,
-    after_help = "Examples:\n  launch sweep --duration 600\n  launch chair-tablecorner --samples 4000 --run-dir runs/chair\n  launch sweep --gpu 0"
+    after_help = "Examples:\n  launch sweep --duration 600\n  launch chair-tablecorner --samples 4000 --run-dir runs/chair\n  launch sweep --gpu 0\n  launch sweep --spot-emulator --duration 120"
 )]
 pub struct Args {
     /// Task name (deploy/tasks/<TASK>.toml) or a path to a task file.
@@ -71,6 +71,12 @@ pub struct Args {
     /// CPU allows) or realtime (a clock at `speedup` times the wall's).
     #[arg(long, value_enum)]
     pub clock: Option<Clock>,
+    /// The Spot path: the task's robots as emulated Spots on the playpen
+    /// (`robot-bridge spot-emulator`, real time), driven through the Spot
+    /// API by `robot-bridge spot`, which the actors talk to as to any
+    /// bridge.
+    #[arg(long, conflicts_with_all = ["synthetic", "clock"])]
+    pub spot_emulator: bool,
 }
 
 /// How the playpen keeps time; the bridge's `--mode`.

@@ -208,7 +208,10 @@ pub fn plan(args: &Args, facts: &Facts<'_>) -> Result<Plan, PlanError> {
     }
 
     let mut processes = Vec::new();
-    if !args.synthetic {
+    if args.spot_emulator {
+        processes.extend(spot_path(args, facts));
+        processes.push(server("reward-server", &[], args, facts));
+    } else if !args.synthetic {
         processes.push(server("robot-bridge", &["sim"], args, facts));
         processes.push(server("reward-server", &[], args, facts));
     }
@@ -287,6 +290,62 @@ fn server(binary: &'static str, first: &[&str], args: &Args, facts: &Facts<'_>) 
         },
         restart: restart_only(),
     }
+}
+
+/// Where the playpen's frame lies on the emulated Spots' map: not the
+/// identity, so that the Spot path's calibration is exercised.
+pub const EMULATED_PLAYPEN_IN_MAP: &str = "1.5,-0.5,0.3";
+
+/// The Spot path: the emulator (the playpen and its robots as Spots),
+/// then `robot-bridge spot` over it, named `robot-bridge` as the playpen's
+/// bridge is (the actors' `--bridge`, its token file).
+fn spot_path(args: &Args, facts: &Facts<'_>) -> [ProcessSpec; 2] {
+    let dir = facts.run_dir.join("spot-emulator").display().to_string();
+    let mut emulator: Vec<Arg> = text([
+        "spot-emulator",
+        "--config",
+        facts.config,
+        "--dir",
+        &dir,
+        "--playpen-in-map",
+        EMULATED_PLAYPEN_IN_MAP,
+    ])
+    .collect();
+    if let Some(seed) = args.seed {
+        emulator.extend(text(["--seed", &seed.to_string()]));
+    }
+    // The playpen's seed is the emulator's; the bridge has none.
+    let unseeded = Args {
+        seed: None,
+        ..args.clone()
+    };
+    let mut bridge = server(
+        "robot-bridge",
+        &["spot", "--emulator", &dir],
+        &unseeded,
+        facts,
+    );
+    bridge
+        .args
+        .extend(text(["--playpen-in-map", EMULATED_PLAYPEN_IN_MAP]));
+    // Logging in, syncing clocks, powering on and localising each robot.
+    bridge.ready = Readiness::Listening {
+        timeout: Duration::from_secs(120),
+    };
+    [
+        ProcessSpec {
+            name: "spot-emulator".to_owned(),
+            binary: "robot-bridge",
+            args: emulator,
+            env: Vec::new(),
+            ready: Readiness::Line {
+                needle: "spot-emulator: ready",
+                timeout: Duration::from_secs(30),
+            },
+            restart: restart_only(),
+        },
+        bridge,
+    ]
 }
 
 fn learner(args: &Args, facts: &Facts<'_>, profile: Profile) -> ProcessSpec {

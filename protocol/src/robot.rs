@@ -227,6 +227,11 @@ impl Playpen {
         Ok(self.cameras.get_image(req).await?.into_inner())
     }
 
+    /// The camera service client (any camera by name).
+    pub fn cameras(&mut self) -> &mut CameraServiceClient<Authed> {
+        &mut self.cameras
+    }
+
     /// The world service client, for resets, poses, stepping and ground
     /// truth (tests and evaluation only).
     pub fn world(&mut self) -> &mut WorldServiceClient<Authed> {

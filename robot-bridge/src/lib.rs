@@ -20,6 +20,7 @@ pub mod config {
 pub mod render;
 pub mod server;
 pub mod snapshot;
+pub mod spot_bridge;
 pub mod spot_check;
 pub mod spot_emulator;
 pub mod world;

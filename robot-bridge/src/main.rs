@@ -28,19 +28,80 @@ struct Cli {
 enum Backend {
     /// The simulated playpen.
     Sim(Box<SimArgs>),
-    /// Real Spots: `spot check` so far (the bridge itself is not built
-    /// yet).
-    Spot(SpotArgs),
+    /// Real Spots: the robots' protocol served through the Spot API
+    /// (`robot-bridge spot --config TASK ...`), or `spot check`.
+    Spot(Box<SpotArgs>),
     /// The task's robots as Spots on loopback over TLS with its own root
     /// CA (authentication, directory, time sync, lease, e-stop, power,
-    /// body velocity and robot state so far), the playpen behind them.
+    /// commands of the base, arm and claw, grasps, GraphNav localisation,
+    /// robot state, cameras), the playpen behind them.
     SpotEmulator(EmulatorArgs),
 }
 
 #[derive(Args, Debug)]
+#[command(args_conflicts_with_subcommands = true)]
 struct SpotArgs {
     #[command(subcommand)]
     action: Option<SpotAction>,
+    /// Task file: its robots, limits and cameras.
+    #[arg(long)]
+    config: Option<PathBuf>,
+    /// A Spot emulator's folder (`robot-bridge spot-emulator --dir`): its
+    /// robots, CA, login and playpen, instead of --spot/--ca/--camera.
+    #[arg(long, conflicts_with_all = ["spot", "ca", "camera"])]
+    emulator: Option<PathBuf>,
+    /// A robot of the task file and its Spot: NAME=HOST:PORT (repeat per
+    /// robot; a Spot listens on 443).
+    #[arg(long, value_parser = named_address)]
+    spot: Vec<(String, String)>,
+    /// The Spots' root CA (PEM).
+    #[arg(long)]
+    ca: Option<PathBuf>,
+    /// The login (default: $BOSDYN_CLIENT_USERNAME, as the SDK reads it).
+    #[arg(long)]
+    username: Option<String>,
+    /// File holding the password (default: $BOSDYN_CLIENT_PASSWORD).
+    #[arg(long)]
+    password_file: Option<PathBuf>,
+    /// The fixed third-person camera's CameraService, HOST:PORT.
+    #[arg(long)]
+    camera: Option<String>,
+    /// File holding the camera service's token.
+    #[arg(long)]
+    camera_token_file: Option<PathBuf>,
+    /// Address to listen on (port 0 picks one).
+    #[arg(long, default_value = "127.0.0.1:50061")]
+    listen: SocketAddr,
+    /// File holding the bearer token every call must carry (required to
+    /// listen beyond loopback).
+    #[arg(long)]
+    token_file: Option<PathBuf>,
+    /// Where the playpen's frame lies on the Spots' GraphNav map: x,y,yaw
+    /// (metres, radians), measured once when the map is recorded.
+    #[arg(long, value_parser = planar_pose, default_value = "0,0,0", allow_hyphen_values = true)]
+    playpen_in_map: [f64; 3],
+    /// Take the lease even from another owner (the tablet, say).
+    #[arg(long)]
+    take_lease: bool,
+    /// Our e-stop endpoint's timeout, seconds (a missed check-in stops
+    /// the robot).
+    #[arg(long, default_value_t = 3.0)]
+    estop_timeout_s: f64,
+    /// The oldest camera frame accepted, seconds.
+    #[arg(long, default_value_t = 1.0)]
+    max_image_age_s: f64,
+}
+
+/// `NAME=HOST:PORT`.
+fn named_address(text: &str) -> Result<(String, String), String> {
+    match text.split_once('=') {
+        Some((name, addr)) if !name.is_empty() && addr.contains(':') => {
+            Ok((name.to_owned(), addr.to_owned()))
+        }
+        _ => Err(format!(
+            "{text:?}: NAME=HOST:PORT, e.g. spot-1=192.168.80.3:443"
+        )),
+    }
 }
 
 #[derive(Subcommand, Debug)]
@@ -98,6 +159,37 @@ struct EmulatorArgs {
     /// The login's user name.
     #[arg(long, default_value = "user")]
     username: String,
+    /// Override [bridge] seed.
+    #[arg(long)]
+    seed: Option<u64>,
+    /// Where the playpen's frame lies on the robots' GraphNav map: x,y,yaw
+    /// (metres, radians); the Spot bridge's --playpen-in-map must agree.
+    #[arg(long, value_parser = planar_pose, default_value = "0,0,0", allow_hyphen_values = true)]
+    playpen_in_map: [f64; 3],
+    /// Fault: every grasp fails.
+    #[arg(long)]
+    refuse_grasps: bool,
+    /// Fault: frames are this many seconds older than they are.
+    #[arg(long, default_value_t = 0.0)]
+    image_lag_s: f64,
+    /// Fault: each image request takes this many milliseconds longer
+    /// (its frames as old when they arrive).
+    #[arg(long, default_value_t = 0)]
+    image_delay_ms: u64,
+    /// Fault: e-stop check-ins this many seconds after start are lost.
+    #[arg(long)]
+    drop_estop_checkins_after_s: Option<f64>,
+}
+
+/// `x,y,yaw` (metres, radians), each finite.
+fn planar_pose(text: &str) -> Result<[f64; 3], String> {
+    let parts: Vec<&str> = text.split(',').map(str::trim).collect();
+    let values: Vec<f64> = parts
+        .iter()
+        .map(|p| p.parse::<f64>().ok().filter(|v| v.is_finite()))
+        .collect::<Option<_>>()
+        .ok_or_else(|| format!("{text:?}: three finite numbers x,y,yaw"))?;
+    <[f64; 3]>::try_from(values).map_err(|_| format!("{text:?}: three numbers x,y,yaw"))
 }
 
 #[derive(Args, Debug)]
@@ -155,13 +247,7 @@ fn load(path: &std::path::Path) -> anyhow::Result<(BridgeConfig, Robots)> {
 
 fn run(cli: Cli) -> anyhow::Result<()> {
     let sim = match cli.backend {
-        Backend::Spot(SpotArgs {
-            action: Some(SpotAction::Check(c)),
-        }) => return spot_check(c),
-        Backend::Spot(SpotArgs { action: None }) => anyhow::bail!(
-            "the real-Spot bridge is not built yet (`robot-bridge spot check` is); `robot-bridge sim` \
-             serves the same protocol"
-        ),
+        Backend::Spot(spot) => return spot_bridge(*spot),
         Backend::SpotEmulator(e) => {
             if !(e.clock_skew_s.is_finite() && e.clock_skew_s.abs() < 1e6) {
                 anyhow::bail!(
@@ -169,13 +255,35 @@ fn run(cli: Cli) -> anyhow::Result<()> {
                     e.clock_skew_s
                 );
             }
+            if !(e.image_lag_s.is_finite() && (0.0..1e6).contains(&e.image_lag_s)) {
+                anyhow::bail!(
+                    "--image-lag-s {}: must be a finite number of seconds, 0 or more",
+                    e.image_lag_s
+                );
+            }
             let behaviour = robot_bridge::spot_emulator::Behaviour {
-                username: e.username,
-                password: format!("{:032x}", rand::random::<u128>()),
                 clock_skew_ns: (e.clock_skew_s * 1e9).round() as i128,
                 time_sync_samples: e.time_sync_samples,
+                playpen_in_map: e.playpen_in_map,
+                refuse_grasps: e.refuse_grasps,
+                image_lag_s: e.image_lag_s,
+                image_delay: std::time::Duration::from_millis(e.image_delay_ms),
+                drop_estop_checkins_after: e
+                    .drop_estop_checkins_after_s
+                    .map(|s| {
+                        std::time::Duration::try_from_secs_f64(s).map_err(|_| {
+                            anyhow::anyhow!(
+                                "--drop-estop-checkins-after-s {s}: must be a number of seconds, 0 or more"
+                            )
+                        })
+                    })
+                    .transpose()?,
+                ..robot_bridge::spot_emulator::Behaviour::new(
+                    e.username,
+                    format!("{:032x}", rand::random::<u128>()),
+                )
             };
-            return robot_bridge::spot_emulator::run(&e.config, e.host, &e.dir, behaviour);
+            return robot_bridge::spot_emulator::run(&e.config, e.host, &e.dir, behaviour, e.seed);
         }
         Backend::Sim(sim) => *sim,
     };
@@ -232,17 +340,19 @@ fn run(cli: Cli) -> anyhow::Result<()> {
     robot_bridge::server::run_sim(cfg, robots.entries(), listen, access)
 }
 
-/// `robot-bridge spot check`: the report, written and summed up; an error
-/// when the check found a problem.
-fn spot_check(c: CheckArgs) -> anyhow::Result<()> {
+/// The login: `--username` or `$BOSDYN_CLIENT_USERNAME`, the password
+/// from `--password-file` or `$BOSDYN_CLIENT_PASSWORD`.
+fn login(
+    username: Option<String>,
+    password_file: Option<&std::path::Path>,
+) -> anyhow::Result<(String, String)> {
     use anyhow::Context;
-    use robot_bridge::spot_check::{Mode, Target, check};
-    let username = match c.username {
+    let username = match username {
         Some(u) => u,
         None => std::env::var("BOSDYN_CLIENT_USERNAME")
             .context("no login: pass --username or set BOSDYN_CLIENT_USERNAME")?,
     };
-    let password = match &c.password_file {
+    let password = match password_file {
         Some(f) => std::fs::read_to_string(f)
             .with_context(|| format!("--password-file {}", f.display()))?
             .trim()
@@ -250,6 +360,79 @@ fn spot_check(c: CheckArgs) -> anyhow::Result<()> {
         None => std::env::var("BOSDYN_CLIENT_PASSWORD")
             .context("no password: pass --password-file or set BOSDYN_CLIENT_PASSWORD")?,
     };
+    Ok((username, password))
+}
+
+/// `robot-bridge spot`: `spot check`, or the bridge itself.
+fn spot_bridge(a: SpotArgs) -> anyhow::Result<()> {
+    use anyhow::Context;
+    if let Some(SpotAction::Check(c)) = a.action {
+        return spot_check(c);
+    }
+    let task = a.config.ok_or_else(|| {
+        anyhow::anyhow!("`robot-bridge spot` needs --config deploy/tasks/<task>.toml")
+    })?;
+    for (flag, v) in [
+        ("--estop-timeout-s", a.estop_timeout_s),
+        ("--max-image-age-s", a.max_image_age_s),
+    ] {
+        if !(v.is_finite() && v > 0.0 && v <= 60.0) {
+            anyhow::bail!("{flag} {v}: must be a number of seconds within (0, 60]");
+        }
+    }
+    let token = a
+        .token_file
+        .as_deref()
+        .map(protocol::auth::read_token_file)
+        .transpose()?;
+    let opts = robot_bridge::spot_bridge::Options {
+        task,
+        listen: a.listen,
+        token,
+        spots: a.spot,
+        ca_pem: Vec::new(),
+        username: String::new(),
+        password: String::new(),
+        playpen_in_map: a.playpen_in_map,
+        take_lease: a.take_lease,
+        estop_timeout: std::time::Duration::from_secs_f64(a.estop_timeout_s),
+        max_image_age: std::time::Duration::from_secs_f64(a.max_image_age_s),
+        camera: None,
+        world: None,
+    };
+    let opts = match &a.emulator {
+        Some(dir) => opts.from_emulator(dir)?,
+        None => {
+            let ca = a.ca.ok_or_else(|| {
+                anyhow::anyhow!("--ca: the Spots' root CA is needed (or --emulator DIR)")
+            })?;
+            let ca_pem = std::fs::read(&ca).with_context(|| format!("--ca {}", ca.display()))?;
+            let (username, password) = login(a.username, a.password_file.as_deref())?;
+            let camera = match a.camera {
+                Some(addr) => Some((
+                    addr,
+                    protocol::auth::ClientAccess::from_files(a.camera_token_file.as_deref(), None)?,
+                )),
+                None => None,
+            };
+            robot_bridge::spot_bridge::Options {
+                ca_pem,
+                username,
+                password,
+                camera,
+                ..opts
+            }
+        }
+    };
+    robot_bridge::spot_bridge::run(opts)
+}
+
+/// `robot-bridge spot check`: the report, written and summed up; an error
+/// when the check found a problem.
+fn spot_check(c: CheckArgs) -> anyhow::Result<()> {
+    use anyhow::Context;
+    use robot_bridge::spot_check::{Mode, Target, check};
+    let (username, password) = login(c.username, c.password_file.as_deref())?;
     let ca_pem = std::fs::read(&c.ca).with_context(|| format!("--ca {}", c.ca.display()))?;
     let target = Target {
         addr: c.robot,

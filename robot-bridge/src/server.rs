@@ -247,6 +247,28 @@ pub fn camera(world: &World, robot: Option<usize>, name: &str, px: u32) -> Resul
     }
 }
 
+/// The grasp hint pixel (`u`, `v`, within the frame) of `frame` stands
+/// for: the point it sees and the object there; `None` when it sees
+/// nothing.
+pub(crate) fn resolve_pixel(frame: &RgbdFrame, u: u32, v: u32) -> Option<GraspHint> {
+    let k = (v * frame.camera.px + u) as usize;
+    let z = f64::from(*frame.depth_m.get(k)?);
+    if z <= 0.0 {
+        return None;
+    }
+    let p = frame
+        .camera
+        .back_project(f64::from(u) + 0.5, f64::from(v) + 0.5, z);
+    let object = match frame.tags[k] {
+        Some(Tag::Object(id)) => Some(id),
+        _ => None,
+    };
+    Some(GraspHint::Resolved {
+        point: [p.x, p.y, p.z],
+        object,
+    })
+}
+
 /// What a render needs, taken from the world under its lock so that the
 /// ray casting runs without it.
 pub(crate) struct RenderJob {
@@ -323,6 +345,28 @@ impl Services {
         access: Access,
         shutdown: impl std::future::Future<Output = ()> + Send,
     ) -> Result<(), tonic::transport::Error> {
+        self.serve_some(listener, access, true, shutdown).await
+    }
+
+    /// Serves the world and the cameras but not the robots on `listener`
+    /// until `shutdown` resolves: the playpen behind the Spot emulator,
+    /// whose robots are served as Spots.
+    pub async fn serve_playpen(
+        self,
+        listener: tokio::net::TcpListener,
+        access: Access,
+        shutdown: impl std::future::Future<Output = ()> + Send,
+    ) -> Result<(), tonic::transport::Error> {
+        self.serve_some(listener, access, false, shutdown).await
+    }
+
+    async fn serve_some(
+        self,
+        listener: tokio::net::TcpListener,
+        access: Access,
+        robots: bool,
+        shutdown: impl std::future::Future<Output = ()> + Send,
+    ) -> Result<(), tonic::transport::Error> {
         use tonic::service::interceptor::InterceptedService;
         let incoming = protocol::incoming::guarded(listener);
         let check = TokenCheck::new(access.token);
@@ -330,13 +374,16 @@ impl Services {
         if let Some(tls) = access.tls {
             builder = builder.tls_config(tls)?;
         }
-        builder
-            .add_service(InterceptedService::new(
+        let robot = robots.then(|| {
+            InterceptedService::new(
                 RobotServiceServer::new(self.clone())
                     .max_decoding_message_size(ROBOT_MAX_MESSAGE_BYTES)
                     .max_encoding_message_size(ROBOT_MAX_MESSAGE_BYTES),
                 check.clone(),
-            ))
+            )
+        });
+        builder
+            .add_optional_service(robot)
             .add_service(InterceptedService::new(
                 CameraServiceServer::new(self.clone())
                     .max_decoding_message_size(ROBOT_MAX_MESSAGE_BYTES)
@@ -465,27 +512,14 @@ impl RobotService for Services {
                     }
                     RenderJob::new(&world, vec![cam], &[])
                 };
-                let frame = &job.run()[0];
-                let k = (hint.v * frame.camera.px + hint.u) as usize;
-                let z = frame.depth_m[k] as f64;
-                if z <= 0.0 {
+                let Some(resolved) = resolve_pixel(&job.run()[0], hint.u, hint.v) else {
                     return Ok(Response::new(pb::GraspReply {
                         success: false,
                         object: String::new(),
                         reason: format!("pixel ({}, {}) sees nothing", hint.u, hint.v),
                     }));
-                }
-                let p = frame
-                    .camera
-                    .back_project(hint.u as f64 + 0.5, hint.v as f64 + 0.5, z);
-                let object = match frame.tags[k] {
-                    Some(Tag::Object(id)) => Some(id),
-                    _ => None,
                 };
-                GraspHint::Resolved {
-                    point: [p.x, p.y, p.z],
-                    object,
-                }
+                resolved
             }
         };
         let outcome = self.sim.world().grasp(i, hint).map_err(status_of)?;

@@ -13,12 +13,30 @@
 use std::time::Duration;
 
 use serde::Serialize;
-use spot_api::client::{Spot, SpotError, TIME_SYNC_ROUNDS, services};
+use spot_api::client::{Spot, SpotError, TIME_SYNC_ROUNDS};
 
 /// The dry run's forward speed, m/s.
 pub const DRY_RUN_SPEED_MPS: f64 = 0.1;
 /// How long the dry run holds it.
 pub const DRY_RUN_HOLD: Duration = Duration::from_secs(1);
+/// Where the dry run moves the hand in the body frame: x, y, z, yaw (in
+/// front of the body, a little above it).
+pub const DRY_RUN_HAND: [f64; 4] = [0.6, 0.0, 0.1, 0.0];
+
+/// How far the hand moved between two robot states, in words.
+fn hand_moved(
+    before: &spot_api::bosdyn::api::RobotState,
+    after: &spot_api::bosdyn::api::RobotState,
+) -> String {
+    let hand = |s| spot_api::frames::body_and_hand(s).and_then(|(_, h)| h);
+    match (hand(before), hand(after)) {
+        (Some(a), Some(b)) => format!(
+            "{:.3} m",
+            (b.translation.vector - a.translation.vector).norm()
+        ),
+        _ => "an unknown distance (no hand in the frame tree)".to_owned(),
+    }
+}
 
 /// What the check does beyond looking.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -133,8 +151,20 @@ pub async fn check(target: &Target, mode: Mode, go: impl FnOnce() -> bool) -> Re
         }
         Err(e) => note(&mut report, e),
     }
-    if let Err(e) = spot.authority(services::GRAPH_NAV) {
-        report.problems.push(format!("localisation: {e}"));
+    // Localising moves nothing: it tells whether a fiducial is in view
+    // and the map is loaded.
+    match spot_api::graph_nav::localize_at_fiducial(&spot).await {
+        Ok(()) => match spot_api::graph_nav::seed_tform_vision(&spot).await {
+            Ok(Some(_)) => {
+                report.localisation =
+                    Some("localised on the map from the nearest fiducial".to_owned());
+            }
+            Ok(None) => report.problems.push(
+                "localisation: GraphNavService: not localised after SetLocalization".to_owned(),
+            ),
+            Err(e) => report.problems.push(format!("localisation: {e}")),
+        },
+        Err(e) => report.problems.push(format!("localisation: {e}")),
     }
     match cameras(&spot).await {
         Ok((names, rates)) => {
@@ -205,7 +235,11 @@ async fn dry_run(spot: &Spot, go: impl FnOnce() -> bool) -> Result<String, SpotE
         spot_api::power::power(spot, &l, true).await?;
         spot_api::command::stand(spot, &l).await?;
         let before = spot_api::power::robot_state(spot).await?;
-        spot_api::command::velocity(spot, &l, [DRY_RUN_SPEED_MPS, 0.0, 0.0], DRY_RUN_HOLD).await?;
+        let limbs = spot_api::command::Limbs {
+            hand: Some(DRY_RUN_HAND),
+            gripper_open: None,
+        };
+        spot_api::command::step(spot, &l, [DRY_RUN_SPEED_MPS, 0.0, 0.0], DRY_RUN_HOLD, limbs).await?;
         tokio::time::sleep(DRY_RUN_HOLD + Duration::from_millis(300)).await;
         spot_api::command::stop(spot, &l).await?;
         let after = spot_api::power::robot_state(spot).await?;
@@ -217,8 +251,10 @@ async fn dry_run(spot: &Spot, go: impl FnOnce() -> bool) -> Result<String, SpotE
             _ => "an unknown distance (no body pose in vision)".to_owned(),
         };
         Ok::<_, SpotError>(format!(
-            "base forward at {DRY_RUN_SPEED_MPS} m/s for {:.1} s: moved {d}; arm: not moved (arm commands are not built yet)",
-            DRY_RUN_HOLD.as_secs_f64()
+            "base forward at {DRY_RUN_SPEED_MPS} m/s for {:.1} s: moved {d}; hand to {:?} in the body frame: moved {}",
+            DRY_RUN_HOLD.as_secs_f64(),
+            DRY_RUN_HAND,
+            hand_moved(&before, &after)
         ))
     }
     .await;

@@ -63,18 +63,22 @@ fn emulator(dir: &std::path::Path, args: &[&str]) -> Emulator {
         .stdout(Stdio::piped())
         .spawn()
         .expect("robot-bridge starts");
-    let mut lines = std::io::BufReader::new(child.stdout.take().expect("piped")).lines();
-    let addrs = ["spot-1", "spot-2"]
-        .iter()
-        .map(|robot| {
-            let line = lines.next().expect("a line").expect("text");
-            let prefix = format!("spot-emulator: {robot} listening on ");
-            let addr = line
-                .strip_prefix(&prefix)
-                .unwrap_or_else(|| panic!("{line:?}"));
-            ((*robot).to_owned(), addr.to_owned())
-        })
-        .collect();
+    let lines = std::io::BufReader::new(child.stdout.take().expect("piped")).lines();
+    let mut addrs = Vec::new();
+    for line in lines {
+        let line = line.expect("text");
+        if line == robot_bridge::spot_emulator::READY_LINE {
+            break;
+        }
+        if let Some((robot, addr)) = line
+            .strip_prefix("spot-emulator: ")
+            .and_then(|l| l.split_once(" listening on "))
+            && robot != "playpen"
+        {
+            addrs.push((robot.to_owned(), addr.to_owned()));
+        }
+    }
+    assert_eq!(addrs.len(), 2, "spot-1 and spot-2: {addrs:?}");
     Emulator { child, addrs }
 }
 
@@ -146,15 +150,17 @@ fn a_client_logs_in_finds_its_services_and_syncs_to_the_robots_clock() {
                 services::POWER,
                 services::IMAGE,
                 services::ROBOT_COMMAND,
-                services::ROBOT_STATE
+                services::ROBOT_STATE,
+                services::MANIPULATION,
+                services::GRAPH_NAV
             ]
         );
         assert_eq!(
             spot.authority(services::TIME_SYNC).unwrap(),
             "api.spot.robot"
         );
-        let err = spot.authority(services::GRAPH_NAV).unwrap_err();
-        assert!(err.to_string().contains("\"graph-nav-service\""), "{err}");
+        let err = spot.authority("spot-cam-image").unwrap_err();
+        assert!(err.to_string().contains("\"spot-cam-image\""), "{err}");
 
         // Four samples are needed: three rounds are not enough.
         let err = spot.sync_time(3).await.unwrap_err();
@@ -482,10 +488,10 @@ fn the_check_reports_the_robot_and_moves_it_only_after_go() {
     let holder = || rt.block_on(spot_api::lease::holder(&watcher)).unwrap();
     let start = pose();
 
-    // Read only: a report, nothing taken, nothing moved; the emulator's
-    // missing localisation fails the check by name.
+    // Read only: a report, nothing taken, nothing moved; localised from
+    // a fiducial in view.
     let (status, r) = spot_check(&robot, &dir, "--readonly", "");
-    assert!(!status.success(), "{r}");
+    assert!(status.success(), "{r}");
     assert_eq!(r["authenticated"], true, "{r}");
     assert!(
         r["services"]
@@ -498,9 +504,11 @@ fn the_check_reports_the_robot_and_moves_it_only_after_go() {
     assert_eq!(r["motors"][0], false);
     assert_eq!(r["battery_percent"][0], 100.0);
     assert!(r["clock_skew_s"].as_f64().unwrap().abs() < 0.05, "{r}");
-    let problems = r["problems"].to_string();
-    assert!(problems.contains("localisation"), "{r}");
-    assert_eq!(r["problems"].as_array().unwrap().len(), 1, "{r}");
+    assert!(
+        r["localisation"].as_str().unwrap().contains("fiducial"),
+        "{r}"
+    );
+    assert_eq!(r["problems"].as_array().unwrap().len(), 0, "{r}");
     assert_eq!(r["cameras"].as_array().unwrap().len(), 10, "{r}");
     let rates = r["camera_rates_hz"].as_array().unwrap();
     assert_eq!(rates.len(), 5, "{r}");
@@ -528,7 +536,8 @@ fn the_check_reports_the_robot_and_moves_it_only_after_go() {
     assert_eq!(holder(), None, "the lease is given back");
     let state = rt.block_on(spot_api::power::robot_state(&watcher)).unwrap();
     assert!(!spot_api::power::motors(&state).0, "powered off");
-    assert_eq!(r["problems"].as_array().unwrap().len(), 1, "{r}");
+    assert!(motion.contains("hand to"), "{r}");
+    assert_eq!(r["problems"].as_array().unwrap().len(), 0, "{r}");
     drop(watcher);
     assert!(robot.stop(libc::SIGINT).success());
     std::fs::remove_dir_all(&dir).ok();

@@ -1,5 +1,7 @@
 //! Body commands: a velocity held until an end time on the robot's
-//! clock, and stop. No command goes out before time sync has converged
+//! clock (with the arm's Cartesian target in the body frame and the claw
+//! in the same synchronized command), a trajectory to a pose, stand, stop
+//! and a safe power-off. No command goes out before time sync has converged
 //! ([`crate::client::Spot::sync_time`]); an end time the robot finds
 //! already past (`STATUS_EXPIRED`) is retried with a fresh one at most
 //! [`COMMAND_ATTEMPTS`] times and then named in the error.
@@ -48,13 +50,26 @@ fn refused(r: &api::RobotCommandResponse) -> SpotError {
     }
 }
 
-/// Holds the body twist `v` (forward and leftward m/s, rad/s, body frame)
-/// for `hold`; the command's id.
-pub async fn velocity(
+/// What the arm and the gripper do over a step, besides the base.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Limbs {
+    /// The hand's target in the `body` frame: x, y, z (metres) and yaw
+    /// (radians), reached by the step's end.
+    pub hand: Option<[f64; 4]>,
+    /// The claw's opening: 0 closed, 1 fully open.
+    pub gripper_open: Option<f64>,
+}
+
+/// The claw's angle fully open, radians (0 is closed).
+pub const GRIPPER_OPEN_RAD: f64 = -std::f64::consts::FRAC_PI_2;
+
+/// Sends the command `build` makes from the clock (its end times on the
+/// robot's clock), again with fresh times while the robot finds them
+/// expired, at most [`COMMAND_ATTEMPTS`] times; the command's id.
+async fn timed(
     spot: &Spot,
     lease: &api::Lease,
-    v: [f64; 3],
-    hold: Duration,
+    build: impl Fn(&crate::time::ClockSkew) -> api::RobotCommand,
 ) -> Result<u32, SpotError> {
     use api::robot_command_response::Status;
     let clock = spot.clock().ok_or_else(|| SpotError::TimeSync {
@@ -63,29 +78,7 @@ pub async fn velocity(
     })?;
     let mut last = None;
     for _ in 0..COMMAND_ATTEMPTS {
-        let request = api::se2_velocity_command::Request {
-            end_time: Some(clock.robot_deadline(hold)),
-            se2_frame_name: "body".to_owned(),
-            velocity: Some(api::Se2Velocity {
-                linear: Some(api::Vec2 { x: v[0], y: v[1] }),
-                angular: v[2],
-            }),
-            slew_rate_limit: None,
-        };
-        let command = api::RobotCommand {
-            command: Some(api::robot_command::Command::SynchronizedCommand(
-                api::synchronized_command::Request {
-                    mobility_command: Some(api::mobility_command::Request {
-                        params: None,
-                        command: Some(api::mobility_command::request::Command::Se2VelocityRequest(
-                            request,
-                        )),
-                    }),
-                    ..Default::default()
-                },
-            )),
-        };
-        let r = send(spot, lease, command).await?;
+        let r = send(spot, lease, build(&clock)).await?;
         match Status::try_from(r.status) {
             Ok(Status::Ok) => return Ok(r.robot_command_id),
             Ok(Status::Expired) => {
@@ -107,6 +100,132 @@ pub async fn velocity(
     ))
 }
 
+fn synchronized(
+    mobility: Option<api::mobility_command::request::Command>,
+    arm: Option<api::arm_command::request::Command>,
+    gripper: Option<api::gripper_command::request::Command>,
+) -> api::RobotCommand {
+    api::RobotCommand {
+        command: Some(api::robot_command::Command::SynchronizedCommand(
+            api::synchronized_command::Request {
+                mobility_command: mobility.map(|c| api::mobility_command::Request {
+                    params: None,
+                    command: Some(c),
+                }),
+                arm_command: arm.map(|c| api::arm_command::Request {
+                    params: None,
+                    command: Some(c),
+                }),
+                gripper_command: gripper
+                    .map(|c| api::gripper_command::Request { command: Some(c) }),
+            },
+        )),
+    }
+}
+
+/// Holds the body twist `v` (forward and leftward m/s, rad/s, body frame)
+/// for `hold`; the command's id.
+pub async fn velocity(
+    spot: &Spot,
+    lease: &api::Lease,
+    v: [f64; 3],
+    hold: Duration,
+) -> Result<u32, SpotError> {
+    step(spot, lease, v, hold, Limbs::default()).await
+}
+
+/// One control step: the body twist `v` held for `hold`, the hand moved
+/// to its target in the body frame over the same time, the claw set; the
+/// command's id.
+pub async fn step(
+    spot: &Spot,
+    lease: &api::Lease,
+    v: [f64; 3],
+    hold: Duration,
+    limbs: Limbs,
+) -> Result<u32, SpotError> {
+    timed(spot, lease, |clock| {
+        let mobility = api::mobility_command::request::Command::Se2VelocityRequest(
+            api::se2_velocity_command::Request {
+                end_time: Some(clock.robot_deadline(hold)),
+                se2_frame_name: "body".to_owned(),
+                velocity: Some(api::Se2Velocity {
+                    linear: Some(api::Vec2 { x: v[0], y: v[1] }),
+                    angular: v[2],
+                }),
+                slew_rate_limit: None,
+            },
+        );
+        let arm = limbs.hand.map(|[x, y, z, yaw]| {
+            let pose = crate::frames::from_planar([x, y, yaw], z);
+            api::arm_command::request::Command::ArmCartesianCommand(
+                api::arm_cartesian_command::Request {
+                    root_frame_name: "body".to_owned(),
+                    pose_trajectory_in_task: Some(api::Se3Trajectory {
+                        points: vec![api::Se3TrajectoryPoint {
+                            pose: Some(crate::frames::se3(&pose)),
+                            velocity: None,
+                            time_since_reference: Some(crate::time::duration_from_nanos(
+                                hold.as_nanos() as i128,
+                            )),
+                        }],
+                        reference_time: Some(clock.robot_deadline(Duration::ZERO)),
+                        ..Default::default()
+                    }),
+                    ..Default::default()
+                },
+            )
+        });
+        let gripper = limbs.gripper_open.map(|open| {
+            api::gripper_command::request::Command::ClawGripperCommand(
+                api::claw_gripper_command::Request {
+                    trajectory: Some(api::ScalarTrajectory {
+                        points: vec![api::ScalarTrajectoryPoint {
+                            point: open.clamp(0.0, 1.0) * GRIPPER_OPEN_RAD,
+                            velocity: None,
+                            time_since_reference: None,
+                        }],
+                        ..Default::default()
+                    }),
+                    ..Default::default()
+                },
+            )
+        });
+        synchronized(Some(mobility), arm, gripper)
+    })
+    .await
+}
+
+/// Walks the body to `goal` (x, y, yaw) in `frame` (`vision`, `odom`) by
+/// Spot's own trajectory controller, the command ending after `within`;
+/// the command's id. Whether it arrived is the robot state's to tell.
+pub async fn trajectory(
+    spot: &Spot,
+    lease: &api::Lease,
+    frame: &str,
+    goal: [f64; 3],
+    within: Duration,
+) -> Result<u32, SpotError> {
+    timed(spot, lease, |clock| {
+        let mobility = api::mobility_command::request::Command::Se2TrajectoryRequest(
+            api::se2_trajectory_command::Request {
+                end_time: Some(clock.robot_deadline(within)),
+                se2_frame_name: frame.to_owned(),
+                trajectory: Some(api::Se2Trajectory {
+                    points: vec![api::Se2TrajectoryPoint {
+                        pose: Some(crate::frames::se2(goal)),
+                        time_since_reference: Some(crate::time::duration_from_nanos(0)),
+                    }],
+                    reference_time: Some(clock.robot_deadline(Duration::ZERO)),
+                    ..Default::default()
+                }),
+            },
+        );
+        synchronized(Some(mobility), None, None)
+    })
+    .await
+}
+
 /// Stops the body.
 pub async fn stop(spot: &Spot, lease: &api::Lease) -> Result<(), SpotError> {
     full_body(
@@ -119,19 +238,13 @@ pub async fn stop(spot: &Spot, lease: &api::Lease) -> Result<(), SpotError> {
 
 /// Stands the body up (before it walks).
 pub async fn stand(spot: &Spot, lease: &api::Lease) -> Result<(), SpotError> {
-    let command = api::RobotCommand {
-        command: Some(api::robot_command::Command::SynchronizedCommand(
-            api::synchronized_command::Request {
-                mobility_command: Some(api::mobility_command::Request {
-                    params: None,
-                    command: Some(api::mobility_command::request::Command::StandRequest(
-                        api::stand_command::Request {},
-                    )),
-                }),
-                ..Default::default()
-            },
+    let command = synchronized(
+        Some(api::mobility_command::request::Command::StandRequest(
+            api::stand_command::Request {},
         )),
-    };
+        None,
+        None,
+    );
     let r = send(spot, lease, command).await?;
     if r.status == api::robot_command_response::Status::Ok as i32 {
         Ok(())

@@ -27,6 +27,17 @@ pub struct Shot {
     pub age: Duration,
     /// fx, fy, cx, cy (pinhole sources).
     pub intrinsics: Option<[f64; 4]>,
+    /// The sensor's frame name.
+    pub sensor_frame: String,
+    /// The frame tree as the frame was taken (the sensor in it).
+    pub snapshot: api::FrameTreeSnapshot,
+}
+
+impl Shot {
+    /// `vision_tform_sensor` as the frame was taken.
+    pub fn vision_tform_sensor(&self) -> Option<nalgebra::Isometry3<f64>> {
+        crate::frames::tform(&self.snapshot, "vision", &self.sensor_frame)
+    }
 }
 
 fn client(
@@ -105,7 +116,10 @@ pub async fn get(spot: &Spot, names: &[&str], max_age: Duration) -> Result<Vec<S
                     ),
                 ));
             }
-            decode(&name, &source, shot.image.unwrap_or_default(), age)
+            let mut decoded = decode(&name, &source, shot.image.unwrap_or_default(), age)?;
+            decoded.sensor_frame = shot.frame_name_image_sensor;
+            decoded.snapshot = shot.transforms_snapshot.unwrap_or_default();
+            Ok(decoded)
         })
         .collect()
 }
@@ -140,6 +154,8 @@ fn decode(
         depth_m: None,
         age,
         intrinsics,
+        sensor_frame: String::new(),
+        snapshot: api::FrameTreeSnapshot::default(),
     };
     match (
         Format::try_from(image.format),

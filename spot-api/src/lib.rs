@@ -5,13 +5,18 @@
 //! committed), and the client side a bridge needs ([`client::Spot`]:
 //! TLS by authority, the token, the answer headers, time sync; the
 //! lease kept, our e-stop endpoint checked in, motor power, body
-//! velocity until an end time on the robot's clock, camera frames).
+//! velocity until an end time on the robot's clock with the arm and the
+//! claw, trajectories, camera frames, grasps by pixel, GraphNav
+//! localisation, frame trees).
 
 pub mod client;
 pub mod command;
 pub mod estop;
+pub mod frames;
+pub mod graph_nav;
 pub mod image;
 pub mod lease;
+pub mod manipulation;
 pub mod power;
 pub mod time;
 

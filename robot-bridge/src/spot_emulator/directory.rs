@@ -40,6 +40,16 @@ pub const SERVED: &[(&str, &str, &str)] = &[
         "bosdyn.api.RobotStateService",
         API_AUTHORITY,
     ),
+    (
+        services::MANIPULATION,
+        "bosdyn.api.ManipulationApiService",
+        API_AUTHORITY,
+    ),
+    (
+        services::GRAPH_NAV,
+        "bosdyn.api.graph_nav.GraphNavService",
+        API_AUTHORITY,
+    ),
 ];
 
 /// The e-stop's authority (a name of its own, as on the robot: the

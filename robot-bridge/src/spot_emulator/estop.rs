@@ -106,6 +106,11 @@ impl api::estop_service_server::EstopService for Estop {
         request: Request<api::EstopCheckInRequest>,
     ) -> Result<Response<api::EstopCheckInResponse>, Status> {
         let received = self.0.now_ns();
+        if let Some(after) = self.0.behaviour.drop_estop_checkins_after
+            && self.0.started.elapsed() > after
+        {
+            return Err(Status::unavailable("the check-in was lost (fault knob)"));
+        }
         let r = request.into_inner();
         use api::estop_check_in_response::Status as S;
         let mut body = self.0.body();

@@ -65,21 +65,23 @@ impl Identity {
     pub fn write(&self, dir: &Path, behaviour: &Behaviour) -> anyhow::Result<()> {
         use anyhow::Context;
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
-        let write = |name: &str, text: &str, private: bool| -> anyhow::Result<()> {
-            let path = dir.join(name);
-            let mut options = std::fs::OpenOptions::new();
-            options.write(true).create(true).truncate(true);
-            if private {
-                use std::os::unix::fs::OpenOptionsExt;
-                options.mode(0o600);
-            }
-            options
-                .open(&path)
-                .and_then(|mut f| f.write_all(text.as_bytes()))
-                .with_context(|| format!("writing {}", path.display()))
-        };
-        write(CA_FILE, &self.ca_pem, false)?;
-        write(USERNAME_FILE, &behaviour.username, false)?;
-        write(PASSWORD_FILE, &behaviour.password, true)
+        write_file(&dir.join(CA_FILE), &self.ca_pem, false)?;
+        write_file(&dir.join(USERNAME_FILE), &behaviour.username, false)?;
+        write_file(&dir.join(PASSWORD_FILE), &behaviour.password, true)
     }
+}
+
+/// Writes `text` to `path`, readable by this user alone when `private`.
+pub fn write_file(path: &Path, text: &str, private: bool) -> anyhow::Result<()> {
+    use anyhow::Context;
+    let mut options = std::fs::OpenOptions::new();
+    options.write(true).create(true).truncate(true);
+    if private {
+        use std::os::unix::fs::OpenOptionsExt;
+        options.mode(0o600);
+    }
+    options
+        .open(path)
+        .and_then(|mut f| f.write_all(text.as_bytes()))
+        .with_context(|| format!("writing {}", path.display()))
 }

@@ -13,6 +13,7 @@ use tonic::{Request, Response, Status};
 
 use super::Robot;
 use crate::render::{BodyCamera, Camera};
+use spot_api::frames::se3;
 
 /// The emulated sources' width and height, pixels.
 pub const IMAGE_PX: u32 = 128;
@@ -33,7 +34,7 @@ fn spot_name(mount: BodyCamera) -> &'static str {
 }
 
 /// The source `name` stands for: a camera and whether it is depth.
-fn source(name: &str) -> Option<(BodyCamera, bool)> {
+pub(super) fn source(name: &str) -> Option<(BodyCamera, bool)> {
     BodyCamera::ALL.iter().find_map(|&m| {
         let s = spot_name(m);
         if name == format!("{s}_fisheye_image") {
@@ -79,24 +80,6 @@ fn describe(name: &str, camera: &Camera, depth: bool) -> api::ImageSource {
             }),
         })),
         ..Default::default()
-    }
-}
-
-fn se3(pose: &nalgebra::Isometry3<f64>) -> api::Se3Pose {
-    let t = pose.translation.vector;
-    let q = pose.rotation;
-    api::Se3Pose {
-        position: Some(api::Vec3 {
-            x: t.x,
-            y: t.y,
-            z: t.z,
-        }),
-        rotation: Some(api::Quaternion {
-            x: q.i,
-            y: q.j,
-            z: q.k,
-            w: q.w,
-        }),
     }
 }
 
@@ -148,6 +131,12 @@ impl api::image_service_server::ImageService for Image {
     ) -> Result<Response<api::GetImageResponse>, Status> {
         let received = self.0.now_ns();
         let r = request.into_inner();
+        // The fault knobs: frames older than they are, and slow ones
+        // (taken now, delivered late).
+        let taken = self.0.now_ns() - (self.0.behaviour.image_lag_s * 1e9) as i128;
+        if !self.0.behaviour.image_delay.is_zero() {
+            tokio::time::sleep(self.0.behaviour.image_delay).await;
+        }
         use api::image::{Format, PixelFormat};
         use api::image_response::Status as S;
         let mut image_responses = Vec::new();
@@ -170,7 +159,6 @@ impl api::image_service_server::ImageService for Image {
             }
             .run()
             .remove(0);
-            let acquired = self.0.now_ns();
             let raw = want.image_format == Format::Raw as i32;
             let (data, format, pixel_format) = if depth {
                 let mm: Vec<u8> = frame
@@ -205,12 +193,12 @@ impl api::image_service_server::ImageService for Image {
                 sensor.clone(),
                 api::frame_tree_snapshot::ParentEdge {
                     parent_frame_name: "vision".to_owned(),
-                    parent_tform_child: Some(se3(&frame.camera.pose)),
+                    parent_tform_child: Some(se3(&self.0.in_vision(&frame.camera.pose))),
                 },
             )];
             image_responses.push(api::ImageResponse {
                 shot: Some(api::ImageCapture {
-                    acquisition_time: Some(spot_api::time::from_nanos(acquired)),
+                    acquisition_time: Some(spot_api::time::from_nanos(taken)),
                     transforms_snapshot: Some(api::FrameTreeSnapshot {
                         child_to_parent_edge_map: edges.into_iter().collect(),
                     }),

@@ -1,7 +1,8 @@
 //! `RobotStateService`: the motors' power, the e-stop's state, a battery
-//! that never runs down and the
-//! body's pose in the `vision` and `odom` frames (both the playpen's in
-//! the emulator), with the acquisition time on the robot's clock.
+//! that never runs down, the claw, and the frame tree (the body in the
+//! `vision` and `odom` frames, which start where the body stood when the
+//! emulator started, and the hand in the body's), with the acquisition
+//! time on the robot's clock.
 
 use std::sync::Arc;
 
@@ -54,6 +55,7 @@ impl api::robot_state_service_server::RobotStateService for RobotState {
                 state_description: reason.unwrap_or_default(),
             }],
             kinematic_state: Some(kinematics(&self.0, now)),
+            manipulator_state: Some(manipulator(&self.0)),
             // The emulated battery never runs down.
             battery_states: vec![api::BatteryState {
                 timestamp: now,
@@ -94,45 +96,44 @@ impl api::robot_state_service_server::RobotStateService for RobotState {
     }
 }
 
-/// The body's pose in the playpen as the frame tree a Spot reports:
-/// `vision` at the root, `body` and `odom` under it.
-fn kinematics(robot: &Robot, at: Option<spot_api::prost_types::Timestamp>) -> api::KinematicState {
-    let pose = robot.place.sim.world().robot_pose(robot.place.index);
-    let (s, c) = (pose.yaw / 2.0).sin_cos();
-    let body = api::Se3Pose {
-        position: Some(api::Vec3 {
-            x: pose.x,
-            y: pose.y,
-            z: 0.0,
-        }),
-        rotation: Some(api::Quaternion {
-            x: 0.0,
-            y: 0.0,
-            z: s,
-            w: c,
-        }),
-    };
-    let identity = api::Se3Pose {
-        position: Some(api::Vec3::default()),
-        rotation: Some(api::Quaternion {
-            w: 1.0,
-            ..Default::default()
-        }),
-    };
-    let edge = |parent: &str, pose: api::Se3Pose| api::frame_tree_snapshot::ParentEdge {
-        parent_frame_name: parent.to_owned(),
-        parent_tform_child: Some(pose),
-    };
+/// The frame tree a Spot reports: `vision` at the root (where the body
+/// stood at start, on the floor), `odom` on it, `body` under it
+/// ([`super::BODY_HEIGHT_M`] up when standing) and `hand` under the body.
+pub(super) fn kinematics(
+    robot: &Robot,
+    at: Option<spot_api::prost_types::Timestamp>,
+) -> api::KinematicState {
+    use spot_api::frames::{from_planar, se3};
+    let body = robot.body_in_vision();
+    let hand = robot.place.sim.world().observe(robot.place.index).hand;
+    let body_hand = from_planar([hand.x, hand.y, hand.yaw], hand.z - super::BODY_HEIGHT_M);
+    let edge =
+        |parent: &str, pose: &nalgebra::Isometry3<f64>| api::frame_tree_snapshot::ParentEdge {
+            parent_frame_name: parent.to_owned(),
+            parent_tform_child: Some(se3(pose)),
+        };
+    let identity = nalgebra::Isometry3::identity();
     let edges = [
-        ("vision".to_owned(), edge("", identity)),
-        ("odom".to_owned(), edge("vision", identity)),
-        ("body".to_owned(), edge("vision", body)),
+        ("vision".to_owned(), edge("", &identity)),
+        ("odom".to_owned(), edge("vision", &identity)),
+        ("body".to_owned(), edge("vision", &body)),
+        ("hand".to_owned(), edge("body", &body_hand)),
     ];
     api::KinematicState {
         acquisition_timestamp: at,
         transforms_snapshot: Some(api::FrameTreeSnapshot {
             child_to_parent_edge_map: edges.into_iter().collect(),
         }),
+        ..Default::default()
+    }
+}
+
+/// The claw: how open and whether it holds something.
+fn manipulator(robot: &Robot) -> api::ManipulatorState {
+    let seen = robot.place.sim.world().observe(robot.place.index);
+    api::ManipulatorState {
+        gripper_open_percentage: if seen.gripper_open { 100.0 } else { 0.0 },
+        is_gripper_holding_item: seen.holding.is_some(),
         ..Default::default()
     }
 }

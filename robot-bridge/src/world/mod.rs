@@ -79,7 +79,7 @@ pub use dustpan::{
 };
 pub use error::WorldError;
 pub use grasp::{GRASP_HINT_RADIUS_M, GraspHint, GraspOutcome};
-pub use motion::{CommandOutcome, NavStatus, footprint_corners};
+pub use motion::{CommandOutcome, NavStatus, clearance, footprint_corners, railing_fraction};
 pub use pose::{Pose2, integrate_twist, wrap_angle};
 pub use scene::{
     BAG_HALF_M, BROOM_HEAD_HALF_M, ObjectId, PEN_X_M, PEN_Y_M, ROBOT_HALF_M, TABLE_HALF_M,

@@ -8,7 +8,7 @@ use nalgebra::Vector2;
 
 use super::error::invalid_arg;
 use super::{
-    Command, Gripper, HAND_X_RANGE, HAND_Y_RANGE, HAND_Z_RANGE, PEN_X_M, PEN_Y_M, Pose2,
+    Command, Gripper, HAND_X_RANGE, HAND_Y_RANGE, HAND_Z_RANGE, HandPose, PEN_X_M, PEN_Y_M, Pose2,
     ROBOT_HALF_M, World, WorldError, integrate_twist, wrap_angle,
 };
 
@@ -114,17 +114,13 @@ impl World {
             until_s: self.time_s + dt - 1e-9,
         });
         r.hand_target = c.hand;
-        let mut events = Vec::new();
-        match c.gripper {
-            Gripper::Keep => {}
-            Gripper::Close => self.robots[index].gripper_open = false,
-            Gripper::Open => {
-                if let Some(event) = self.release(index) {
-                    events.push(event);
-                }
-                self.robots[index].gripper_open = true;
-            }
+        let events = match c.gripper {
+            Gripper::Keep => None,
+            Gripper::Close => self.set_gripper(index, false),
+            Gripper::Open => self.set_gripper(index, true),
         }
+        .into_iter()
+        .collect();
         Ok(CommandOutcome {
             allowed_fraction: allowed,
             events,
@@ -168,38 +164,45 @@ impl World {
     /// The largest fraction of a constant body twist held for `dt` that
     /// keeps the footprint `railing_margin_m` inside the pen (1: all).
     fn allowed_fraction(&self, start: Pose2, vel: [f64; 3], dt: f64) -> f64 {
-        let at = |s: f64| integrate_twist(start, vel, dt * s);
-        let ok =
-            |s: f64| self.footprint_clear(at(s)) || self.clearance(at(s)) >= self.clearance(start);
-        const SAMPLES: usize = 20;
-        for k in 1..=SAMPLES {
-            let s = k as f64 / SAMPLES as f64;
-            if !ok(s) {
-                let (mut lo, mut hi) = ((k - 1) as f64 / SAMPLES as f64, s);
-                for _ in 0..12 {
-                    let mid = 0.5 * (lo + hi);
-                    if ok(mid) {
-                        lo = mid;
-                    } else {
-                        hi = mid;
-                    }
-                }
-                return lo;
-            }
-        }
-        1.0
-    }
-
-    /// Smallest distance from the footprint's corners to the railings.
-    fn clearance(&self, pose: Pose2) -> f64 {
-        footprint_corners(pose)
-            .iter()
-            .map(|[x, y]| x.min(PEN_X_M - x).min(*y).min(PEN_Y_M - y))
-            .fold(f64::INFINITY, f64::min)
+        railing_fraction(self.cfg.railing_margin_m, start, vel, dt)
     }
 
     pub(super) fn footprint_clear(&self, pose: Pose2) -> bool {
-        self.clearance(pose) >= self.cfg.railing_margin_m
+        clearance(pose) >= self.cfg.railing_margin_m
+    }
+
+    /// Sets robot `index`'s hand target relative to the body; a target
+    /// outside the arm's ranges is refused naming the field.
+    pub fn set_hand_target(&mut self, index: usize, hand: HandPose) -> Result<(), WorldError> {
+        let checks: [(&str, f64, [f64; 2]); 4] = [
+            ("hand_x_m", hand.x, HAND_X_RANGE),
+            ("hand_y_m", hand.y, HAND_Y_RANGE),
+            ("hand_z_m", hand.z, HAND_Z_RANGE),
+            (
+                "hand_yaw_rad",
+                hand.yaw,
+                [-std::f64::consts::PI, std::f64::consts::PI],
+            ),
+        ];
+        for (field, value, [lo, hi]) in checks {
+            if !(value.is_finite() && (lo..=hi).contains(&value)) {
+                return Err(invalid_arg(
+                    field,
+                    value,
+                    format!("must be within {lo:.4}..={hi:.4}"),
+                ));
+            }
+        }
+        self.robots[index].hand_target = hand;
+        Ok(())
+    }
+
+    /// Opens or closes robot `index`'s gripper; opening lets go of what
+    /// the hand holds (the event, if it held something).
+    pub fn set_gripper(&mut self, index: usize, open: bool) -> Option<String> {
+        let event = if open { self.release(index) } else { None };
+        self.robots[index].gripper_open = open;
+        event
     }
 
     /// Starts a navigation through `waypoints` (the last one is the goal),
@@ -322,6 +325,41 @@ impl World {
         let dyaw = wrap_angle(r.hand_target.yaw - r.hand.yaw);
         r.hand.yaw = wrap_angle(r.hand.yaw + dyaw.clamp(-3.0 * dt, 3.0 * dt));
     }
+}
+
+/// Smallest distance from the footprint's corners at `pose` to the
+/// railings.
+pub fn clearance(pose: Pose2) -> f64 {
+    footprint_corners(pose)
+        .iter()
+        .map(|[x, y]| x.min(PEN_X_M - x).min(*y).min(PEN_Y_M - y))
+        .fold(f64::INFINITY, f64::min)
+}
+
+/// The largest fraction of the body twist `vel` (body frame) held for
+/// `dt` from `start` that keeps the footprint `margin_m` inside the pen
+/// (1: all), checked along the motion; a footprint already closer may
+/// still move away. The playpen and the Spot bridge clip alike.
+pub fn railing_fraction(margin_m: f64, start: Pose2, vel: [f64; 3], dt: f64) -> f64 {
+    let at = |s: f64| integrate_twist(start, vel, dt * s);
+    let ok = |s: f64| clearance(at(s)) >= margin_m || clearance(at(s)) >= clearance(start);
+    const SAMPLES: usize = 20;
+    for k in 1..=SAMPLES {
+        let s = k as f64 / SAMPLES as f64;
+        if !ok(s) {
+            let (mut lo, mut hi) = ((k - 1) as f64 / SAMPLES as f64, s);
+            for _ in 0..12 {
+                let mid = 0.5 * (lo + hi);
+                if ok(mid) {
+                    lo = mid;
+                } else {
+                    hi = mid;
+                }
+            }
+            return lo;
+        }
+    }
+    1.0
 }
 
 /// The footprint's corners at `pose`.

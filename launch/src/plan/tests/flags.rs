@@ -107,3 +107,55 @@ fn the_mode_reaches_the_actors_spelled_as_given() {
         assert_eq!(value_of(&p, "learner", "--mode"), None);
     }
 }
+
+#[test]
+fn the_spot_emulator_puts_the_spot_path_between_the_actors_and_the_playpen() {
+    let p = plan_of(&["--spot-emulator", "--seed", "5"]);
+    assert_eq!(
+        names(&p),
+        [
+            "spot-emulator",
+            "robot-bridge",
+            "reward-server",
+            "learner",
+            "actor-spot-1",
+            "actor-spot-2"
+        ]
+    );
+    let emulator = line(&p, "spot-emulator");
+    assert_eq!(emulator[0], "spot-emulator");
+    assert_eq!(
+        value_of(&p, "spot-emulator", "--dir").as_deref(),
+        Some("runs/r/spot-emulator")
+    );
+    assert_eq!(
+        value_of(&p, "spot-emulator", "--seed").as_deref(),
+        Some("5")
+    );
+    // The bridge drives the emulator's Spots, on the map's calibration the
+    // emulator was given, and is the actors' bridge.
+    let bridge = line(&p, "robot-bridge");
+    assert_eq!(bridge[..3], ["spot", "--emulator", "runs/r/spot-emulator"]);
+    assert_eq!(value_of(&p, "robot-bridge", "--seed"), None);
+    for name in ["spot-emulator", "robot-bridge"] {
+        assert_eq!(
+            value_of(&p, name, "--playpen-in-map").as_deref(),
+            Some(crate::plan::EMULATED_PLAYPEN_IN_MAP),
+            "{name}"
+        );
+    }
+    let actor = &p.processes[names(&p).iter().position(|n| *n == "actor-spot-1").unwrap()];
+    assert!(
+        actor
+            .args
+            .contains(&Arg::AddressOf("robot-bridge".to_owned()))
+    );
+    // The emulator stops last: the bridge sits its robots down first.
+    assert_eq!(p.stop_order.last(), Some(&0));
+    for other in ["--synthetic", "--clock=fast"] {
+        assert!(
+            Args::try_parse_from(["launch", "sweep", "--spot-emulator", other]).is_err(),
+            "{other}: the Spot path is the playpen in real time"
+        );
+    }
+}
