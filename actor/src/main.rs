@@ -429,11 +429,24 @@ fn run_robot(config: Config) -> anyhow::Result<()> {
         mode: format!("{:?}", config.actor.mode),
         ..Summary::default()
     };
-    let links = match Links::connect(&transport, &config.actor, &config.robot) {
+    let mut links = match Links::connect(&transport, &config.actor, &config.robot) {
         Ok(l) => l,
         Err(LoopError::Stopped) => return Ok(()),
         Err(e) => return Err(e.into()),
     };
+    if let Some(dir) = &config.task.goal_photos {
+        let info = protocol::recorded::CameraInfo::read(dir).context("[task] goal_photos")?;
+        let photos = (0..config.task.goals.len())
+            .map(|k| protocol::recorded::read_frame(dir, &info, &format!("goal-{k}"), 0.0))
+            .collect::<Result<Vec<_>, _>>()
+            .context("[task] goal_photos")?;
+        tracing::info!(
+            "goals from {} photographs in {}",
+            photos.len(),
+            dir.display()
+        );
+        links.use_goal_photos(photos);
+    }
     tracing::info!(
         robot = %config.robot,
         bridge = %config.actor.bridge,

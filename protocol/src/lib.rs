@@ -30,6 +30,7 @@ pub mod command;
 pub mod incoming;
 pub mod pb;
 pub mod pose;
+pub mod recorded;
 pub mod reward;
 pub mod robot;
 

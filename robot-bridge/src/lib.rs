@@ -17,6 +17,7 @@
 pub mod config {
     pub use taskfile::bridge::*;
 }
+pub mod camera;
 pub mod render;
 pub mod server;
 pub mod snapshot;

@@ -36,6 +36,60 @@ enum Backend {
     /// commands of the base, arm and claw, grasps, GraphNav localisation,
     /// robot state, cameras), the playpen behind them.
     SpotEmulator(EmulatorArgs),
+    /// The fixed third-person camera as a CameraService of its own:
+    /// `camera serve --recorded DIR` replays a recording, `camera record`
+    /// makes one from any CameraService.
+    Camera(CameraArgs),
+}
+
+#[derive(Args, Debug)]
+struct CameraArgs {
+    #[command(subcommand)]
+    action: CameraAction,
+}
+
+#[derive(Subcommand, Debug)]
+enum CameraAction {
+    /// Serve a recording's frames, round and round, at their rate.
+    Serve {
+        /// The recording (camera.json, NAME-color.png, NAME-depth.png).
+        #[arg(long)]
+        recorded: PathBuf,
+        /// Frames a second.
+        #[arg(long, default_value_t = 10.0)]
+        fps: f64,
+        /// Address to listen on (port 0 picks one).
+        #[arg(long, default_value = "127.0.0.1:50063")]
+        listen: SocketAddr,
+        /// File holding the bearer token every call must carry (required
+        /// to listen beyond loopback).
+        #[arg(long)]
+        token_file: Option<PathBuf>,
+    },
+    /// Record a CameraService's frames.
+    Record {
+        /// The CameraService, HOST:PORT.
+        #[arg(long)]
+        from: String,
+        /// File holding its token.
+        #[arg(long)]
+        token_file: Option<PathBuf>,
+        /// The camera to record.
+        #[arg(long, default_value = "third_person")]
+        camera: String,
+        /// Its side in pixels (0: the service's size).
+        #[arg(long, default_value_t = 0)]
+        image_px: u32,
+        /// How many frames.
+        #[arg(long, default_value_t = 100)]
+        frames: u32,
+        /// Milliseconds between frames.
+        #[arg(long, default_value_t = 100)]
+        every_ms: u64,
+        /// The recording's folder.
+        #[arg(long)]
+        out: PathBuf,
+    },
 }
 
 #[derive(Args, Debug)]
@@ -248,6 +302,45 @@ fn load(path: &std::path::Path) -> anyhow::Result<(BridgeConfig, Robots)> {
 fn run(cli: Cli) -> anyhow::Result<()> {
     let sim = match cli.backend {
         Backend::Spot(spot) => return spot_bridge(*spot),
+        Backend::Camera(CameraArgs {
+            action:
+                CameraAction::Serve {
+                    recorded,
+                    fps,
+                    listen,
+                    token_file,
+                },
+        }) => {
+            let token = token_file
+                .as_deref()
+                .map(protocol::auth::read_token_file)
+                .transpose()?;
+            let replay = robot_bridge::camera::Replay::load(&recorded, fps)?;
+            return robot_bridge::camera::serve(replay, listen, token);
+        }
+        Backend::Camera(CameraArgs {
+            action:
+                CameraAction::Record {
+                    from,
+                    token_file,
+                    camera,
+                    image_px,
+                    frames,
+                    every_ms,
+                    out,
+                },
+        }) => {
+            let access = protocol::auth::ClientAccess::from_files(token_file.as_deref(), None)?;
+            return robot_bridge::camera::record(
+                &from,
+                &access,
+                &camera,
+                image_px,
+                frames,
+                std::time::Duration::from_millis(every_ms),
+                &out,
+            );
+        }
         Backend::SpotEmulator(e) => {
             if !(e.clock_skew_s.is_finite() && e.clock_skew_s.abs() < 1e6) {
                 anyhow::bail!(

@@ -21,6 +21,15 @@ pub struct TaskInfo {
     /// in dustpan stand-up and sweeping).
     #[serde(default)]
     pub goals: Vec<[f64; 3]>,
+    /// A folder of third-person photographs of the goals, one per goal of
+    /// `goals` in order (`goal-0`, `goal-1`, ... in the recorded-frames
+    /// format: `camera.json`, `goal-K-color.png`, `goal-K-depth.png`),
+    /// relative to the working directory. The actor takes the goal
+    /// states and the pixel profile's goal frames from them instead of
+    /// rendering the goals (the chair tasks, whose goals come from goal
+    /// images).
+    #[serde(default)]
+    pub goal_photos: Option<std::path::PathBuf>,
 }
 
 impl Default for TaskInfo {
@@ -29,6 +38,7 @@ impl Default for TaskInfo {
             name: String::new(),
             horizon: 16,
             goals: Vec::new(),
+            goal_photos: None,
         }
     }
 }
@@ -54,6 +64,26 @@ impl TaskInfo {
                 format!("{goal:?}"),
                 "every goal must be three finite numbers [x_m, y_m, yaw_rad]",
             ));
+        }
+        if let Some(photos) = &task.goal_photos {
+            if !task.name.starts_with("chair") {
+                return Err(invalid(
+                    path,
+                    "task",
+                    "goal_photos",
+                    photos.display(),
+                    "only the chair tasks take their goals from images",
+                ));
+            }
+            if task.goals.is_empty() {
+                return Err(invalid(
+                    path,
+                    "task",
+                    "goal_photos",
+                    photos.display(),
+                    "one photograph per goal of `goals`, which is empty",
+                ));
+            }
         }
         Ok(())
     }
@@ -178,6 +208,33 @@ impl Robots {
 
 #[cfg(test)]
 mod tests {
+
+    #[test]
+    fn goal_photos_need_a_chair_task_and_its_goals() {
+        let path = Path::new("task.toml");
+        let chair = TaskInfo {
+            name: "chair-tablecorner".into(),
+            goals: vec![[4.4, 2.4, 0.0]],
+            goal_photos: Some("goals".into()),
+            ..TaskInfo::default()
+        };
+        assert!(chair.validate(path).is_ok());
+        let sweep = TaskInfo {
+            name: "sweep".into(),
+            ..chair.clone()
+        };
+        let err = sweep.validate(path).unwrap_err().to_string();
+        assert!(
+            err.contains("goal_photos") && err.contains("chair"),
+            "{err}"
+        );
+        let none = TaskInfo {
+            goals: vec![],
+            ..chair
+        };
+        let err = none.validate(path).unwrap_err().to_string();
+        assert!(err.contains("one photograph per goal"), "{err}");
+    }
     use super::*;
     use crate::config::parse_section;
 

@@ -148,6 +148,10 @@ pub struct Links {
     /// Keep the frames and the whole reply of each evaluation (with the
     /// detections' masks) in [`Seen::kept`].
     pub keep: bool,
+    /// Photographs of the goals, one per goal (`[task] goal_photos`).
+    goal_photos: Option<Vec<rpb::RgbdImage>>,
+    /// The goal states made from them, each with its photograph's index.
+    photo_goals: Vec<(rpb::ObjectState, usize)>,
 }
 
 /// A bridge failure at `addr`, or the stop when a signal cut the call short.
@@ -251,6 +255,8 @@ impl Links {
                         clock,
                         times: StageTimes::default(),
                         keep: false,
+                        goal_photos: None,
+                        photo_goals: Vec::new(),
                     });
                 }
                 (Err(protocol::robot::BridgeError::Access(e)), _, _) => {
@@ -567,8 +573,16 @@ impl Links {
         Ok(set)
     }
 
-    /// The goal frames of the pixel profile: `object` rendered at `pose`
-    /// by the third-person camera, per goal source of `geometry`.
+    /// Takes the goals from photographs, one per goal in order (the
+    /// third-person camera's frames, `[task] goal_photos`), instead of
+    /// rendering them.
+    pub fn use_goal_photos(&mut self, photos: Vec<rpb::RgbdImage>) {
+        self.goal_photos = Some(photos);
+    }
+
+    /// The goal frames of the pixel profile, per goal source of
+    /// `geometry`: the goal's photograph where the goal came from one,
+    /// else `object` rendered at `pose` by the third-person camera.
     pub fn goal_frames(
         &mut self,
         geometry: &FrameGeometry,
@@ -577,6 +591,19 @@ impl Links {
     ) -> Result<FrameParts, LoopError> {
         let addr = self.bridge_addr.clone();
         let mut set = Vec::with_capacity(geometry.goal.len());
+        let photo = self
+            .photo_goals
+            .iter()
+            .find(|(g, _)| (g.x, g.y, g.yaw) == (pose.x, pose.y, pose.yaw))
+            .and_then(|(_, k)| self.goal_photos.as_ref().map(|p| p[*k].clone()));
+        if let Some(photo) = photo {
+            for s in &geometry.goal {
+                let mut image = protocol::recorded::resized(&photo, s.width as u32)
+                    .map_err(|e| bridge_err(&addr, format!("goal photograph: {e}")))?;
+                set.push(take_rgb(&mut image, s, &addr)?);
+            }
+            return Ok(set);
+        }
         for s in &geometry.goal {
             let mut image = self
                 .rt
@@ -677,20 +704,33 @@ impl Links {
         Ok(None)
     }
 
-    /// The goal state from a goal image of `object` at `pose` (the paper
-    /// extracts the goal from the goal image; here the simulated playpen
-    /// renders it).
+    /// The state of goal `k` from its goal image, as the paper extracts
+    /// it: the goal's photograph where `[task] goal_photos` gives them,
+    /// else the simulated playpen's rendering of `object` at `pose`.
     pub fn goal_from_image(
         &mut self,
         task: &str,
         object: &str,
+        k: usize,
         pose: Pose2,
     ) -> Result<rpb::ObjectState, LoopError> {
         let addr = self.bridge_addr.clone();
-        let image = self
-            .rt
-            .block_on(self.pen.goal_image(object, pose, 0))
-            .map_err(|e| bridge_err(&addr, e))?;
+        let photo = match &self.goal_photos {
+            Some(photos) => Some(photos.get(k).cloned().ok_or_else(|| {
+                bridge_err(
+                    &addr,
+                    format!("goal {k}: {} goal photographs", photos.len()),
+                )
+            })?),
+            None => None,
+        };
+        let image = match photo.clone() {
+            Some(p) => p,
+            None => self
+                .rt
+                .block_on(self.pen.goal_image(object, pose, 0))
+                .map_err(|e| bridge_err(&addr, e))?,
+        };
         let reply = self
             .rt
             .block_on(self.reward.goal_from_image(rpb::GoalRequest {
@@ -701,13 +741,17 @@ impl Links {
                 addr: self.reward_addr.clone(),
                 message: format!("goal image: {}", s.message()),
             })?;
-        reply
+        let goal = reply
             .into_inner()
             .goal
             .ok_or_else(|| LoopError::RewardRefused {
                 addr: self.reward_addr.clone(),
                 message: "goal image: no goal in the reply".into(),
-            })
+            })?;
+        if photo.is_some() {
+            self.photo_goals.push((goal, k));
+        }
+        Ok(goal)
     }
 }
 

@@ -44,9 +44,14 @@ impl Task for Chair {
     fn goals(&self, rig: &mut Rig, poses: &[[f64; 3]]) -> Result<Vec<ObjectState>, LoopError> {
         poses
             .iter()
-            .map(|&[x, y, yaw]| {
-                rig.links
-                    .goal_from_image(self.reward_name(), self.object(), Pose2::new(x, y, yaw))
+            .enumerate()
+            .map(|(k, &[x, y, yaw])| {
+                rig.links.goal_from_image(
+                    self.reward_name(),
+                    self.object(),
+                    k,
+                    Pose2::new(x, y, yaw),
+                )
             })
             .collect()
     }
