@@ -11,6 +11,8 @@
 //!   [`Gripper`]) and its request form both ways;
 //! - [`camera`]: [`camera::Intrinsics`], `Pose3` and RGB-D images both
 //!   ways, checked;
+//! - [`recorded`]: recorded camera frames on disk (the fixed camera's
+//!   recordings, photographed goals), and resizing a frame;
 //! - [`channel`]: message-size limits, HTTP/2 windows, endpoints and
 //!   server builders;
 //! - [`incoming`]: the connections a server holds, bounded;

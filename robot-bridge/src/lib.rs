@@ -8,6 +8,10 @@
 //! - [`render`]: RGB-D cameras by ray casting (parry3d);
 //! - [`server`]: the gRPC services over a shared [`world::World`];
 //! - [`snapshot`]: PNGs of every camera and a map, for people;
+//! - [`spot_bridge`]: `robot-bridge spot`, the same services for real
+//!   Spots through the Spot API;
+//! - [`camera`]: `robot-bridge camera`, the fixed camera from a recording,
+//!   and recordings of any camera service;
 //! - [`spot_emulator`]: the Spot API served on loopback, to test the Spot
 //!   path without a robot;
 //! - [`spot_check`]: `robot-bridge spot check`, a Spot's report before practice.

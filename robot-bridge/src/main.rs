@@ -1,8 +1,11 @@
 //! `robot-bridge sim --config TASK [--listen ADDR]`: the simulated playpen
 //! served over gRPC. `robot-bridge sim snapshot --config TASK --out X.png`:
-//! PNGs of every camera and a map. `robot-bridge spot-emulator --config
+//! PNGs of every camera and a map. `robot-bridge spot --config TASK ...`:
+//! the same protocol for real Spots through the Spot API (`spot check`:
+//! a Spot's report before practice). `robot-bridge spot-emulator --config
 //! TASK --dir DIR`: the task's robots as Spots on loopback, to test the
-//! Spot path without a robot.
+//! Spot path without a robot. `robot-bridge camera`: the fixed camera
+//! from a recording, and recordings of any camera service.
 
 use std::net::SocketAddr;
 use std::path::PathBuf;
@@ -17,7 +20,7 @@ use shm_schemas::robots::Robots;
 #[command(
     name = "robot-bridge",
     about = "The robots' gRPC service",
-    after_help = "Examples:\n  robot-bridge sim --config deploy/tasks/sweep.toml --listen 127.0.0.1:50061\n  robot-bridge sim --config deploy/tasks/sweep.toml --listen 0.0.0.0:50061 \\\n    --token-file bridge.token --tls-cert cert.pem --tls-key key.pem\n  robot-bridge sim snapshot --config deploy/tasks/sweep.toml --out snap/sweep.png\n  robot-bridge spot-emulator --config deploy/tasks/sweep.toml --dir runs/spot --clock-skew-s 2.5\n  BOSDYN_CLIENT_USERNAME=user BOSDYN_CLIENT_PASSWORD=... robot-bridge spot check --robot 192.168.80.3:443 --ca robot-ca.pem --readonly"
+    after_help = "Examples:\n  robot-bridge sim --config deploy/tasks/sweep.toml --listen 127.0.0.1:50061\n  robot-bridge sim --config deploy/tasks/sweep.toml --listen 0.0.0.0:50061 \\\n    --token-file bridge.token --tls-cert cert.pem --tls-key key.pem\n  robot-bridge sim snapshot --config deploy/tasks/sweep.toml --out snap/sweep.png\n  robot-bridge spot-emulator --config deploy/tasks/sweep.toml --dir runs/spot --clock-skew-s 2.5\n  BOSDYN_CLIENT_USERNAME=user BOSDYN_CLIENT_PASSWORD=... robot-bridge spot check --robot 192.168.80.3:443 --ca robot-ca.pem --readonly\n  robot-bridge spot --config deploy/tasks/sweep.toml --spot spot-1=192.168.80.3:443 \\\n    --spot spot-2=192.168.80.4:443 --ca robot-ca.pem --camera 192.168.80.10:50063 \\\n    --playpen-in-map 1.2,-0.35,0.02 --listen 0.0.0.0:50061 --token-file bridge.token \\\n    --tls-cert cert.pem --tls-key key.pem\n  robot-bridge spot --config deploy/tasks/sweep.toml --emulator runs/spot --listen 127.0.0.1:0\n  robot-bridge camera serve --recorded recordings/third-person --listen 127.0.0.1:50063\n  robot-bridge camera record --from 127.0.0.1:50061 --frames 50 --out recordings/third-person"
 )]
 struct Cli {
     #[command(subcommand)]
@@ -130,6 +133,12 @@ struct SpotArgs {
     /// listen beyond loopback).
     #[arg(long)]
     token_file: Option<PathBuf>,
+    /// TLS certificate (PEM), with --tls-key.
+    #[arg(long, requires = "tls_key")]
+    tls_cert: Option<PathBuf>,
+    /// TLS private key (PEM), with --tls-cert.
+    #[arg(long, requires = "tls_cert")]
+    tls_key: Option<PathBuf>,
     /// Where the playpen's frame lies on the Spots' GraphNav map: x,y,yaw
     /// (metres, radians), measured once when the map is recorded.
     #[arg(long, value_parser = planar_pose, default_value = "0,0,0", allow_hyphen_values = true)]
@@ -478,10 +487,15 @@ fn spot_bridge(a: SpotArgs) -> anyhow::Result<()> {
         .as_deref()
         .map(protocol::auth::read_token_file)
         .transpose()?;
+    let tls = match (&a.tls_cert, &a.tls_key) {
+        (Some(cert), Some(key)) => Some(protocol::auth::server_tls(cert, key)?),
+        _ => None,
+    };
     let opts = robot_bridge::spot_bridge::Options {
         task,
         listen: a.listen,
         token,
+        tls,
         spots: a.spot,
         ca_pem: Vec::new(),
         username: String::new(),

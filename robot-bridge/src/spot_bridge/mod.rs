@@ -44,6 +44,8 @@ pub struct Options {
     pub listen: SocketAddr,
     /// The token its callers carry (required beyond loopback).
     pub token: Option<String>,
+    /// Its TLS identity (none: plain HTTP/2).
+    pub tls: Option<tonic::transport::ServerTlsConfig>,
     /// Each robot of the task file and its Spot's `host:port`.
     pub spots: Vec<(String, String)>,
     /// The Spots' root CA, PEM.
@@ -265,6 +267,12 @@ impl WorldService for Bridge {
 /// lease of each.
 pub fn run(opts: Options) -> anyhow::Result<()> {
     protocol::channel::refuse_open_listen(opts.listen, opts.token.is_some())?;
+    if let Some(tls) = &opts.tls {
+        // A bad certificate or key is an error before any robot moves.
+        protocol::channel::server()
+            .tls_config(tls.clone())
+            .map_err(|e| anyhow::anyhow!("the TLS certificate or key is unusable: {e}"))?;
+    }
     let file = taskfile::TaskFile::load(&opts.task)?;
     let cfg = file.bridge()?.clone();
     let robots = file.robots().entries().to_vec();
@@ -346,7 +354,7 @@ pub fn run(opts: Options) -> anyhow::Result<()> {
             camera,
             world,
         };
-        let served = serve(bridge.clone(), opts.listen, opts.token.clone()).await;
+        let served = serve(bridge.clone(), &opts).await;
         for r in bridge.robots.iter() {
             r.finish().await;
         }
@@ -354,16 +362,21 @@ pub fn run(opts: Options) -> anyhow::Result<()> {
     })
 }
 
-async fn serve(bridge: Bridge, listen: SocketAddr, token: Option<String>) -> anyhow::Result<()> {
+async fn serve(bridge: Bridge, opts: &Options) -> anyhow::Result<()> {
     use tonic::service::interceptor::InterceptedService;
+    let listen = opts.listen;
     let listener = tokio::net::TcpListener::bind(listen)
         .await
         .map_err(|e| anyhow::anyhow!("cannot listen on {listen}: {e}"))?;
     println!("robot-bridge: listening on {}", listener.local_addr()?);
     use std::io::Write;
     std::io::stdout().flush()?;
-    let check = TokenCheck::new(token);
-    protocol::channel::server()
+    let check = TokenCheck::new(opts.token.clone());
+    let mut server = protocol::channel::server();
+    if let Some(tls) = &opts.tls {
+        server = server.tls_config(tls.clone())?;
+    }
+    server
         .add_service(InterceptedService::new(
             RobotServiceServer::new(bridge.clone())
                 .max_decoding_message_size(ROBOT_MAX_MESSAGE_BYTES)
