@@ -436,6 +436,14 @@ fn run_robot(config: Config) -> anyhow::Result<()> {
     };
     if let Some(dir) = &config.task.goal_photos {
         let info = protocol::recorded::CameraInfo::read(dir).context("[task] goal_photos")?;
+        if info.width != info.height {
+            anyhow::bail!(
+                "[task] goal_photos {}: {}x{} photographs; the goal frames are square (crop them)",
+                dir.display(),
+                info.width,
+                info.height
+            );
+        }
         let photos = (0..config.task.goals.len())
             .map(|k| protocol::recorded::read_frame(dir, &info, &format!("goal-{k}"), 0.0))
             .collect::<Result<Vec<_>, _>>()

@@ -117,6 +117,23 @@ impl CameraInfo {
 /// Writes `image` as frame `name` of `dir`, and `camera.json` if the folder
 /// has none; a folder of another camera or size is refused.
 pub fn write_frame(dir: &Path, name: &str, image: &pb::RgbdImage) -> Result<(), RecordedError> {
+    // The frame is checked before anything is written.
+    let n = (image.width as usize)
+        .checked_mul(image.height as usize)
+        .filter(|n| *n > 0 && image.width <= 8192 && image.height <= 8192);
+    let depth = crate::camera::depth_from_bytes(&image.depth_m);
+    if n.is_none_or(|n| image.rgb.len() != 3 * n || depth.len() != n) {
+        return Err(bad(
+            &dir.join(name),
+            format!(
+                "a frame of {}x{} with {} RGB bytes and {} depths",
+                image.width,
+                image.height,
+                image.rgb.len(),
+                depth.len()
+            ),
+        ));
+    }
     std::fs::create_dir_all(dir).map_err(io(dir))?;
     let info = CameraInfo::of(image);
     let camera = dir.join(CAMERA_FILE);
@@ -136,20 +153,6 @@ pub fn write_frame(dir: &Path, name: &str, image: &pb::RgbdImage) -> Result<(), 
     } else {
         let text = serde_json::to_string_pretty(&info).map_err(|e| bad(&camera, e.to_string()))?;
         std::fs::write(&camera, text).map_err(io(&camera))?;
-    }
-    let n = (image.width * image.height) as usize;
-    let depth = crate::camera::depth_from_bytes(&image.depth_m);
-    if image.rgb.len() != 3 * n || depth.len() != n {
-        return Err(bad(
-            &dir.join(name),
-            format!(
-                "a frame of {}x{} with {} RGB bytes and {} depths",
-                image.width,
-                image.height,
-                image.rgb.len(),
-                depth.len()
-            ),
-        ));
     }
     let mm: Vec<u8> = depth
         .iter()

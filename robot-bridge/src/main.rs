@@ -20,7 +20,7 @@ use shm_schemas::robots::Robots;
 #[command(
     name = "robot-bridge",
     about = "The robots' gRPC service",
-    after_help = "Examples:\n  robot-bridge sim --config deploy/tasks/sweep.toml --listen 127.0.0.1:50061\n  robot-bridge sim --config deploy/tasks/sweep.toml --listen 0.0.0.0:50061 \\\n    --token-file bridge.token --tls-cert cert.pem --tls-key key.pem\n  robot-bridge sim snapshot --config deploy/tasks/sweep.toml --out snap/sweep.png\n  robot-bridge spot-emulator --config deploy/tasks/sweep.toml --dir runs/spot --clock-skew-s 2.5\n  BOSDYN_CLIENT_USERNAME=user BOSDYN_CLIENT_PASSWORD=... robot-bridge spot check --robot 192.168.80.3:443 --ca robot-ca.pem --readonly\n  robot-bridge spot --config deploy/tasks/sweep.toml --spot spot-1=192.168.80.3:443 \\\n    --spot spot-2=192.168.80.4:443 --ca robot-ca.pem --camera 192.168.80.10:50063 \\\n    --playpen-in-map 1.2,-0.35,0.02 --listen 0.0.0.0:50061 --token-file bridge.token \\\n    --tls-cert cert.pem --tls-key key.pem\n  robot-bridge spot --config deploy/tasks/sweep.toml --emulator runs/spot --listen 127.0.0.1:0\n  robot-bridge camera serve --recorded recordings/third-person --listen 127.0.0.1:50063\n  robot-bridge camera record --from 127.0.0.1:50061 --frames 50 --out recordings/third-person"
+    after_help = "Examples:\n  robot-bridge sim --config deploy/tasks/sweep.toml --listen 127.0.0.1:50061\n  robot-bridge sim --config deploy/tasks/sweep.toml --listen 0.0.0.0:50061 \\\n    --token-file bridge.token --tls-cert cert.pem --tls-key key.pem\n  robot-bridge sim snapshot --config deploy/tasks/sweep.toml --out snap/sweep.png\n  robot-bridge spot-emulator --config deploy/tasks/sweep.toml --dir runs/spot --clock-skew-s 2.5\n  BOSDYN_CLIENT_USERNAME=user BOSDYN_CLIENT_PASSWORD=... robot-bridge spot check --robot 192.168.80.3:443 --ca robot-ca.pem --readonly\n  robot-bridge spot --config deploy/tasks/sweep.toml --spot spot-1=192.168.80.3:443 \\\n    --spot spot-2=192.168.80.4:443 --ca robot-ca.pem --camera 192.168.80.10:50063 \\\n    --playpen-in-map 1.2,-0.35,0.02 --listen 0.0.0.0:50061 --token-file bridge.token \\\n    --tls-cert cert.pem --tls-key key.pem\n  robot-bridge spot --config deploy/tasks/sweep.toml --emulator runs/spot --listen 127.0.0.1:0\n  robot-bridge camera serve --recorded recordings/third-person --listen 127.0.0.1:50063\n  robot-bridge camera serve --realsense --pose 3.0,-0.5,2.2,0.62,-0.78,0,0 --listen 0.0.0.0:50063 --token-file camera.token\n  robot-bridge camera record --from 127.0.0.1:50061 --frames 50 --out recordings/third-person"
 )]
 struct Cli {
     #[command(subcommand)]
@@ -53,11 +53,39 @@ struct CameraArgs {
 
 #[derive(Subcommand, Debug)]
 enum CameraAction {
-    /// Serve a recording's frames, round and round, at their rate.
+    /// Serve a live RealSense (--realsense) or a recording's frames,
+    /// round and round, at their rate (--recorded DIR).
+    #[command(group(clap::ArgGroup::new("source").required(true).args(["recorded", "realsense"])))]
     Serve {
         /// The recording (camera.json, NAME-color.png, NAME-depth.png).
         #[arg(long)]
-        recorded: PathBuf,
+        recorded: Option<PathBuf>,
+        /// A live Intel RealSense (colour, and depth aligned to it).
+        #[arg(long, requires = "pose")]
+        realsense: bool,
+        /// The RealSense's serial number (default: the only one attached).
+        #[arg(long)]
+        serial: Option<String>,
+        /// The RealSense's stream width, pixels (the frame served is the
+        /// centre square).
+        #[arg(long, default_value_t = 640)]
+        width: u32,
+        /// The RealSense's stream height, pixels.
+        #[arg(long, default_value_t = 480)]
+        height: u32,
+        /// The RealSense's frames a second.
+        #[arg(long, default_value_t = 30)]
+        rate: u32,
+        /// The camera in the playpen, its calibration:
+        /// x,y,z,qw,qx,qy,qz (metres; the camera looks along its z).
+        #[arg(long, value_parser = camera_pose, allow_hyphen_values = true)]
+        pose: Option<nalgebra::Isometry3<f64>>,
+        /// The Python with pyrealsense2 (default: the project's venv).
+        #[arg(long)]
+        python: Option<PathBuf>,
+        /// The capture helper.
+        #[arg(long, default_value = "deploy/realsense-capture.py")]
+        capture_script: PathBuf,
         /// Frames a second.
         #[arg(long, default_value_t = 10.0)]
         fps: f64,
@@ -239,9 +267,30 @@ struct EmulatorArgs {
     /// (its frames as old when they arrive).
     #[arg(long, default_value_t = 0)]
     image_delay_ms: u64,
-    /// Fault: e-stop check-ins this many seconds after start are lost.
+    /// Fault: e-stop check-ins this many seconds after the first are lost.
     #[arg(long)]
     drop_estop_checkins_after_s: Option<f64>,
+}
+
+/// `x,y,z,qw,qx,qy,qz`: a camera's pose, its quaternion of unit length.
+fn camera_pose(text: &str) -> Result<nalgebra::Isometry3<f64>, String> {
+    let v: Vec<f64> = text
+        .split(',')
+        .map(|p| p.trim().parse::<f64>().ok().filter(|v| v.is_finite()))
+        .collect::<Option<_>>()
+        .ok_or_else(|| format!("{text:?}: seven finite numbers x,y,z,qw,qx,qy,qz"))?;
+    let [x, y, z, qw, qx, qy, qz] = <[f64; 7]>::try_from(v)
+        .map_err(|_| format!("{text:?}: seven numbers x,y,z,qw,qx,qy,qz"))?;
+    protocol::camera::pose3_from_wire(&protocol::pb::common::Pose3 {
+        x,
+        y,
+        z,
+        qw,
+        qx,
+        qy,
+        qz,
+    })
+    .map_err(|e| format!("{text:?}: {e}"))
 }
 
 /// `x,y,yaw` (metres, radians), each finite.
@@ -315,17 +364,55 @@ fn run(cli: Cli) -> anyhow::Result<()> {
             action:
                 CameraAction::Serve {
                     recorded,
+                    realsense: _,
+                    serial,
+                    width,
+                    height,
+                    rate,
+                    pose,
+                    python,
+                    capture_script,
                     fps,
                     listen,
                     token_file,
                 },
         }) => {
+            use robot_bridge::camera::{Live, LiveOptions, Replay, Source};
             let token = token_file
                 .as_deref()
                 .map(protocol::auth::read_token_file)
                 .transpose()?;
-            let replay = robot_bridge::camera::Replay::load(&recorded, fps)?;
-            return robot_bridge::camera::serve(replay, listen, token);
+            protocol::channel::refuse_open_listen(listen, token.is_some())?;
+            let source = match (recorded, pose) {
+                (Some(dir), _) => Source::Recorded(Replay::load(&dir, fps)?),
+                (None, Some(pose)) => {
+                    let python = python.unwrap_or_else(|| {
+                        let venv = std::env::var_os("TORCH_VENV").map_or_else(
+                            || {
+                                std::env::var_os("HOME")
+                                    .map(PathBuf::from)
+                                    .unwrap_or_default()
+                                    .join(".cache/autopractice/torch-venv")
+                            },
+                            PathBuf::from,
+                        );
+                        venv.join("bin/python")
+                    });
+                    Source::Live(Live::start(&LiveOptions {
+                        python,
+                        script: capture_script,
+                        width,
+                        height,
+                        fps: rate,
+                        serial,
+                        pose,
+                    })?)
+                }
+                (None, None) => {
+                    anyhow::bail!("--realsense needs --pose (the camera in the playpen)")
+                }
+            };
+            return robot_bridge::camera::serve(source, listen, token);
         }
         Backend::Camera(CameraArgs {
             action:

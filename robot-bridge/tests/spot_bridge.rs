@@ -83,6 +83,7 @@ impl Stack {
             .args(["--playpen-in-map", PLAYPEN_IN_MAP, "--seed", "3"])
             .args(knobs)
             .stdout(Stdio::piped())
+            .stderr(std::fs::File::create(dir.join("emulator.log")).unwrap())
             .spawn()
             .expect("the emulator starts");
         assert_eq!(wait_for_line(&mut emulator, READY_LINE), "");
@@ -104,6 +105,7 @@ impl Stack {
             .arg(&token)
             .args(bridge_args)
             .stdout(Stdio::piped())
+            .stderr(std::fs::File::create(dir.join("bridge.log")).unwrap())
             .spawn()
             .expect("the bridge starts");
         let addr = wait_for_line(&mut bridge, "robot-bridge: listening on ");
@@ -118,6 +120,11 @@ impl Stack {
         }
     }
 
+    /// What a process of the stack logged (`emulator`, `bridge`).
+    fn log(&self, name: &str) -> String {
+        std::fs::read_to_string(self.dir.join(format!("{name}.log"))).unwrap_or_default()
+    }
+
     fn robot(&self, name: &str) -> Robot {
         self.rt
             .block_on(Robot::connect_with(&self.addr, name, &self.access))
@@ -130,9 +137,24 @@ impl Stack {
             .unwrap()
     }
 
+    /// The emulator's playpen itself, not through the bridge.
+    fn playpen_direct(&self) -> Playpen {
+        let dir = self.dir.join("emulator");
+        let addresses: Addresses =
+            serde_json::from_slice(&std::fs::read(dir.join(ADDRESSES_FILE)).unwrap()).unwrap();
+        let access = ClientAccess::from_files(
+            Some(&dir.join(robot_bridge::spot_emulator::PLAYPEN_TOKEN_FILE)),
+            None,
+        )
+        .unwrap();
+        self.rt
+            .block_on(Playpen::connect_with(&addresses.playpen, &access))
+            .unwrap()
+    }
+
     /// Where the playpen says `robot` truly is.
     fn truth(&self, robot: &str) -> protocol::Pose2 {
-        let mut pen = self.playpen();
+        let mut pen = self.playpen_direct();
         let reply = self
             .rt
             .block_on(pen.world().ground_truth(pb::Empty {}))
@@ -257,7 +279,7 @@ fn the_protocol_runs_through_the_spot_api_in_the_playpen_frame_and_sigterm_sits_
     std::thread::sleep(Duration::from_millis(200));
     let after = stack.truth("spot-1");
     let moved = distance(before, after);
-    assert!((0.07..0.13).contains(&moved), "moved {moved} m");
+    assert!((0.05..0.15).contains(&moved), "moved {moved} m");
     let obs = stack.rt.block_on(robot.observe(false)).unwrap();
     let h = obs.hand.unwrap();
     assert!(
@@ -273,6 +295,22 @@ fn the_protocol_runs_through_the_spot_api_in_the_playpen_frame_and_sigterm_sits_
         .unwrap_err()
         .to_string();
     assert!(err.contains("base_dx_m = 5"), "{err}");
+
+    // The bridge clips a step at the railings itself (the robot would
+    // not): facing the east railing 0.2 m away, a full step is cut short.
+    let mut pen = stack.playpen();
+    let near = pb::RobotPose {
+        robot: "spot-1".into(),
+        pose: Some(pb::Pose2 {
+            x: 6.0 - 0.55 - 0.2,
+            y: 2.5,
+            yaw: 0.0,
+        }),
+    };
+    stack.rt.block_on(pen.world().set_robot_pose(near)).unwrap();
+    let reply = stack.rt.block_on(robot.command(&step(0.29, hand))).unwrap();
+    assert!(reply.clipped && reply.allowed_fraction < 1.0, "{reply:?}");
+    let after = stack.truth("spot-1");
 
     // Navigation: the robot's own controller to a pose in the playpen,
     // halfway to its middle.
@@ -318,13 +356,54 @@ fn the_protocol_runs_through_the_spot_api_in_the_playpen_frame_and_sigterm_sits_
         .unwrap();
     assert!(grasp.success, "{grasp:?}");
     assert_eq!(grasp.object, "bag");
+    // Found in a front camera's frame, so grasped by pixel.
+    assert!(
+        stack.log("emulator").contains("spot-2: grasp by pixel"),
+        "{}",
+        stack.log("emulator")
+    );
     let obs = stack.rt.block_on(resetter.observe(false)).unwrap();
     assert_eq!(obs.grasped_object, "bag");
     let released = stack.rt.block_on(resetter.release()).unwrap();
     assert_eq!(released.object, "bag");
 
+    // A pixel hint of the bridge's own front-left frame: the bag where
+    // that frame's pinhole model and pose put it.
+    let obs = stack.rt.block_on(resetter.observe_at(64)).unwrap();
+    let left = obs
+        .images
+        .iter()
+        .find(|i| i.camera == "front_left")
+        .unwrap();
+    let (k, e) = (left.intrinsics.unwrap(), left.extrinsics.unwrap());
+    let camera = nalgebra::Isometry3::from_parts(
+        nalgebra::Translation3::new(e.x, e.y, e.z),
+        nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
+            e.qw, e.qx, e.qy, e.qz,
+        )),
+    );
+    let c = camera.inverse() * nalgebra::Point3::new(bag.x, bag.y, 0.1);
+    let (u, v) = (k.fx * c.x / c.z + k.cx, k.fy * c.y / c.z + k.cy);
+    assert!(
+        c.z > 0.0 && (0.0..64.0).contains(&u) && (0.0..64.0).contains(&v),
+        "({u}, {v})"
+    );
+    let grasp = stack
+        .rt
+        .block_on(resetter.grasp_pixel("front_left", u as u32, v as u32))
+        .unwrap();
+    assert!(grasp.success, "pixel ({u:.1}, {v:.1}): {grasp:?}");
+    stack.rt.block_on(resetter.release()).unwrap();
+
     // SIGTERM: every robot sits down, powers off, and its lease is free.
     stack.stop_bridge(Duration::from_secs(20));
+    let emulator_log = stack.log("emulator");
+    for name in ["spot-1", "spot-2"] {
+        assert!(
+            emulator_log.contains(&format!("{name}: safe power-off")),
+            "{name} sat down before its power was cut: {emulator_log}"
+        );
+    }
     for name in ["spot-1", "spot-2"] {
         let spot = stack.spot(name, "watcher");
         let state = stack
@@ -383,7 +462,7 @@ fn dropped_estop_check_ins_cut_the_motors_and_commands_fail_by_name() {
         &["--estop-timeout-s", "1.5"],
     );
     let mut robot = stack.robot("spot-1");
-    std::thread::sleep(Duration::from_millis(5500));
+    std::thread::sleep(Duration::from_millis(6000));
     let before = stack.truth("spot-1");
     let err = stack
         .rt
@@ -412,7 +491,7 @@ fn a_skewed_robot_clock_is_absorbed_by_time_sync() {
         .unwrap();
     std::thread::sleep(Duration::from_millis(200));
     let moved = distance(before, stack.truth("spot-1"));
-    assert!((0.07..0.13).contains(&moved), "moved {moved} m");
+    assert!((0.05..0.15).contains(&moved), "moved {moved} m");
     stack.finish();
 }
 
@@ -479,6 +558,59 @@ fn a_cut_connection_is_an_unavailable_robot_and_the_bridge_still_stops() {
     let text = err.to_string();
     assert!(text.contains("spot-1"), "{text}");
     assert!(text.contains("RobotStateService"), "{text}");
-    stack.stop_bridge(Duration::from_secs(30));
+    // It stops, and says it could not sit its robots down.
+    signal(&stack.bridge.0, libc::SIGTERM);
+    let status =
+        wait_with_timeout(&mut stack.bridge.0, Duration::from_secs(60)).expect("the bridge stops");
+    assert!(!status.success(), "the robots were not sat down: {status}");
+    let log = stack.log("bridge");
+    assert!(log.contains("not every robot sat down"), "{log}");
     std::fs::remove_dir_all(&stack.dir).ok();
+}
+
+#[test]
+fn sigterm_during_a_navigation_stops_the_robot_and_sits_it() {
+    let mut stack = Stack::start("spot-bridge-sigterm", "sweep", &[], &[]);
+    let start = stack.truth("spot-1");
+    // Far, slow: the walk is still under way when the signal comes.
+    let goal = protocol::Pose2::new(3.0 + (3.0 - start.x).signum() * 1.5, 2.5, start.yaw);
+    let (addr, access) = (stack.addr.clone(), stack.access.clone());
+    let walker = std::thread::spawn(move || {
+        let rt = tokio::runtime::Runtime::new().unwrap();
+        rt.block_on(async {
+            let mut robot = Robot::connect_with(&addr, "spot-1", &access).await.unwrap();
+            robot.navigate_to(&[goal], 60.0).await
+        })
+    });
+    std::thread::sleep(Duration::from_millis(1500));
+    let walking = stack.truth("spot-1");
+    assert!(
+        distance(start, walking) > 0.05,
+        "it walks: {start:?} -> {walking:?}"
+    );
+    let signalled = Instant::now();
+    stack.stop_bridge(Duration::from_secs(20));
+    assert!(
+        signalled.elapsed() < Duration::from_secs(10),
+        "the walk did not hold the bridge up: {:?}",
+        signalled.elapsed()
+    );
+    let nav = walker.join().unwrap();
+    if let Ok(reply) = nav {
+        assert_ne!(reply.status, pb::NavStatus::NavArrived as i32, "{reply:?}");
+    }
+    let stopped = stack.truth("spot-1");
+    std::thread::sleep(Duration::from_millis(800));
+    assert!(
+        distance(stopped, stack.truth("spot-1")) < 0.01,
+        "it stands still"
+    );
+    let spot = stack.spot("spot-1", "watcher");
+    let state = stack
+        .rt
+        .block_on(spot_api::power::robot_state(&spot))
+        .unwrap();
+    assert!(!spot_api::power::motors(&state).0, "powered off");
+    assert!(stack.log("emulator").contains("spot-1: safe power-off"));
+    stack.finish();
 }

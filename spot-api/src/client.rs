@@ -50,6 +50,9 @@ pub mod services {
     pub const GRAPH_NAV: &str = "graph-nav-service";
 }
 
+/// The deadline of every call to a robot.
+pub const CALL_TIMEOUT: Duration = Duration::from_secs(10);
+
 /// Rounds of time sync after which an estimate that has not converged is
 /// an error.
 pub const TIME_SYNC_ROUNDS: u32 = 30;
@@ -214,6 +217,12 @@ impl Spot {
             .map_err(|e| fail(format!("authority {authority:?}: {e}")))?;
         Ok(protocol::channel::endpoint(&self.addr, "https")
             .map_err(|e| fail(e.source.to_string()))?
+            // A link that drops (Wi-Fi) fails each call within its
+            // deadline instead of hanging it, and is noticed by pings.
+            .timeout(CALL_TIMEOUT)
+            .http2_keep_alive_interval(Duration::from_secs(2))
+            .keep_alive_timeout(Duration::from_secs(5))
+            .keep_alive_while_idle(true)
             .origin(origin)
             .tls_config(tls)
             .map_err(|e| fail(format!("unusable TLS settings: {e}")))?

@@ -196,14 +196,40 @@ pub async fn step(
     .await
 }
 
+/// `spot.MobilityParams` with the body's speed limits (forward and
+/// sideways m/s, rad/s), as the `Any` a mobility command carries.
+fn speed_limits(limits: [f64; 3]) -> prost_types::Any {
+    use prost::Message;
+    let [vx, vy, w] = limits;
+    let params = crate::bosdyn::api::spot::MobilityParams {
+        vel_limit: Some(api::Se2VelocityLimit {
+            max_vel: Some(api::Se2Velocity {
+                linear: Some(api::Vec2 { x: vx, y: vy }),
+                angular: w,
+            }),
+            min_vel: Some(api::Se2Velocity {
+                linear: Some(api::Vec2 { x: -vx, y: -vy }),
+                angular: -w,
+            }),
+        }),
+        ..Default::default()
+    };
+    prost_types::Any {
+        type_url: "type.googleapis.com/bosdyn.api.spot.MobilityParams".to_owned(),
+        value: params.encode_to_vec(),
+    }
+}
+
 /// Walks the body to `goal` (x, y, yaw) in `frame` (`vision`, `odom`) by
-/// Spot's own trajectory controller, the command ending after `within`;
-/// the command's id. Whether it arrived is the robot state's to tell.
+/// Spot's own trajectory controller within the speed `limits` (forward
+/// and sideways m/s, rad/s), the command ending after `within`; the
+/// command's id. Whether it arrived is the robot state's to tell.
 pub async fn trajectory(
     spot: &Spot,
     lease: &api::Lease,
     frame: &str,
     goal: [f64; 3],
+    limits: [f64; 3],
     within: Duration,
 ) -> Result<u32, SpotError> {
     timed(spot, lease, |clock| {
@@ -221,7 +247,13 @@ pub async fn trajectory(
                 }),
             },
         );
-        synchronized(Some(mobility), None, None)
+        let mut command = synchronized(Some(mobility), None, None);
+        if let Some(api::robot_command::Command::SynchronizedCommand(sync)) = &mut command.command
+            && let Some(m) = &mut sync.mobility_command
+        {
+            m.params = Some(speed_limits(limits));
+        }
+        command
     })
     .await
 }

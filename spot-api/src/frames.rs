@@ -105,6 +105,17 @@ pub fn tform(
     (root_p == root_c).then(|| root_tform_parent.inverse() * root_tform_child)
 }
 
+/// The floor's height in the `vision` frame: the ground plane estimate's
+/// frame (`gpe`) where the state has it, else 0.
+pub fn floor_in_vision(state: &api::RobotState) -> f64 {
+    state
+        .kinematic_state
+        .as_ref()
+        .and_then(|k| k.transforms_snapshot.as_ref())
+        .and_then(|s| tform(s, "vision", "gpe"))
+        .map_or(0.0, |t| t.translation.vector.z)
+}
+
 /// The vision frame of a robot state: `vision_tform_body`, and the hand
 /// in the body frame when the state has one.
 pub fn body_and_hand(state: &api::RobotState) -> Option<(Isometry3<f64>, Option<Isometry3<f64>>)> {

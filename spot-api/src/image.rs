@@ -92,6 +92,22 @@ pub async fn get(spot: &Spot, names: &[&str], max_age: Duration) -> Result<Vec<S
         .into_inner();
     check_header(SERVICE, r.header.as_ref())?;
     let now = crate::time::nanos(&clock.robot_time(SystemTime::now()));
+    let answered: Vec<String> = r
+        .image_responses
+        .iter()
+        .map(|resp| {
+            resp.source
+                .as_ref()
+                .map(|s| s.name.clone())
+                .unwrap_or_default()
+        })
+        .collect();
+    if answered.len() != names.len() || answered.iter().zip(names).any(|(a, n)| a != n) {
+        return Err(SpotError::Refused {
+            service: SERVICE,
+            status: format!("asked for {names:?}, answered with {answered:?}"),
+        });
+    }
     r.image_responses
         .into_iter()
         .map(|resp| {
@@ -137,6 +153,7 @@ fn decode(
     );
     let n = (w as usize)
         .checked_mul(h as usize)
+        .filter(|n| *n > 0)
         .ok_or_else(|| bad(name, format!("an image of {w}x{h} pixels")))?;
     let intrinsics = match &source.camera_models {
         Some(api::image_source::CameraModels::Pinhole(p)) => p.intrinsics.as_ref().map(|k| {

@@ -76,7 +76,9 @@ pub async fn pick(spot: &Spot, lease: &api::Lease, target: &Target) -> Result<i3
                     }),
                 }),
                 grasp_params: None,
-                walk_gaze_mode: 0,
+                // Gaze at the target but never walk: the bridge's railing
+                // clipping does not see a walk the grasp planner makes.
+                walk_gaze_mode: api::WalkGazeMode::PickAutoGaze as i32,
             })
         }
         Target::Point { frame, xyz } => ManipulationCmd::PickObject(api::PickObject {
@@ -142,6 +144,8 @@ pub async fn grasp(
                 return Ok(Err(status_name(state as i32, S::as_str_name)));
             }
             _ if started.elapsed() > within => {
+                // Not left running on the robot.
+                crate::command::stop(spot, lease).await?;
                 return Ok(Err(format!(
                     "no outcome within {:.1} s (last {})",
                     within.as_secs_f64(),

@@ -222,3 +222,39 @@ fn a_recorded_camera_replays_what_it_recorded() {
     stop(camera);
     std::fs::remove_dir_all(&dir).ok();
 }
+
+#[test]
+fn a_realsense_that_is_not_attached_is_an_error_before_anything_listens() {
+    // This machine has librealsense (deploy/setup installs its wheel) and
+    // no camera on USB.
+    let run = |extra: &[&str]| {
+        let out = Command::new(workspace_bin("robot-bridge"))
+            .args([
+                "camera",
+                "serve",
+                "--realsense",
+                "--pose",
+                "3,-0.5,2.2,1,0,0,0",
+            ])
+            .args(["--listen", "127.0.0.1:0"])
+            .args(extra)
+            .current_dir(autopractice_tests::repo_root())
+            .output()
+            .unwrap();
+        assert!(!out.status.success());
+        assert!(
+            !String::from_utf8_lossy(&out.stdout).contains("listening"),
+            "nothing listens"
+        );
+        String::from_utf8_lossy(&out.stderr).into_owned()
+    };
+    let err = run(&[]);
+    assert!(err.contains("no RealSense camera attached"), "{err}");
+    let err = run(&["--serial", "123456"]);
+    assert!(err.contains("no RealSense camera"), "{err}");
+    let err = run(&["--python", "/nonexistent/python"]);
+    assert!(
+        err.contains("/nonexistent/python") && err.contains("deploy/setup"),
+        "{err}"
+    );
+}

@@ -68,6 +68,13 @@ fn two_robots_train_on_sweep_through_the_spot_path() {
             );
         }
     }
+    let emulator = log(&dir, "spot-emulator");
+    for robot in ["spot-1", "spot-2"] {
+        assert!(
+            emulator.contains(&format!("{robot}: safe power-off")),
+            "{robot} was not sat down before its power was cut:\n{emulator}"
+        );
+    }
     let sweeper = json(&dir.join(runfiles::actor_summary_file("spot-1")));
     let sent = sweeper["sent"].as_u64().expect("sent");
     assert!(sent > 50, "too few transitions: {sent}\n{sweeper}");
@@ -127,11 +134,11 @@ fn prior_success(test: &str, extra: &[&str], episodes: u32) -> f64 {
 
 #[test]
 fn the_prior_succeeds_through_the_spot_path_as_often_as_in_the_playpen() {
-    // Ten episodes each, from the protocol's starts of one seed. The two
-    // paths differ in timing (the Spot path runs in real time, its
-    // commands at the wall's pace), so episodes differ; their success
-    // rates must agree within noise: 0.3 is about two standard errors of
-    // the difference at the prior's ~0.85 over ten episodes each.
+    // Ten episodes each, from the protocol's starts of one seed. The
+    // playpen's fast clock makes its run repeatable; the Spot path runs
+    // in real time, its commands at the wall's pace, so its episodes
+    // differ from run to run. At the prior's ~0.85, ten episodes give a
+    // standard error of about 0.11: 0.3 is more than 2.5 of them.
     let direct = prior_success("spot-path-eval-direct", &[], 10);
     let spot = prior_success("spot-path-eval-spot", &["--spot-emulator"], 10);
     assert!(direct >= 0.5, "the prior alone in the playpen: {direct}");

@@ -83,6 +83,14 @@ impl Options {
             serde_json::from_slice(&read(ADDRESSES_FILE)?)
                 .with_context(|| format!("{}", dir.join(ADDRESSES_FILE).display()))?;
         let text = |b: Vec<u8>| String::from_utf8_lossy(&b).trim().to_owned();
+        if addresses.playpen_in_map != self.playpen_in_map {
+            anyhow::bail!(
+                "--playpen-in-map {:?}: the emulator in {} placed the playpen at {:?} on its map",
+                self.playpen_in_map,
+                dir.display(),
+                addresses.playpen_in_map
+            );
+        }
         self.spots = addresses.robots;
         self.ca_pem = read(identity::CA_FILE)?;
         self.username = text(read(identity::USERNAME_FILE)?);
@@ -308,6 +316,10 @@ pub fn run(opts: Options) -> anyhow::Result<()> {
         .enable_all()
         .build()?;
     runtime.block_on(async {
+        // Bound before any robot stands up: a port in use stands nobody.
+        let listener = tokio::net::TcpListener::bind(opts.listen)
+            .await
+            .map_err(|e| anyhow::anyhow!("cannot listen on {}: {e}", opts.listen))?;
         let connect = |upstream: &Option<(String, ClientAccess)>| {
             let upstream = upstream.clone();
             async move {
@@ -324,7 +336,7 @@ pub fn run(opts: Options) -> anyhow::Result<()> {
         let world = connect(&opts.world).await?;
         let mut ready = Vec::new();
         for entry in &robots {
-            let addr = &opts
+            let addr = opts
                 .spots
                 .iter()
                 .find(|(n, _)| *n == entry.name)
@@ -332,7 +344,7 @@ pub fn run(opts: Options) -> anyhow::Result<()> {
                 .unwrap_or_default();
             let started = SpotRobot::start(
                 &entry.name,
-                addr,
+                &addr,
                 (&opts.username, &opts.password, &opts.ca_pem),
                 opts.take_lease,
                 opts.estop_timeout,
@@ -343,7 +355,7 @@ pub fn run(opts: Options) -> anyhow::Result<()> {
                 Ok(r) => ready.push(r),
                 Err(e) => {
                     for r in &ready {
-                        r.finish().await;
+                        let _ = r.finish().await;
                     }
                     return Err(e);
                 }
@@ -354,20 +366,27 @@ pub fn run(opts: Options) -> anyhow::Result<()> {
             camera,
             world,
         };
-        let served = serve(bridge.clone(), &opts).await;
+        let served = serve(bridge.clone(), listener, &opts).await;
+        let mut sat = true;
         for r in bridge.robots.iter() {
-            r.finish().await;
+            sat &= r.finish().await;
         }
-        served
+        served?;
+        if !sat {
+            anyhow::bail!(
+                "not every robot sat down, powered off and returned its lease (see above)"
+            );
+        }
+        Ok(())
     })
 }
 
-async fn serve(bridge: Bridge, opts: &Options) -> anyhow::Result<()> {
+async fn serve(
+    bridge: Bridge,
+    listener: tokio::net::TcpListener,
+    opts: &Options,
+) -> anyhow::Result<()> {
     use tonic::service::interceptor::InterceptedService;
-    let listen = opts.listen;
-    let listener = tokio::net::TcpListener::bind(listen)
-        .await
-        .map_err(|e| anyhow::anyhow!("cannot listen on {listen}: {e}"))?;
     println!("robot-bridge: listening on {}", listener.local_addr()?);
     use std::io::Write;
     std::io::stdout().flush()?;
@@ -390,15 +409,19 @@ async fn serve(bridge: Bridge, opts: &Options) -> anyhow::Result<()> {
             check.clone(),
         ))
         .add_service(InterceptedService::new(
-            WorldServiceServer::new(bridge)
+            WorldServiceServer::new(bridge.clone())
                 .max_decoding_message_size(ROBOT_MAX_MESSAGE_BYTES)
                 .max_encoding_message_size(ROBOT_MAX_MESSAGE_BYTES),
             check,
         ))
-        .serve_with_incoming_shutdown(
-            protocol::incoming::guarded(listener),
-            shm_schemas::signal::terminated(),
-        )
+        .serve_with_incoming_shutdown(protocol::incoming::guarded(listener), async move {
+            shm_schemas::signal::terminated().await;
+            // Calls under way (a walk, a grasp) end now rather than when
+            // they would have: the server waits for them before it stops.
+            for r in bridge.robots.iter() {
+                r.halt().await;
+            }
+        })
         .await?;
     tracing::info!("stopping: every robot sits down and powers off");
     Ok(())

@@ -4,8 +4,9 @@
 //! the Spot API, every pose in the playpen's frame
 //! (`playpen_tform_vision` = `playpen_tform_seed` × `seed_tform_vision`,
 //! the latter refreshed from GraphNav at most every
-//! [`LOCALISATION_EVERY`]). The floor is the `vision` frame's z = 0 (a
-//! Spot's odometry starts on the ground where it booted).
+//! [`LOCALISATION_EVERY`]). Heights are above the floor: the ground
+//! plane estimate's frame (`gpe`) where the robot gives it, else the
+//! `vision` frame's z = 0.
 
 use std::sync::{Mutex, PoisonError};
 use std::time::{Duration, Instant};
@@ -78,6 +79,51 @@ pub struct SpotRobot {
     nav: Mutex<pb::NavStatus>,
     clipped: std::sync::atomic::AtomicU64,
     started: Instant,
+    /// Bumped by every `Stop`, `Command` and the bridge's stop: a walk or
+    /// a grasp under way ends when it changes.
+    moves: tokio::sync::watch::Sender<u64>,
+}
+
+/// Sends the robot a stop when dropped while armed: a walk cut short (its
+/// caller gone, an error) leaves no trajectory running.
+struct StopOnDrop<'a> {
+    robot: &'a SpotRobot,
+    lease: Option<spot_api::bosdyn::api::Lease>,
+}
+
+impl StopOnDrop<'_> {
+    fn disarm(mut self) {
+        self.lease = None;
+    }
+}
+
+impl Drop for StopOnDrop<'_> {
+    fn drop(&mut self) {
+        if let Some(lease) = self.lease.take() {
+            let spot = self.robot.spot.clone();
+            let name = self.robot.name.clone();
+            tokio::spawn(async move {
+                if let Err(e) = spot_api::command::stop(&spot, &lease).await {
+                    tracing::error!("{name}: stopping after a walk cut short: {e}");
+                }
+            });
+        }
+    }
+}
+
+/// A requested image side: 0 is `configured`; others within the
+/// protocol's range, else refused naming `field`.
+fn image_px(requested: u32, configured: u32, field: &str) -> Result<u32, Status> {
+    use crate::config::IMAGE_PX_RANGE;
+    match requested {
+        0 => Ok(configured),
+        px if IMAGE_PX_RANGE.contains(&px) => Ok(px),
+        px => Err(Status::invalid_argument(format!(
+            "{field} = {px}: must be 0 (the configured size) or within {}..={}",
+            IMAGE_PX_RANGE.start(),
+            IMAGE_PX_RANGE.end()
+        ))),
+    }
 }
 
 fn spot_status(robot: &str, e: SpotError) -> Status {
@@ -136,11 +182,12 @@ impl SpotRobot {
             nav: Mutex::new(pb::NavStatus::NavIdle),
             clipped: std::sync::atomic::AtomicU64::new(0),
             started: Instant::now(),
+            moves: tokio::sync::watch::channel(0).0,
         };
         match robot.ready(estop_timeout).await {
             Ok(()) => Ok(robot),
             Err(e) => {
-                robot.finish().await;
+                let _ = robot.finish().await;
                 Err(e.context(format!("{name} at {addr}")))
             }
         }
@@ -177,23 +224,37 @@ impl SpotRobot {
 
     /// Stops, sits and powers off (straight off only if that fails), ends
     /// the e-stop endpoint and gives the lease back; each failure is
-    /// logged, none stops the rest.
-    pub async fn finish(&self) {
+    /// logged, none stops the rest. `true` when every step succeeded.
+    pub async fn finish(&self) -> bool {
+        self.moves.send_modify(|m| *m += 1);
+        let mut ok = true;
         let lease = self
             .lease
             .lock()
             .unwrap_or_else(PoisonError::into_inner)
             .take();
-        if let Some(keeper) = &lease
-            && let Ok(l) = keeper.lease()
-        {
-            let _ = spot_api::command::stop(&self.spot, &l).await;
-            if let Err(e) = spot_api::command::safe_power_off(&self.spot, &l).await {
-                tracing::error!("{}: safe power-off: {e}; cutting power", self.name);
-                if let Err(e) = spot_api::power::power(&self.spot, &l, false).await {
-                    tracing::error!("{}: power off: {e}", self.name);
+        match lease.as_ref().map(LeaseKeeper::lease) {
+            Some(Ok(l)) => {
+                if let Err(e) = spot_api::command::stop(&self.spot, &l).await {
+                    tracing::error!("{}: stop: {e}", self.name);
+                    ok = false;
+                }
+                if let Err(e) = spot_api::command::safe_power_off(&self.spot, &l).await {
+                    tracing::error!("{}: safe power-off: {e}; cutting power", self.name);
+                    ok = false;
+                    if let Err(e) = spot_api::power::power(&self.spot, &l, false).await {
+                        tracing::error!("{}: power off: {e}", self.name);
+                    }
                 }
             }
+            Some(Err(e)) => {
+                tracing::error!(
+                    "{}: not sat down or powered off by this bridge: {e}",
+                    self.name
+                );
+                ok = false;
+            }
+            None => {}
         }
         let estop = self
             .estop
@@ -204,13 +265,36 @@ impl SpotRobot {
             && let Err(e) = estop.finish().await
         {
             tracing::warn!("{}: ending the e-stop endpoint: {e}", self.name);
+            ok = false;
         }
         if let Some(keeper) = lease
             && let Err(e) = keeper.finish().await
         {
             tracing::warn!("{}: giving the lease back: {e}", self.name);
+            ok = false;
         }
-        tracing::info!("{}: sat down, powered off, lease returned", self.name);
+        if ok {
+            tracing::info!("{}: sat down, powered off, lease returned", self.name);
+        }
+        ok
+    }
+
+    /// Ends any walk or grasp under way and stops the robot (the bridge
+    /// is stopping).
+    pub async fn halt(&self) {
+        self.moves.send_modify(|m| *m += 1);
+        if let Ok(l) = self.lease_now()
+            && let Err(e) = spot_api::command::stop(&self.spot, &l).await
+        {
+            tracing::error!("{}: stop: {e}", self.name);
+        }
+    }
+
+    /// A future that ends once the robot is told to move otherwise than
+    /// since `epoch`.
+    async fn superseded(&self, epoch: u64) {
+        let mut rx = self.moves.subscribe();
+        let _ = rx.wait_for(|m| *m != epoch).await;
     }
 
     fn lease_now(&self) -> Result<spot_api::bosdyn::api::Lease, Status> {
@@ -287,12 +371,13 @@ impl SpotRobot {
             })?;
         let playpen_vision = self.playpen_tform_vision().await?;
         let [x, y, yaw] = planar(&(playpen_vision * vision_body));
+        let floor = spot_api::frames::floor_in_vision(&state);
         let hand = body_hand.map_or(HandPose::default(), |h| {
             let [hx, hy, hyaw] = planar(&h);
             HandPose {
                 x: hx,
                 y: hy,
-                z: (vision_body * h).translation.vector.z,
+                z: (vision_body * h).translation.vector.z - floor,
                 yaw: hyaw,
             }
         });
@@ -302,7 +387,7 @@ impl SpotRobot {
             hand,
             claw.gripper_open_percentage > 50.0,
             claw.is_gripper_holding_item,
-            vision_body.translation.vector.z,
+            vision_body.translation.vector.z - floor,
         ))
     }
 
@@ -316,10 +401,7 @@ impl SpotRobot {
                 .object = None;
         }
         let images = if req.with_images {
-            let px = match req.image_px {
-                0 => self.limits.ego_px,
-                px => px,
-            };
+            let px = image_px(req.image_px, self.limits.ego_px, "image_px")?;
             let cameras: &[&str] = if req.surround {
                 &["front_left", "front_right", "left", "right", "back"]
             } else {
@@ -364,16 +446,17 @@ impl SpotRobot {
             .map_err(self.err())?;
         let playpen_vision = self.playpen_tform_vision().await?;
         let mut out = Vec::new();
-        for (k, camera) in cameras.iter().enumerate() {
-            let (colour, depth) = (&shots[2 * k], &shots[2 * k + 1]);
-            out.push(super::images::to_rgbd(
+        for (camera, pair) in cameras.iter().zip(shots.chunks_exact(2)) {
+            let frame = super::images::to_rgbd(
                 camera,
-                colour,
-                depth,
+                &pair[0],
+                &pair[1],
                 &playpen_vision,
                 px,
                 self.time_s(),
-            )?);
+            )
+            .map_err(|e| Status::new(e.code(), format!("{}: {}", self.name, e.message())))?;
+            out.push(frame);
         }
         Ok(out)
     }
@@ -439,6 +522,8 @@ impl SpotRobot {
         };
         let hold = Duration::from_secs_f64(dt);
         let started = Instant::now();
+        // A walk under way ends: this step is the robot's motion now.
+        self.moves.send_modify(|m| *m += 1);
         *self.nav.lock().unwrap_or_else(PoisonError::into_inner) = pb::NavStatus::NavIdle;
         spot_api::command::step(&self.spot, &lease, vel.map(|v| v * allowed), hold, limbs)
             .await
@@ -494,10 +579,15 @@ impl SpotRobot {
             }
             Some(pb::grasp_request::Target::Pixel(h)) => Target::Pixel(self.pixel_target(h).await?),
         };
-        match spot_api::manipulation::grasp(&self.spot, &lease, &target, GRASP_WITHIN)
-            .await
-            .map_err(self.err())?
-        {
+        let epoch = *self.moves.borrow();
+        let outcome = tokio::select! {
+            r = spot_api::manipulation::grasp(&self.spot, &lease, &target, GRASP_WITHIN) => r,
+            () = self.superseded(epoch) => {
+                let _ = spot_api::command::stop(&self.spot, &lease).await;
+                return Ok(failed("stopped before the grasp ended".to_owned()));
+            }
+        };
+        match outcome.map_err(self.err())? {
             Ok(()) => {
                 self.hold
                     .lock()
@@ -564,10 +654,7 @@ impl SpotRobot {
                 )));
             }
         };
-        let px = match h.image_px {
-            0 => self.limits.ego_px,
-            px => px,
-        };
+        let px = image_px(h.image_px, self.limits.ego_px, "pixel.image_px")?;
         for (field, value) in [("pixel.u", h.u), ("pixel.v", h.v)] {
             if value >= px {
                 return Err(Status::invalid_argument(format!(
@@ -657,17 +744,27 @@ impl SpotRobot {
         let lease = self.lease_now()?;
         let deadline = Instant::now() + Duration::from_secs_f64(req.timeout_s);
         *self.nav.lock().unwrap_or_else(PoisonError::into_inner) = pb::NavStatus::NavRunning;
-        let status = self.walk(&lease, &waypoints, deadline).await;
-        let status = match status {
-            Ok(s) => s,
+        let guard = StopOnDrop {
+            robot: self,
+            lease: Some(lease.clone()),
+        };
+        let walked = self.walk(&lease, &waypoints, deadline).await;
+        let status = match walked {
+            Ok(pb::NavStatus::NavArrived) => {
+                guard.disarm();
+                pb::NavStatus::NavArrived
+            }
+            // The guard stops the robot (timed out, blocked, cancelled).
+            Ok(other) => {
+                drop(guard);
+                other
+            }
             Err(e) => {
+                drop(guard);
                 *self.nav.lock().unwrap_or_else(PoisonError::into_inner) = pb::NavStatus::NavIdle;
                 return Err(e);
             }
         };
-        if status != pb::NavStatus::NavArrived {
-            let _ = spot_api::command::stop(&self.spot, &lease).await;
-        }
         *self.nav.lock().unwrap_or_else(PoisonError::into_inner) = status;
         let (body, ..) = self.state().await?;
         Ok(pb::NavigateReply {
@@ -683,6 +780,9 @@ impl SpotRobot {
         waypoints: &[Pose2],
         deadline: Instant,
     ) -> Result<pb::NavStatus, Status> {
+        let epoch = *self.moves.borrow();
+        let l = &self.limits;
+        let speeds = [l.max_speed_mps, l.max_speed_mps, l.max_yaw_rate_rps];
         for (k, w) in waypoints.iter().enumerate() {
             let last = k + 1 == waypoints.len();
             let (mut best, mut best_at) = (f64::INFINITY, Instant::now());
@@ -693,6 +793,10 @@ impl SpotRobot {
                 let dyaw = crate::world::wrap_angle(body.yaw - w.yaw).abs();
                 if d <= ARRIVED_M * if last { 1.0 } else { 2.5 } && (!last || dyaw <= ARRIVED_RAD) {
                     break;
+                }
+                if *self.moves.borrow() != epoch {
+                    tracing::info!("{}: navigation cancelled", self.name);
+                    return Ok(pb::NavStatus::NavCancelled);
                 }
                 if Instant::now() >= deadline {
                     tracing::warn!(
@@ -724,13 +828,17 @@ impl SpotRobot {
                         lease,
                         "vision",
                         planar(&goal),
+                        speeds,
                         within,
                     )
                     .await
                     .map_err(self.err())?;
                     sent = Some(Instant::now());
                 }
-                tokio::time::sleep(Duration::from_millis(100)).await;
+                tokio::select! {
+                    () = tokio::time::sleep(Duration::from_millis(100)) => {}
+                    () = self.superseded(epoch) => {}
+                }
             }
         }
         Ok(pb::NavStatus::NavArrived)
@@ -738,6 +846,7 @@ impl SpotRobot {
 
     /// `Stop`.
     pub async fn stop(&self) -> Result<(), Status> {
+        self.moves.send_modify(|m| *m += 1);
         let lease = self.lease_now()?;
         spot_api::command::stop(&self.spot, &lease)
             .await

@@ -12,6 +12,9 @@ use spot_api::bosdyn::api;
 /// The lease's one resource.
 pub const BODY: &str = "body";
 
+/// How long a lease nobody retains stays claimed.
+pub const LEASE_STALE_AFTER: Duration = Duration::from_secs(5);
+
 /// One registered e-stop endpoint.
 #[derive(Debug, Clone)]
 pub struct Endpoint {
@@ -32,6 +35,10 @@ pub struct Body {
     pub lease: Option<api::Lease>,
     /// Its owner (none once returned).
     pub owner: Option<api::LeaseOwner>,
+    /// When the lease was last granted or retained: one not retained for
+    /// [`LEASE_STALE_AFTER`] may be acquired by another client, as on a
+    /// robot (a crashed owner does not hold it for ever).
+    pub retained_at: Option<Instant>,
     /// The e-stop configuration in force.
     pub estop_config: api::EstopConfig,
     /// The registered endpoints, by unique id.
@@ -48,6 +55,7 @@ impl Default for Body {
         Self {
             lease: None,
             owner: None,
+            retained_at: None,
             estop_config: api::EstopConfig {
                 endpoints: vec![],
                 unique_id: "config-0".to_owned(),
@@ -147,7 +155,16 @@ impl Body {
         };
         self.lease = Some(lease.clone());
         self.owner = Some(owner);
+        self.retained_at = Some(Instant::now());
         lease
+    }
+
+    /// Whether someone holds the lease and retains it.
+    pub fn claimed(&self) -> bool {
+        self.owner.is_some()
+            && self
+                .retained_at
+                .is_some_and(|t| t.elapsed() < LEASE_STALE_AFTER)
     }
 }
 

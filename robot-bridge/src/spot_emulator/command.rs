@@ -218,6 +218,7 @@ fn decide(robot: &Robot, command: Option<&api::RobotCommand>, received_ns: i128)
                 let _ = world.hold_velocity(place.index, [0.0; 3], now);
             }
             robot.body().motors_on = false;
+            tracing::info!("{}: safe power-off: sat down, motors cut", place.name);
             (S::Ok, String::new())
         }
         Some(Kind::FullBodyCommand(f)) if matches!(f.command, Some(FullBody::StopRequest(_))) => {

@@ -106,10 +106,16 @@ impl api::estop_service_server::EstopService for Estop {
         request: Request<api::EstopCheckInRequest>,
     ) -> Result<Response<api::EstopCheckInResponse>, Status> {
         let received = self.0.now_ns();
-        if let Some(after) = self.0.behaviour.drop_estop_checkins_after
-            && self.0.started.elapsed() > after
-        {
-            return Err(Status::unavailable("the check-in was lost (fault knob)"));
+        if let Some(after) = self.0.behaviour.drop_estop_checkins_after {
+            let first = *self
+                .0
+                .first_checkin
+                .lock()
+                .unwrap_or_else(std::sync::PoisonError::into_inner)
+                .get_or_insert_with(std::time::Instant::now);
+            if first.elapsed() > after {
+                return Err(Status::unavailable("the check-in was lost (fault knob)"));
+            }
         }
         let r = request.into_inner();
         use api::estop_check_in_response::Status as S;

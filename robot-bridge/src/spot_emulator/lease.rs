@@ -49,7 +49,7 @@ impl api::lease_service_server::LeaseService for Lease {
             }));
         }
         let mut body = self.0.body();
-        let (status, lease) = if body.owner.is_some() {
+        let (status, lease) = if body.claimed() {
             (S::ResourceAlreadyClaimed, None)
         } else {
             (S::Ok, Some(body.grant(owner(r.header.as_ref()))))
@@ -133,7 +133,14 @@ impl api::lease_service_server::LeaseService for Lease {
     ) -> Result<Response<api::RetainLeaseResponse>, Status> {
         let received = self.0.now_ns();
         let r = request.into_inner();
-        let result = self.0.body().use_lease(r.lease.as_ref());
+        let result = {
+            let mut body = self.0.body();
+            let result = body.use_lease(r.lease.as_ref());
+            if result.status == api::lease_use_result::Status::Ok as i32 {
+                body.retained_at = Some(std::time::Instant::now());
+            }
+            result
+        };
         Ok(Response::new(api::RetainLeaseResponse {
             header: Some(self.0.header(r.header, received)),
             lease_use_result: Some(result),

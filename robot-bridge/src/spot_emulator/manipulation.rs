@@ -38,6 +38,14 @@ impl Manipulation {
         }
         let p = pick.object_rt_frame.unwrap_or_default();
         let at = self.0.playpen_tform_vision * nalgebra::Point3::new(p.x, p.y, p.z);
+        tracing::info!(
+            "{}: grasp at a point of {}: ({:.2}, {:.2}, {:.2}) in the playpen",
+            self.0.place.name,
+            pick.frame_name,
+            at.x,
+            at.y,
+            at.z
+        );
         self.grasp(crate::world::GraspHint::Point([at.x, at.y, at.z]))
     }
 
@@ -68,6 +76,13 @@ impl Manipulation {
             );
         };
         let xy = pick.pixel_xy.unwrap_or_default();
+        tracing::info!(
+            "{}: grasp by pixel ({:.1}, {:.1}) of {}",
+            self.0.place.name,
+            xy.x,
+            xy.y,
+            pick.frame_name_image_sensor
+        );
         if !(xy.x >= 0.0 && xy.y >= 0.0 && xy.x < f64::from(IMAGE_PX) && xy.y < f64::from(IMAGE_PX))
         {
             return (

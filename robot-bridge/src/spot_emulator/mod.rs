@@ -68,8 +68,8 @@ pub struct Behaviour {
     pub image_lag_s: f64,
     /// Fault: each image request takes this much longer (slow frames).
     pub image_delay: std::time::Duration,
-    /// Fault: e-stop check-ins this long after start are lost on the way
-    /// (answered UNAVAILABLE, never counted).
+    /// Fault: e-stop check-ins this long after the first are lost on the
+    /// way (answered UNAVAILABLE, never counted).
     pub drop_estop_checkins_after: Option<std::time::Duration>,
 }
 
@@ -124,8 +124,9 @@ pub struct Robot {
     pub localized_at: Mutex<Option<u32>>,
     /// Each grasp's outcome, by manipulation command id.
     pub grasps: Mutex<std::collections::HashMap<i32, api::ManipulationFeedbackState>>,
-    /// When the robot started serving.
-    pub started: std::time::Instant,
+    /// When our first e-stop check-in arrived (the fault knob counts from
+    /// there).
+    pub first_checkin: Mutex<Option<std::time::Instant>>,
 }
 
 impl Robot {
@@ -142,7 +143,7 @@ impl Robot {
             playpen_tform_vision: spot_api::frames::from_planar([start.x, start.y, start.yaw], 0.0),
             localized_at: Mutex::new(None),
             grasps: Mutex::new(std::collections::HashMap::new()),
-            started: std::time::Instant::now(),
+            first_checkin: Mutex::new(None),
         })
     }
 
@@ -374,6 +375,8 @@ pub struct Addresses {
     pub robots: Vec<(String, String)>,
     /// The playpen's `host:port`.
     pub playpen: String,
+    /// Where the playpen lies on the robots' map (`--playpen-in-map`).
+    pub playpen_in_map: [f64; 3],
 }
 
 /// The file [`Addresses`] is written to.
@@ -448,6 +451,7 @@ pub fn run(
         let mut addresses = Addresses {
             robots: Vec::new(),
             playpen: String::new(),
+            playpen_in_map: behaviour.playpen_in_map,
         };
         for (index, entry) in robots.iter().enumerate() {
             let listener = bind().await?;

@@ -116,6 +116,8 @@ pub(super) fn kinematics(
     let edges = [
         ("vision".to_owned(), edge("", &identity)),
         ("odom".to_owned(), edge("vision", &identity)),
+        // The ground plane estimate: the floor, at the vision frame's z = 0.
+        ("gpe".to_owned(), edge("vision", &identity)),
         ("body".to_owned(), edge("vision", &body)),
         ("hand".to_owned(), edge("body", &body_hand)),
     ];
