@@ -26,6 +26,8 @@ use crate::world::{HAND_X_RANGE, HAND_Y_RANGE, HAND_Z_RANGE, clearance, railing_
 
 /// How often the map's frame is read again from GraphNav.
 pub const LOCALISATION_EVERY: Duration = Duration::from_secs(1);
+/// How often each image source's rate is logged.
+pub const RATE_EVERY: Duration = Duration::from_secs(30);
 /// How long a grasp may take.
 pub const GRASP_WITHIN: Duration = Duration::from_secs(15);
 /// The longest a trajectory command runs before it is sent again (a
@@ -82,6 +84,8 @@ pub struct SpotRobot {
     /// Bumped by every `Stop`, `Command` and the bridge's stop: a walk or
     /// a grasp under way ends when it changes.
     moves: tokio::sync::watch::Sender<u64>,
+    /// Frames received per image source since the window's start.
+    rates: Mutex<(Instant, std::collections::BTreeMap<String, u32>)>,
 }
 
 /// Sends the robot a stop when dropped while armed: a walk cut short (its
@@ -183,6 +187,7 @@ impl SpotRobot {
             clipped: std::sync::atomic::AtomicU64::new(0),
             started: Instant::now(),
             moves: tokio::sync::watch::channel(0).0,
+            rates: Mutex::new((Instant::now(), std::collections::BTreeMap::new())),
         };
         match robot.ready(estop_timeout).await {
             Ok(()) => Ok(robot),
@@ -444,6 +449,7 @@ impl SpotRobot {
         let shots = spot_api::image::get(&self.spot, &refs, self.limits.max_image_age)
             .await
             .map_err(self.err())?;
+        self.count_frames(&names);
         let playpen_vision = self.playpen_tform_vision().await?;
         let mut out = Vec::new();
         for (camera, pair) in cameras.iter().zip(shots.chunks_exact(2)) {
@@ -459,6 +465,25 @@ impl SpotRobot {
             out.push(frame);
         }
         Ok(out)
+    }
+
+    /// Counts a frame of each of `sources` and logs each source's rate
+    /// every [`RATE_EVERY`].
+    fn count_frames(&self, sources: &[String]) {
+        let mut rates = self.rates.lock().unwrap_or_else(PoisonError::into_inner);
+        for s in sources {
+            *rates.1.entry(s.clone()).or_default() += 1;
+        }
+        let elapsed = rates.0.elapsed();
+        if elapsed >= RATE_EVERY {
+            let each: Vec<String> = rates
+                .1
+                .iter()
+                .map(|(s, n)| format!("{s} {:.1} Hz", f64::from(*n) / elapsed.as_secs_f64()))
+                .collect();
+            tracing::info!("{}: image rates: {}", self.name, each.join(", "));
+            *rates = (Instant::now(), std::collections::BTreeMap::new());
+        }
     }
 
     /// `Command`: one control step, clipped at the railings, held for the
