@@ -63,18 +63,24 @@ impl Replay {
     fn now(&self, px: u32) -> Result<RgbdImage, Status> {
         let t = self.started.elapsed().as_secs_f64();
         let k = (t * self.fps) as usize % self.frames.len();
-        let mut frame = self.frames[k].clone();
+        let mut frame = at_size(&self.frames[k], px, "recorded")?;
         frame.sim_time_s = t;
-        if px == 0 {
-            return Ok(frame);
-        }
-        if !(16..=1024).contains(&px) {
-            return Err(Status::invalid_argument(format!(
-                "image_px = {px}: must be 0 (as recorded) or within 16..=1024"
-            )));
-        }
-        resized(&frame, px).map_err(Status::failed_precondition)
+        Ok(frame)
     }
+}
+
+/// `frame` at `px` pixels a side (0: as `taken`, i.e. recorded or
+/// captured); a side outside 16..=1024 is refused naming it.
+fn at_size(frame: &RgbdImage, px: u32, taken: &str) -> Result<RgbdImage, Status> {
+    if px == 0 {
+        return Ok(frame.clone());
+    }
+    if !(16..=1024).contains(&px) {
+        return Err(Status::invalid_argument(format!(
+            "image_px = {px}: must be 0 (as {taken}) or within 16..=1024"
+        )));
+    }
+    resized(frame, px).map_err(Status::failed_precondition)
 }
 
 /// How to run a live RealSense.
@@ -223,16 +229,7 @@ impl Live {
             Ok(None) => return Err(Status::unavailable("the RealSense: no frame yet")),
             Ok(Some(f)) => f.clone(),
         };
-        let mut frame = if px == 0 {
-            frame
-        } else {
-            if !(16..=1024).contains(&px) {
-                return Err(Status::invalid_argument(format!(
-                    "image_px = {px}: must be 0 (as captured) or within 16..=1024"
-                )));
-            }
-            resized(&frame, px).map_err(Status::failed_precondition)?
-        };
+        let mut frame = at_size(&frame, px, "captured")?;
         frame.sim_time_s = self.started.elapsed().as_secs_f64();
         Ok(frame)
     }

@@ -157,16 +157,8 @@ struct SpotArgs {
     /// Address to listen on (port 0 picks one).
     #[arg(long, default_value = "127.0.0.1:50061")]
     listen: SocketAddr,
-    /// File holding the bearer token every call must carry (required to
-    /// listen beyond loopback).
-    #[arg(long)]
-    token_file: Option<PathBuf>,
-    /// TLS certificate (PEM), with --tls-key.
-    #[arg(long, requires = "tls_key")]
-    tls_cert: Option<PathBuf>,
-    /// TLS private key (PEM), with --tls-cert.
-    #[arg(long, requires = "tls_cert")]
-    tls_key: Option<PathBuf>,
+    #[command(flatten)]
+    access: AccessArgs,
     /// Where the playpen's frame lies on the Spots' GraphNav map: x,y,yaw
     /// (metres, radians), measured once when the map is recorded.
     #[arg(long, value_parser = planar_pose, default_value = "0,0,0", allow_hyphen_values = true)]
@@ -181,6 +173,37 @@ struct SpotArgs {
     /// The oldest camera frame accepted, seconds.
     #[arg(long, default_value_t = 1.0)]
     max_image_age_s: f64,
+}
+
+/// Who may call a server of the robots' protocol.
+#[derive(Args, Debug)]
+struct AccessArgs {
+    /// File holding the bearer token every call must carry (required to
+    /// listen beyond loopback).
+    #[arg(long)]
+    token_file: Option<PathBuf>,
+    /// TLS certificate (PEM), with --tls-key.
+    #[arg(long, requires = "tls_key")]
+    tls_cert: Option<PathBuf>,
+    /// TLS private key (PEM), with --tls-cert.
+    #[arg(long, requires = "tls_cert")]
+    tls_key: Option<PathBuf>,
+}
+
+impl AccessArgs {
+    /// The token read and the TLS identity loaded.
+    fn access(&self) -> anyhow::Result<robot_bridge::server::Access> {
+        let token = self
+            .token_file
+            .as_deref()
+            .map(protocol::auth::read_token_file)
+            .transpose()?;
+        let tls = match (&self.tls_cert, &self.tls_key) {
+            (Some(cert), Some(key)) => Some(protocol::auth::server_tls(cert, key)?),
+            _ => None,
+        };
+        Ok(robot_bridge::server::Access { token, tls })
+    }
 }
 
 /// `NAME=HOST:PORT`.
@@ -324,16 +347,8 @@ struct SimArgs {
     /// Override [bridge] seed.
     #[arg(long)]
     seed: Option<u64>,
-    /// File holding the bearer token every call must carry (required to
-    /// listen beyond loopback).
-    #[arg(long)]
-    token_file: Option<PathBuf>,
-    /// TLS certificate (PEM), with --tls-key.
-    #[arg(long, requires = "tls_key")]
-    tls_cert: Option<PathBuf>,
-    /// TLS private key (PEM), with --tls-cert.
-    #[arg(long, requires = "tls_cert")]
-    tls_key: Option<PathBuf>,
+    #[command(flatten)]
+    access: AccessArgs,
 }
 
 #[derive(Subcommand, Debug)]
@@ -516,17 +531,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         cfg.speedup,
         cfg.seed
     );
-    let token = sim
-        .token_file
-        .as_deref()
-        .map(protocol::auth::read_token_file)
-        .transpose()?;
-    let tls = match (&sim.tls_cert, &sim.tls_key) {
-        (Some(cert), Some(key)) => Some(protocol::auth::server_tls(cert, key)?),
-        _ => None,
-    };
-    let access = robot_bridge::server::Access { token, tls };
-    robot_bridge::server::run_sim(cfg, robots.entries(), listen, access)
+    robot_bridge::server::run_sim(cfg, robots.entries(), listen, sim.access.access()?)
 }
 
 /// The login: `--username` or `$BOSDYN_CLIENT_USERNAME`, the password
@@ -569,20 +574,10 @@ fn spot_bridge(a: SpotArgs) -> anyhow::Result<()> {
             anyhow::bail!("{flag} {v}: must be a number of seconds within (0, 60]");
         }
     }
-    let token = a
-        .token_file
-        .as_deref()
-        .map(protocol::auth::read_token_file)
-        .transpose()?;
-    let tls = match (&a.tls_cert, &a.tls_key) {
-        (Some(cert), Some(key)) => Some(protocol::auth::server_tls(cert, key)?),
-        _ => None,
-    };
     let opts = robot_bridge::spot_bridge::Options {
         task,
         listen: a.listen,
-        token,
-        tls,
+        access: a.access.access()?,
         spots: a.spot,
         ca_pem: Vec::new(),
         username: String::new(),

@@ -192,7 +192,9 @@ fn status_of(e: WorldError) -> Status {
     }
 }
 
-fn image_px(requested: u32, configured: u32, field: &str) -> Result<u32, Status> {
+/// A requested image side: 0 is `configured`; others within the
+/// protocol's range, else INVALID_ARGUMENT naming `field`.
+pub(crate) fn image_px(requested: u32, configured: u32, field: &str) -> Result<u32, Status> {
     if requested == 0 {
         return Ok(configured);
     }

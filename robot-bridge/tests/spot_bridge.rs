@@ -152,15 +152,29 @@ impl Stack {
             .unwrap()
     }
 
-    /// Where the playpen says `robot` truly is.
-    fn truth(&self, robot: &str) -> protocol::Pose2 {
+    /// The playpen's ground truth.
+    fn ground_truth(&self) -> pb::GroundTruthReply {
         let mut pen = self.playpen_direct();
-        let reply = self
-            .rt
+        self.rt
             .block_on(pen.world().ground_truth(pb::Empty {}))
             .unwrap()
-            .into_inner();
-        let p = reply
+            .into_inner()
+    }
+
+    /// Where the bag truly is.
+    fn bag(&self) -> pb::Pose2 {
+        self.ground_truth()
+            .objects
+            .iter()
+            .find(|o| o.object == "bag")
+            .and_then(|o| o.pose)
+            .expect("the bag")
+    }
+
+    /// Where the playpen says `robot` truly is.
+    fn truth(&self, robot: &str) -> protocol::Pose2 {
+        let p = self
+            .ground_truth()
             .robots
             .iter()
             .find(|r| r.robot == robot)
@@ -326,18 +340,7 @@ fn the_protocol_runs_through_the_spot_api_in_the_playpen_frame_and_sigterm_sits_
     // The reset robot grasps the bag by a playpen point, as the reset
     // loop does, and lets go of it.
     let mut resetter = stack.robot("spot-2");
-    let reply = stack
-        .rt
-        .block_on(pen.world().ground_truth(pb::Empty {}))
-        .unwrap()
-        .into_inner();
-    let bag = reply
-        .objects
-        .iter()
-        .find(|o| o.object == "bag")
-        .unwrap()
-        .pose
-        .unwrap();
+    let bag = stack.bag();
     let stand = pb::RobotPose {
         robot: "spot-2".into(),
         pose: Some(pb::Pose2 {
@@ -520,19 +523,7 @@ fn stale_and_slow_frames_are_refused_by_their_age() {
 fn a_refused_grasp_is_a_failed_grasp_with_the_robots_words() {
     let stack = Stack::start("spot-bridge-grasp", "sweep", &["--refuse-grasps"], &[]);
     let mut resetter = stack.robot("spot-2");
-    let mut pen = stack.playpen();
-    let reply = stack
-        .rt
-        .block_on(pen.world().ground_truth(pb::Empty {}))
-        .unwrap()
-        .into_inner();
-    let bag = reply
-        .objects
-        .iter()
-        .find(|o| o.object == "bag")
-        .unwrap()
-        .pose
-        .unwrap();
+    let bag = stack.bag();
     let grasp = stack
         .rt
         .block_on(resetter.grasp_point([bag.x, bag.y, 0.2]))

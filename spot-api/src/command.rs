@@ -100,18 +100,26 @@ async fn timed(
     ))
 }
 
+/// A base command with its mobility parameters (none: the robot's).
+fn mobility(
+    command: api::mobility_command::request::Command,
+    params: Option<prost_types::Any>,
+) -> api::mobility_command::Request {
+    api::mobility_command::Request {
+        params,
+        command: Some(command),
+    }
+}
+
 fn synchronized(
-    mobility: Option<api::mobility_command::request::Command>,
+    mobility: Option<api::mobility_command::Request>,
     arm: Option<api::arm_command::request::Command>,
     gripper: Option<api::gripper_command::request::Command>,
 ) -> api::RobotCommand {
     api::RobotCommand {
         command: Some(api::robot_command::Command::SynchronizedCommand(
             api::synchronized_command::Request {
-                mobility_command: mobility.map(|c| api::mobility_command::Request {
-                    params: None,
-                    command: Some(c),
-                }),
+                mobility_command: mobility,
                 arm_command: arm.map(|c| api::arm_command::Request {
                     params: None,
                     command: Some(c),
@@ -145,7 +153,7 @@ pub async fn step(
     limbs: Limbs,
 ) -> Result<u32, SpotError> {
     timed(spot, lease, |clock| {
-        let mobility = api::mobility_command::request::Command::Se2VelocityRequest(
+        let base = api::mobility_command::request::Command::Se2VelocityRequest(
             api::se2_velocity_command::Request {
                 end_time: Some(clock.robot_deadline(hold)),
                 se2_frame_name: "body".to_owned(),
@@ -191,7 +199,7 @@ pub async fn step(
                 },
             )
         });
-        synchronized(Some(mobility), arm, gripper)
+        synchronized(Some(mobility(base, None)), arm, gripper)
     })
     .await
 }
@@ -233,7 +241,7 @@ pub async fn trajectory(
     within: Duration,
 ) -> Result<u32, SpotError> {
     timed(spot, lease, |clock| {
-        let mobility = api::mobility_command::request::Command::Se2TrajectoryRequest(
+        let base = api::mobility_command::request::Command::Se2TrajectoryRequest(
             api::se2_trajectory_command::Request {
                 end_time: Some(clock.robot_deadline(within)),
                 se2_frame_name: frame.to_owned(),
@@ -247,13 +255,7 @@ pub async fn trajectory(
                 }),
             },
         );
-        let mut command = synchronized(Some(mobility), None, None);
-        if let Some(api::robot_command::Command::SynchronizedCommand(sync)) = &mut command.command
-            && let Some(m) = &mut sync.mobility_command
-        {
-            m.params = Some(speed_limits(limits));
-        }
-        command
+        synchronized(Some(mobility(base, Some(speed_limits(limits)))), None, None)
     })
     .await
 }
@@ -271,8 +273,9 @@ pub async fn stop(spot: &Spot, lease: &api::Lease) -> Result<(), SpotError> {
 /// Stands the body up (before it walks).
 pub async fn stand(spot: &Spot, lease: &api::Lease) -> Result<(), SpotError> {
     let command = synchronized(
-        Some(api::mobility_command::request::Command::StandRequest(
-            api::stand_command::Request {},
+        Some(mobility(
+            api::mobility_command::request::Command::StandRequest(api::stand_command::Request {}),
+            None,
         )),
         None,
         None,

@@ -224,6 +224,28 @@ pub fn spawn_launch(task: &std::path::Path, dir: &std::path::Path, args: &[&str]
     spawn_logged("launch", all, &dir.join("launch.log"))
 }
 
+/// SIGINT to a launch run in `dir`: it exits 0 within `within` and says
+/// each of `names` stopped cleanly; its log.
+#[allow(clippy::expect_used)] // a harness fails its test by panicking
+pub fn interrupt_launch(
+    child: &mut Child,
+    dir: &std::path::Path,
+    within: Duration,
+    names: &[&str],
+) -> String {
+    signal(child, libc::SIGINT);
+    let status = wait_with_timeout(child, within).expect("launch stops");
+    let log = std::fs::read_to_string(dir.join("launch.log")).unwrap_or_default();
+    assert!(status.success(), "launch exited {status}:\n{log}");
+    for name in names {
+        assert!(
+            log.contains(&format!("{name} stopped cleanly")),
+            "{name} did not stop cleanly:\n{log}"
+        );
+    }
+    log
+}
+
 /// A JSON file, parsed (a test fails naming the file when it cannot be).
 #[allow(clippy::expect_used)] // a harness fails its test by panicking
 pub fn json(path: &std::path::Path) -> serde_json::Value {

@@ -10,8 +10,8 @@ use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
 use autopractice_tests::{
-    json, launch_to_end, listened_on, pid_of, repo_root, scratch_dir, signal, spawn_launch,
-    spawn_logged, wait_with_timeout, with_small_learner, workspace_bin,
+    interrupt_launch, json, launch_to_end, listened_on, pid_of, repo_root, scratch_dir, signal,
+    spawn_launch, spawn_logged, wait_with_timeout, with_small_learner, workspace_bin,
 };
 use shm_schemas::{RunId, Transport, TransportConfig};
 
@@ -238,16 +238,12 @@ fn check_run(run: &Run) {
 fn a_launched_run_stops_cleanly_on_sigint_and_loses_nothing() {
     let mut run = launch("launch-sigint", &[]);
     std::thread::sleep(Duration::from_secs(8));
-    signal(&run.child, libc::SIGINT);
-    let status = wait_with_timeout(&mut run.child, Duration::from_secs(60)).expect("launch stops");
-    let log = std::fs::read_to_string(run.dir.join("launch.log")).unwrap_or_default();
-    assert!(status.success(), "launch exited {status}:\n{log}");
-    for name in ["learner", "actor-spot-1", "actor-spot-2"] {
-        assert!(
-            log.contains(&format!("{name} stopped cleanly")),
-            "{name} did not stop cleanly:\n{log}"
-        );
-    }
+    interrupt_launch(
+        &mut run.child,
+        &run.dir,
+        Duration::from_secs(60),
+        &["learner", "actor-spot-1", "actor-spot-2"],
+    );
     check_run(&run);
 
     // The learner left a checkpoint; a new learner refuses to overwrite it,
@@ -419,22 +415,18 @@ fn the_sweep_task_learns_end_to_end_in_the_playpen() {
         std::thread::sleep(Duration::from_millis(500));
     }
     std::thread::sleep(Duration::from_secs(5));
-    signal(&child, libc::SIGINT);
-    let status = wait_with_timeout(&mut child, Duration::from_secs(90)).expect("launch stops");
-    let launch_log = std::fs::read_to_string(dir.join("launch.log")).unwrap_or_default();
-    assert!(status.success(), "launch exited {status}:\n{launch_log}");
-    for name in [
-        "robot-bridge",
-        "reward-server",
-        "learner",
-        "actor-spot-1",
-        "actor-spot-2",
-    ] {
-        assert!(
-            launch_log.contains(&format!("{name} stopped cleanly")),
-            "{name} did not stop cleanly:\n{launch_log}"
-        );
-    }
+    interrupt_launch(
+        &mut child,
+        &dir,
+        Duration::from_secs(90),
+        &[
+            "robot-bridge",
+            "reward-server",
+            "learner",
+            "actor-spot-1",
+            "actor-spot-2",
+        ],
+    );
     let sweeper = json(&dir.join(runfiles::actor_summary_file("spot-1")));
     let resetter = json(&dir.join(runfiles::actor_summary_file("spot-2")));
     // Transitions: sent = received, nothing dropped, rejected or lost.

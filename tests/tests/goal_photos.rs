@@ -35,6 +35,20 @@ fn serving(args: &[&str], prefix: &str) -> (std::process::Child, String) {
     (child, addr)
 }
 
+/// `robot-bridge sim` on `task`, and its address.
+fn playpen(task: &std::path::Path) -> (std::process::Child, String) {
+    serving(
+        &[
+            "sim",
+            "--config",
+            task.to_str().unwrap(),
+            "--listen",
+            "127.0.0.1:0",
+        ],
+        "robot-bridge: listening on ",
+    )
+}
+
 fn stop(mut child: std::process::Child) {
     signal(&child, libc::SIGINT);
     let status = wait_with_timeout(&mut child, Duration::from_secs(10)).expect("it stops");
@@ -78,16 +92,7 @@ fn photographed_goals_give_the_goals_the_rendered_goal_images_give() {
     let goals = file.task().goals.clone();
     assert!(goals.len() >= 2);
     // Photograph each goal with the playpen's fixed camera.
-    let (sim, addr) = serving(
-        &[
-            "sim",
-            "--config",
-            task.to_str().unwrap(),
-            "--listen",
-            "127.0.0.1:0",
-        ],
-        "robot-bridge: listening on ",
-    );
+    let (sim, addr) = playpen(&task);
     let photos = dir.join("photos");
     let rt = tokio::runtime::Runtime::new().unwrap();
     rt.block_on(async {
@@ -151,16 +156,7 @@ fn photographed_goals_give_the_goals_the_rendered_goal_images_give() {
 fn a_recorded_camera_replays_what_it_recorded() {
     let dir = scratch_dir("camera-record");
     let task = task_file("sweep");
-    let (sim, addr) = serving(
-        &[
-            "sim",
-            "--config",
-            task.to_str().unwrap(),
-            "--listen",
-            "127.0.0.1:0",
-        ],
-        "robot-bridge: listening on ",
-    );
+    let (sim, addr) = playpen(&task);
     let out = dir.join("recording");
     let status = Command::new(workspace_bin("robot-bridge"))
         .args([

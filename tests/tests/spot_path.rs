@@ -11,8 +11,7 @@
 use std::time::{Duration, Instant};
 
 use autopractice_tests::{
-    json, launch_to_end, scratch_dir, signal, spawn_launch, task_file, wait_with_timeout,
-    with_small_learner,
+    interrupt_launch, json, launch_to_end, scratch_dir, spawn_launch, task_file, with_small_learner,
 };
 
 fn learner_total(dir: &std::path::Path, column: &str) -> f64 {
@@ -38,23 +37,19 @@ fn two_robots_train_on_sweep_through_the_spot_path() {
         std::thread::sleep(Duration::from_millis(500));
     }
     std::thread::sleep(Duration::from_secs(10));
-    signal(&child, libc::SIGINT);
-    let status = wait_with_timeout(&mut child, Duration::from_secs(90)).expect("launch stops");
-    let launch_log = log(&dir, "launch");
-    assert!(status.success(), "launch exited {status}:\n{launch_log}");
-    for name in [
-        "spot-emulator",
-        "robot-bridge",
-        "reward-server",
-        "learner",
-        "actor-spot-1",
-        "actor-spot-2",
-    ] {
-        assert!(
-            launch_log.contains(&format!("{name} stopped cleanly")),
-            "{name} did not stop cleanly:\n{launch_log}"
-        );
-    }
+    interrupt_launch(
+        &mut child,
+        &dir,
+        Duration::from_secs(90),
+        &[
+            "spot-emulator",
+            "robot-bridge",
+            "reward-server",
+            "learner",
+            "actor-spot-1",
+            "actor-spot-2",
+        ],
+    );
     // Each robot was readied through the Spot API and sat down at the end.
     let bridge = log(&dir, "robot-bridge");
     for robot in ["spot-1", "spot-2"] {

@@ -42,10 +42,9 @@ pub struct Options {
     pub task: PathBuf,
     /// Where the bridge listens.
     pub listen: SocketAddr,
-    /// The token its callers carry (required beyond loopback).
-    pub token: Option<String>,
-    /// Its TLS identity (none: plain HTTP/2).
-    pub tls: Option<tonic::transport::ServerTlsConfig>,
+    /// Who may call it: the token its callers carry (required beyond
+    /// loopback) and its TLS identity.
+    pub access: crate::server::Access,
     /// Each robot of the task file and its Spot's `host:port`.
     pub spots: Vec<(String, String)>,
     /// The Spots' root CA, PEM.
@@ -274,8 +273,8 @@ impl WorldService for Bridge {
 /// serves, and on the way out stops, sits, powers off and returns the
 /// lease of each.
 pub fn run(opts: Options) -> anyhow::Result<()> {
-    protocol::channel::refuse_open_listen(opts.listen, opts.token.is_some())?;
-    if let Some(tls) = &opts.tls {
+    protocol::channel::refuse_open_listen(opts.listen, opts.access.token.is_some())?;
+    if let Some(tls) = &opts.access.tls {
         // A bad certificate or key is an error before any robot moves.
         protocol::channel::server()
             .tls_config(tls.clone())
@@ -390,9 +389,9 @@ async fn serve(
     println!("robot-bridge: listening on {}", listener.local_addr()?);
     use std::io::Write;
     std::io::stdout().flush()?;
-    let check = TokenCheck::new(opts.token.clone());
+    let check = TokenCheck::new(opts.access.token.clone());
     let mut server = protocol::channel::server();
-    if let Some(tls) = &opts.tls {
+    if let Some(tls) = &opts.access.tls {
         server = server.tls_config(tls.clone())?;
     }
     server

@@ -22,6 +22,7 @@ use spot_api::lease::{LeaseKeeper, RETAIN_EVERY};
 use spot_api::manipulation::Target;
 use tonic::Status;
 
+use crate::server::image_px;
 use crate::world::{HAND_X_RANGE, HAND_Y_RANGE, HAND_Z_RANGE, clearance, railing_fraction};
 
 /// How often the map's frame is read again from GraphNav.
@@ -61,12 +62,6 @@ pub struct Limits {
     pub object: String,
 }
 
-/// What the hand holds, as far as the bridge knows.
-#[derive(Debug, Default)]
-struct Hold {
-    object: Option<String>,
-}
-
 /// One Spot, ready to practise.
 #[derive(Debug)]
 pub struct SpotRobot {
@@ -77,7 +72,8 @@ pub struct SpotRobot {
     estop: Mutex<Option<EstopKeeper>>,
     limits: Limits,
     seed_tform_vision: Mutex<(Isometry3<f64>, Instant)>,
-    hold: Mutex<Hold>,
+    /// What the hand holds, as far as the bridge knows.
+    held: Mutex<Option<String>>,
     nav: Mutex<pb::NavStatus>,
     clipped: std::sync::atomic::AtomicU64,
     started: Instant,
@@ -112,21 +108,6 @@ impl Drop for StopOnDrop<'_> {
                 }
             });
         }
-    }
-}
-
-/// A requested image side: 0 is `configured`; others within the
-/// protocol's range, else refused naming `field`.
-fn image_px(requested: u32, configured: u32, field: &str) -> Result<u32, Status> {
-    use crate::config::IMAGE_PX_RANGE;
-    match requested {
-        0 => Ok(configured),
-        px if IMAGE_PX_RANGE.contains(&px) => Ok(px),
-        px => Err(Status::invalid_argument(format!(
-            "{field} = {px}: must be 0 (the configured size) or within {}..={}",
-            IMAGE_PX_RANGE.start(),
-            IMAGE_PX_RANGE.end()
-        ))),
     }
 }
 
@@ -182,7 +163,7 @@ impl SpotRobot {
             estop: Mutex::new(None),
             limits,
             seed_tform_vision: Mutex::new((Isometry3::identity(), Instant::now())),
-            hold: Mutex::new(Hold::default()),
+            held: Mutex::new(None),
             nav: Mutex::new(pb::NavStatus::NavIdle),
             clipped: std::sync::atomic::AtomicU64::new(0),
             started: Instant::now(),
@@ -312,6 +293,11 @@ impl SpotRobot {
         }
     }
 
+    /// What the hand holds, locked.
+    fn held(&self) -> std::sync::MutexGuard<'_, Option<String>> {
+        self.held.lock().unwrap_or_else(PoisonError::into_inner)
+    }
+
     fn err(&self) -> impl Fn(SpotError) -> Status + '_ {
         |e| spot_status(&self.name, e)
     }
@@ -400,10 +386,7 @@ impl SpotRobot {
     pub async fn observe(&self, req: &pb::ObservationRequest) -> Result<pb::Observation, Status> {
         let (body, hand, open, holding, _) = self.state().await?;
         if !holding {
-            self.hold
-                .lock()
-                .unwrap_or_else(PoisonError::into_inner)
-                .object = None;
+            *self.held() = None;
         }
         let images = if req.with_images {
             let px = image_px(req.image_px, self.limits.ego_px, "image_px")?;
@@ -416,12 +399,7 @@ impl SpotRobot {
         } else {
             Vec::new()
         };
-        let object = self
-            .hold
-            .lock()
-            .unwrap_or_else(PoisonError::into_inner)
-            .object
-            .clone();
+        let object = self.held().clone();
         Ok(pb::Observation {
             robot: self.name.clone(),
             body: Some(body.to_wire()),
@@ -529,13 +507,7 @@ impl SpotRobot {
             Gripper::Keep => None,
             Gripper::Close => Some(0.0),
             Gripper::Open => {
-                if let Some(o) = self
-                    .hold
-                    .lock()
-                    .unwrap_or_else(PoisonError::into_inner)
-                    .object
-                    .take()
-                {
+                if let Some(o) = self.held().take() {
                     events.push(format!("released the {o}"));
                 }
                 Some(1.0)
@@ -614,10 +586,7 @@ impl SpotRobot {
         };
         match outcome.map_err(self.err())? {
             Ok(()) => {
-                self.hold
-                    .lock()
-                    .unwrap_or_else(PoisonError::into_inner)
-                    .object = Some(self.limits.object.clone());
+                *self.held() = Some(self.limits.object.clone());
                 Ok(pb::GraspReply {
                     success: true,
                     object: self.limits.object.clone(),
@@ -723,12 +692,7 @@ impl SpotRobot {
         )
         .await
         .map_err(self.err())?;
-        let held = self
-            .hold
-            .lock()
-            .unwrap_or_else(PoisonError::into_inner)
-            .object
-            .take();
+        let held = self.held().take();
         Ok(pb::ReleaseReply {
             outcome: match &held {
                 Some(o) => format!("released the {o}"),

@@ -260,11 +260,7 @@ impl api::robot_command_service_server::RobotCommandService for Command {
         let received = self.0.now_ns();
         let r = request.into_inner();
         use api::robot_command_response::Status as S;
-        let (lease, motors_on) = {
-            let mut body = self.0.body();
-            body.judge();
-            (body.use_lease(r.lease.as_ref()), body.motors_on)
-        };
+        let (lease, motors_on) = self.0.lease_and_motors(r.lease.as_ref());
         let (status, message) = if lease.status != api::lease_use_result::Status::Ok as i32 {
             (S::Unknown, "the lease is not the one in force".to_owned())
         } else if !motors_on {

@@ -124,11 +124,7 @@ impl api::manipulation_api_service_server::ManipulationApiService for Manipulati
     ) -> Result<Response<api::ManipulationApiResponse>, Status> {
         let received = self.0.now_ns();
         let r = request.into_inner();
-        let (lease, motors_on) = {
-            let mut body = self.0.body();
-            body.judge();
-            (body.use_lease(r.lease.as_ref()), body.motors_on)
-        };
+        let (lease, motors_on) = self.0.lease_and_motors(r.lease.as_ref());
         let mut header = self.0.header(r.header, received);
         let refuse = |header: &mut api::ResponseHeader, why: &str| {
             header.error = Some(api::CommonError {

@@ -175,6 +175,14 @@ impl Robot {
         self.body.lock().unwrap_or_else(PoisonError::into_inner)
     }
 
+    /// What a command needs, judged now: whether `lease` is the one in
+    /// force (as a lease-use result), and whether the motors are on.
+    pub fn lease_and_motors(&self, lease: Option<&api::Lease>) -> (api::LeaseUseResult, bool) {
+        let mut body = self.body();
+        body.judge();
+        (body.use_lease(lease), body.motors_on)
+    }
+
     /// Judges the e-stop ([`body::Body::judge`]); with the motors off the
     /// body stands still.
     pub fn judge(&self) {
