@@ -119,9 +119,9 @@ pub struct ActorConfig {
     /// First back-off between reward-server attempts, milliseconds
     /// (doubled after each).
     pub reward_backoff_ms: u64,
-    /// Episodes in a row skipped (the object not found or not grasped;
-    /// when sweeping, the resetting robot's tries to bring the bag back
-    /// included) after which the playpen puts the scene back (an
+    /// Episodes in a row skipped (the object not found or not grasped),
+    /// or, when sweeping, the resetting robot's failed tries in a row to
+    /// bring the bag back, after which the playpen puts the scene back (an
     /// intervention, counted); 0 never.
     pub stuck_after: u32,
     /// Sweeping: the prior keeps the broom within this of the bag, metres.
@@ -171,7 +171,9 @@ impl Default for ActorConfig {
 impl ActorConfig {
     /// Who acts in episode `episode` (counted from 0) under this mode:
     /// `ours` runs `prior_episodes` prior-only episodes first when combining
-    /// separately, and the prior alone until weights arrive; offline RL
+    /// separately, and the prior alone until weights arrive (except a
+    /// residual agent, whose random residual explores as only RL does from
+    /// the start); offline RL
     /// collects with the prior alone and evaluates the policy alone; eval
     /// never runs prior-data episodes.
     pub fn episode_control(&self, episode: u64, eval: bool, no_weights: bool) -> EpisodeControl {
@@ -184,12 +186,15 @@ impl ActorConfig {
             (RunMode::OnlyPrior, _) => None,
             (RunMode::OfflineRl, _) if offline_data => None,
             (RunMode::OfflineRl | RunMode::OnlyRl, _) => Some(PolicyMode::Separate),
+            // A residual agent explores from its first step, as only RL
+            // does: its residual is random until weights come (the prior
+            // plus nothing would only teach it what standing still earns).
+            (RunMode::Ours, Combine::Residual) => Some(PolicyMode::Residual),
             (RunMode::Ours, _) if no_weights || separate_prior => None,
             (RunMode::Ours, Combine::Separate) => Some(PolicyMode::Separate),
             (RunMode::Ours, Combine::Sequential) => Some(PolicyMode::Sequential {
                 prior_steps: self.prior_steps,
             }),
-            (RunMode::Ours, Combine::Residual) => Some(PolicyMode::Residual),
         };
         EpisodeControl {
             policy,
@@ -197,12 +202,13 @@ impl ActorConfig {
         }
     }
 
-    /// Whether practice needs the scene put back after `skipped_in_a_row`
-    /// skipped episodes: in training only (an evaluation reports what it
-    /// meets), after `stuck_after` of them, for every task (a sweep whose
-    /// bag neither robot can see would otherwise stall the run for good).
-    pub fn needs_intervention(&self, eval: bool, skipped_in_a_row: u32) -> bool {
-        !eval && self.stuck_after > 0 && skipped_in_a_row >= self.stuck_after
+    /// Whether practice needs the scene put back after `stuck_in_a_row`
+    /// skipped episodes, or failed resets, in a row: in training only (an
+    /// evaluation reports what it meets), after `stuck_after` of them, for every task
+    /// (a sweep whose bag neither robot can see, or that lies where the
+    /// resetting robot cannot pick it up, would otherwise stall the run).
+    pub fn needs_intervention(&self, eval: bool, stuck_in_a_row: u32) -> bool {
+        !eval && self.stuck_after > 0 && stuck_in_a_row >= self.stuck_after
     }
 
     /// Reads the task file at `path` (all of it, checked) and returns its
@@ -344,7 +350,7 @@ mod tests {
             sep.episode_control(0, true, false).policy,
             Some(PolicyMode::Separate)
         );
-        // Sequential and residual; without weights the prior acts alone.
+        // Sequential: without weights the prior acts alone.
         let seq = with(RunMode::Ours, Combine::Sequential);
         assert_eq!(
             seq.episode_control(0, false, false).policy,
@@ -354,6 +360,13 @@ mod tests {
         assert_eq!(
             with(RunMode::Ours, Combine::Residual)
                 .episode_control(9, false, false)
+                .policy,
+            Some(PolicyMode::Residual)
+        );
+        // A residual agent's random residual explores before weights come.
+        assert_eq!(
+            with(RunMode::Ours, Combine::Residual)
+                .episode_control(0, false, true)
                 .policy,
             Some(PolicyMode::Residual)
         );

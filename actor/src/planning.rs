@@ -51,6 +51,26 @@ impl CollisionMap {
         }
     }
 
+    /// The free pose nearest `body` with its heading, stepping out 0.1 m
+    /// at a time in 16 directions up to `max_m`: where a robot standing
+    /// inside the margin (pushed against a railing, say) steps to before
+    /// the planner, which starts only from free poses, takes over.
+    pub fn nearest_free(&self, body: Isometry2<f32>, max_m: f32) -> Option<Isometry2<f32>> {
+        if self.is_free(&body) {
+            return Some(body);
+        }
+        let rings = (max_m / 0.1).floor() as usize;
+        (1..=rings).find_map(|ring| {
+            let r = ring as f32 * 0.1;
+            (0..16).find_map(|k| {
+                let a = k as f32 * std::f32::consts::TAU / 16.0;
+                let mut p = body;
+                p.translation.vector += Vector2::new(r * a.cos(), r * a.sin());
+                self.is_free(&p).then_some(p)
+            })
+        })
+    }
+
     /// Its obstacles: the railings, then those added.
     pub fn obstacles(&self) -> &[Obstacle] {
         &self.obstacles

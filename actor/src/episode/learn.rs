@@ -22,7 +22,7 @@ use shm_schemas::{
 
 use super::eval::success_rate;
 use super::links::{FrameParts, LoopError, bridge_err};
-use super::map::{free_pose_facing, with_object};
+use super::map::{free_pose_facing, wait_pose, with_object};
 use super::observation::{body_of, hand_of};
 use super::rig::Rig;
 use super::summary::Summary;
@@ -99,6 +99,13 @@ pub(super) enum End {
     Skipped,
 }
 
+/// How far from the object the sweeper waits while the resetting robot
+/// picks it up, metres: the other robot's footprint and reach fit between.
+const CLEAR_OF_RESET_M: f64 = 2.2;
+/// How far aside from the resetting robot's way to the object the sweeper
+/// waits, metres (both footprints' half widths, the margins and slack).
+const ASIDE_M: f64 = 1.5;
+
 /// What one look for the object found.
 #[derive(Debug)]
 enum Sighting {
@@ -117,7 +124,26 @@ struct Tally {
     episode: u64,
     successes: u64,
     attempts: u64,
+    /// Skipped episodes since the last practised one (or intervention).
     skipped_in_a_row: u32,
+    /// Failed resets since the last successful one (or intervention).
+    failed_resets_in_a_row: u32,
+}
+
+impl Tally {
+    /// Whichever of the two runs of bad luck is longer.
+    fn stuck_in_a_row(&self) -> u32 {
+        self.skipped_in_a_row.max(self.failed_resets_in_a_row)
+    }
+
+    /// Counts the answer to a reset request.
+    fn reset_answered(&mut self, done: bool) {
+        self.failed_resets_in_a_row = if done {
+            0
+        } else {
+            self.failed_resets_in_a_row + 1
+        };
+    }
 }
 
 impl LearnLoop<'_> {
@@ -156,9 +182,10 @@ impl LearnLoop<'_> {
             if self
                 .rig
                 .cfg
-                .needs_intervention(self.eval, tally.skipped_in_a_row)
+                .needs_intervention(self.eval, tally.stuck_in_a_row())
             {
                 tally.skipped_in_a_row = 0;
+                tally.failed_resets_in_a_row = 0;
                 self.intervene(&mut rng, summary);
             }
             if !self.transport.wait(Duration::ZERO) {
@@ -188,7 +215,7 @@ impl LearnLoop<'_> {
                 Err(e) => return Err(e),
             };
             let switched = cycle.trajectory_done().is_some();
-            if !self.count(end, switched, &mut tally, summary)? {
+            if !self.count(end, switched, &mut tally, &mut rng, summary)? {
                 break;
             }
         }
@@ -226,6 +253,7 @@ impl LearnLoop<'_> {
         end: End,
         switched: bool,
         tally: &mut Tally,
+        rng: &mut StdRng,
         summary: &mut Summary,
     ) -> Result<bool, LoopError> {
         tally.attempts += 1;
@@ -242,7 +270,8 @@ impl LearnLoop<'_> {
                     summary.successes = tally.successes;
                 }
                 if reset && success {
-                    self.request_reset(summary)?;
+                    let done = self.request_reset(rng, summary)?;
+                    tally.reset_answered(done);
                 }
             }
             End::NoReward => summary.truncated_no_reward += 1,
@@ -264,7 +293,8 @@ impl LearnLoop<'_> {
             // success).
             let reset_done = reset && matches!(end, End::Done { success: true });
             if reset && !reset_done {
-                self.request_reset(summary)?;
+                let done = self.request_reset(rng, summary)?;
+                tally.reset_answered(done);
             }
         }
         if end == End::Skipped && self.task.holds_object() {
@@ -398,13 +428,7 @@ impl LearnLoop<'_> {
         if attempt.is_multiple_of(2) {
             candidates.reverse();
         }
-        let mut map = with_object(self.rig.prior_map(), (object.x, object.y), 0.3);
-        for other in self.other_robots()? {
-            map = map.with_obstacle(Obstacle {
-                obstacle_in_world: Pose2::iso(other),
-                shape: Cuboid::new(Vector2::new(0.7, 0.4)),
-            });
-        }
+        let map = self.map_around((object.x, object.y))?;
         // Near a railing the ideal pose may be blocked: turn the approach
         // (as far as the task allows).
         let max_turn = self.task.approach_turn_deg();
@@ -414,6 +438,19 @@ impl LearnLoop<'_> {
             free_pose_facing(&map, target, stand.yaw, dist, max_turn).map(|p| (p, a.grip))
         });
         Ok(free.map(|(stand, grip)| (stand, grip, map)))
+    }
+
+    /// The task's map with the object at `object` and the other robots in
+    /// it: what the robot walks over near the object.
+    fn map_around(&mut self, object: (f64, f64)) -> Result<CollisionMap, LoopError> {
+        let mut map = with_object(self.rig.prior_map(), object, 0.3);
+        for other in self.other_robots()? {
+            map = map.with_obstacle(Obstacle {
+                obstacle_in_world: Pose2::iso(other),
+                shape: Cuboid::new(Vector2::new(0.7, 0.4)),
+            });
+        }
+        Ok(map)
     }
 
     fn other_robots(&mut self) -> Result<Vec<Pose2>, LoopError> {
@@ -514,11 +551,16 @@ impl LearnLoop<'_> {
     }
 
     /// Asks the resetting robot to put the object back, after backing off
-    /// out of its way; a failed or unanswered request is counted, and
-    /// practice goes on.
-    fn request_reset(&mut self, summary: &mut Summary) -> Result<(), LoopError> {
+    /// out of its way; `Ok(false)` when the request failed or went
+    /// unanswered (counted; practice goes on, and `stuck_after` of them in
+    /// a row call for an intervention).
+    fn request_reset(
+        &mut self,
+        rng: &mut StdRng,
+        summary: &mut Summary,
+    ) -> Result<bool, LoopError> {
         if self.cycle.is_none() {
-            return Ok(());
+            return Ok(true);
         }
         // Out of the way: back off with the broom raised clear.
         for _ in 0..2 {
@@ -532,8 +574,22 @@ impl LearnLoop<'_> {
                 ..Command::default()
             })?;
         }
+        // Then out of the way: the resetting robot stands where the
+        // sweeper pushed from (beside a railing or in a corner there is no
+        // other pose to pick the bag up from), and walks there from its
+        // home.
+        if let (Some(o), Some(fetcher)) = (self.last_object, self.other_robots()?.first()) {
+            let map = self.map_around((o.x, o.y))?;
+            let body = body_of(&self.rig.links.observe()?);
+            let wait = wait_pose(&map, (o.x, o.y), *fetcher, body, CLEAR_OF_RESET_M, ASIDE_M);
+            if let Some(stand) = wait
+                && !self.rig.go_to(&map, stand, rng)?
+            {
+                tracing::warn!("could not walk out of the resetting robot's way");
+            }
+        }
         let Some(channel) = self.cycle.as_mut() else {
-            return Ok(());
+            return Ok(true);
         };
         // Each request has its own cycle number; the reply repeats it.
         let waiting = format!(
@@ -549,12 +605,33 @@ impl LearnLoop<'_> {
         };
         summary.resets += 1;
         match request_reset(self.transport, channel, &request) {
-            ResetAnswer::Done => Ok(()),
+            ResetAnswer::Done => Ok(true),
             ResetAnswer::Failed | ResetAnswer::TimedOut | ResetAnswer::NotSent => {
                 summary.reset_failures += 1;
-                Ok(())
+                Ok(false)
             }
             ResetAnswer::Stopped => Err(LoopError::Stopped),
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn failed_resets_in_a_row_count_as_stuck_until_one_succeeds() {
+        let mut t = Tally::default();
+        t.reset_answered(false);
+        t.reset_answered(false);
+        // A practised episode between them does not clear them: the bag
+        // is still where no one can pick it up.
+        t.skipped_in_a_row = 0;
+        t.reset_answered(false);
+        assert_eq!(t.stuck_in_a_row(), 3);
+        t.reset_answered(true);
+        assert_eq!(t.stuck_in_a_row(), 0);
+        t.skipped_in_a_row = 2;
+        assert_eq!(t.stuck_in_a_row(), 2);
     }
 }

@@ -18,6 +18,10 @@ use super::observation::body_of;
 use crate::config::ActorConfig;
 use crate::planning::{CollisionMap, RrtSettings, rrt_star};
 
+/// How far a robot standing inside the margin looks for a free pose to
+/// step out to before it plans, metres.
+const STEP_OUT_M: f32 = 0.5;
+
 /// Why the loop stopped before its end.
 #[derive(Debug, thiserror::Error)]
 pub enum LoopError {
@@ -370,8 +374,9 @@ impl Links {
 
     /// Plans with RRT* over `map` from where the robot is to `goal` and
     /// walks the path; `false` when no path was found or the walk did not
-    /// arrive. A start inside the margin (which the planner refuses) walks
-    /// straight to a free goal.
+    /// arrive. A start inside the margin (which the planner refuses) first
+    /// steps out to the nearest free pose within `STEP_OUT_M`; with none,
+    /// it walks straight to a free goal.
     pub fn walk_to(
         &mut self,
         map: &CollisionMap,
@@ -379,12 +384,18 @@ impl Links {
         settings: &RrtSettings,
         rng: &mut StdRng,
     ) -> Result<bool, LoopError> {
-        let start = Pose2::iso(body_of(&self.observe()?));
+        let body = Pose2::iso(body_of(&self.observe()?));
+        // Inside the margin: step out to the nearest free pose first.
+        let start = map.nearest_free(body, STEP_OUT_M).unwrap_or(body);
+        let lead = (start != body).then(|| Pose2::from_iso(&start));
         let started = Instant::now();
         let path = rrt_star(map, start, Pose2::iso(goal), settings, rng);
         self.times.planning += started.elapsed().as_secs_f64();
         let waypoints: Vec<Pose2> = match path {
-            Some(path) => path.iter().skip(1).map(Pose2::from_iso).collect(),
+            Some(path) => lead
+                .into_iter()
+                .chain(path.iter().skip(1).map(Pose2::from_iso))
+                .collect(),
             None if map.is_free(&Pose2::iso(goal)) && !map.is_free(&start) => vec![goal],
             None => return Ok(false),
         };

@@ -76,6 +76,7 @@ impl ResetLoop<'_> {
                 self.links
                     .evaluate(self.transport, Sweep.reward_name(), None, None, false)?
             else {
+                tracing::warn!("the reward server did not answer");
                 return Ok(false);
             };
             let Some(bag) = seen.state else {
@@ -107,12 +108,26 @@ impl ResetLoop<'_> {
                 tracing::warn!(attempt, "grasp failed: {}", reply.reason);
                 continue;
             }
-            let r = self.cfg.reset_region;
-            let drop = (rng.random_range(r[0]..=r[2]), rng.random_range(r[1]..=r[3]));
-            let body = body_of(&self.links.observe()?);
-            let yaw = (drop.1 - body.y).atan2(drop.0 - body.x);
-            let carry = Pose2::new(drop.0 - 0.85 * yaw.cos(), drop.1 - 0.85 * yaw.sin(), yaw);
-            let arrived = self.go(carry, None, rng)?;
+            // A drop point the walk reaches (another robot or a railing
+            // may block the way to the first one drawn).
+            let mut arrived = false;
+            for _ in 0..self.cfg.grasp_attempts {
+                let r = self.cfg.reset_region;
+                let drop = (rng.random_range(r[0]..=r[2]), rng.random_range(r[1]..=r[3]));
+                let body = body_of(&self.links.observe()?);
+                let yaw = (drop.1 - body.y).atan2(drop.0 - body.x);
+                let carry = Pose2::new(drop.0 - 0.85 * yaw.cos(), drop.1 - 0.85 * yaw.sin(), yaw);
+                arrived = self.go(carry, None, rng)?;
+                if arrived {
+                    break;
+                }
+                tracing::warn!(
+                    "could not carry the bag to ({:.2}, {:.2}); stopped at {:?}",
+                    drop.0,
+                    drop.1,
+                    body_of(&self.links.observe()?)
+                );
+            }
             self.links.release()?;
             let h = self.cfg.reset_home;
             let _ = self.go(Pose2::new(h[0], h[1], h[2]), None, rng)?;

@@ -149,8 +149,9 @@ impl LearnLoop<'_> {
         record.robot_start = Some([body0.x, body0.y, body0.yaw]);
         let grip_z = hand_of(&obs0).z;
         // Which controller acts this episode. A fresh actor without weights
-        // runs the prior alone in `ours` (the policy would be random);
-        // `only-rl` acts randomly until weights come.
+        // runs the prior alone in `ours` sequential and separate (the policy
+        // would be random); `only-rl` and a residual agent act randomly
+        // until weights come.
         let no_weights = self.policy.as_ref().is_none_or(|p| p.version.is_none());
         let EpisodeControl {
             policy: mode,
