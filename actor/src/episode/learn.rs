@@ -12,7 +12,7 @@ use learner::nets::encoder::ObsBatch;
 use nalgebra::Vector2;
 use parry2d::shape::Cuboid;
 use protocol::pb::reward as rpb;
-use protocol::{Command, HandPose, Pose2};
+use protocol::{Command, HandPose, Pose2, wrap_angle};
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
 use shm_schemas::{
@@ -105,6 +105,24 @@ const CLEAR_OF_RESET_M: f64 = 2.2;
 /// How far aside from the resetting robot's way to the object the sweeper
 /// waits, metres (both footprints' half widths, the margins and slack).
 const ASIDE_M: f64 = 1.5;
+
+/// Where to grasp the object from.
+struct PreGrasp {
+    /// The free pose to stand at.
+    stand: Pose2,
+    /// The grip point.
+    grip: [f64; 3],
+    /// How far `stand` is turned from the approach's ideal pose, radians.
+    turned: f64,
+    /// The map to walk there over (the object and the other robots in it).
+    map: CollisionMap,
+}
+
+/// Whether two grip points are the same part, for trying another first
+/// after a failed grasp (within the grasp's own tolerance).
+fn near_grip(a: &[f64; 3], b: &[f64; 3]) -> bool {
+    (a[0] - b[0]).hypot(a[1] - b[1]) < 0.3
+}
 
 /// What one look for the object found.
 #[derive(Debug)]
@@ -338,13 +356,20 @@ impl LearnLoop<'_> {
         rng: &mut StdRng,
         summary: &mut Summary,
     ) -> Result<Option<rpb::ObjectState>, LoopError> {
+        // Grip points that failed this episode: tried last from now on.
+        let mut failed: Vec<[f64; 3]> = Vec::new();
         for attempt in 1..=self.rig.cfg.grasp_attempts {
             let (object, body) = match self.look(goal, attempt)? {
                 Sighting::Away => return Ok(None),
                 Sighting::Again => continue,
                 Sighting::Seen(object, body) => (object, body),
             };
-            let Some((stand, grip, map)) = self.pre_grasp_pose(&object, goal, body, attempt)?
+            let Some(PreGrasp {
+                stand,
+                grip,
+                turned,
+                map,
+            }) = self.pre_grasp_pose(&object, goal, body, &failed)?
             else {
                 tracing::warn!(
                     attempt,
@@ -356,12 +381,14 @@ impl LearnLoop<'_> {
             };
             if !self.rig.go_to(&map, stand, rng)? {
                 tracing::warn!(attempt, "could not reach the pre-grasp pose {stand:?}");
+                failed.push(grip);
                 summary.grasp_failures += 1;
                 continue;
             }
-            match self.task.take_hold(&mut self.rig, grip)? {
+            match self.task.take_hold(&mut self.rig, grip, turned)? {
                 Hold::Ready => return Ok(Some(object)),
                 Hold::Failed(reason) => {
+                    failed.push(grip);
                     summary.grasp_failures += 1;
                     tracing::warn!(attempt, "grasp failed: {reason}");
                     self.rig
@@ -413,21 +440,19 @@ impl LearnLoop<'_> {
         Ok(Sighting::Seen(object, body_of(&obs)))
     }
 
-    /// The free pose to approach the object from, its grip point, and the
-    /// map to walk there over (the object and the other robots in it).
+    /// Where to approach the object from (see [`PreGrasp`]).
     fn pre_grasp_pose(
         &mut self,
         object: &rpb::ObjectState,
         goal: &rpb::ObjectState,
         body: Pose2,
-        attempt: u32,
-    ) -> Result<Option<(Pose2, [f64; 3], CollisionMap)>, LoopError> {
+        failed: &[[f64; 3]],
+    ) -> Result<Option<PreGrasp>, LoopError> {
         let mut candidates = self.task.approach(object, goal, body);
-        // After a failed grasp, try the other end first (the dustpan's
-        // free end is not known from its axis alone).
-        if attempt.is_multiple_of(2) {
-            candidates.reverse();
-        }
+        // After a failed grasp, the other candidates first (the dustpan's
+        // free end is not known from its axis alone; where the robot
+        // stands after a try says nothing about which end it is).
+        candidates.sort_by_key(|a| failed.iter().any(|f| near_grip(f, &a.grip)));
         let map = self.map_around((object.x, object.y))?;
         // Near a railing the ideal pose may be blocked: turn the approach
         // (as far as the task allows).
@@ -435,9 +460,15 @@ impl LearnLoop<'_> {
         let free = candidates.iter().find_map(|a| {
             let (stand, target) = (a.stand, a.facing);
             let dist = ((stand.x - target.0).powi(2) + (stand.y - target.1).powi(2)).sqrt();
-            free_pose_facing(&map, target, stand.yaw, dist, max_turn).map(|p| (p, a.grip))
+            free_pose_facing(&map, target, stand.yaw, dist, max_turn)
+                .map(|p| (p, a.grip, wrap_angle(p.yaw - stand.yaw)))
         });
-        Ok(free.map(|(stand, grip)| (stand, grip, map)))
+        Ok(free.map(|(stand, grip, turned)| PreGrasp {
+            stand,
+            grip,
+            turned,
+            map,
+        }))
     }
 
     /// The task's map with the object at `object` and the other robots in

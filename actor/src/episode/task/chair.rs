@@ -73,7 +73,7 @@ impl Task for Chair {
         30.0
     }
 
-    fn take_hold(&self, rig: &mut Rig, grip: [f64; 3]) -> Result<Hold, LoopError> {
+    fn take_hold(&self, rig: &mut Rig, grip: [f64; 3], _turned: f64) -> Result<Hold, LoopError> {
         let reply = rig.links.grasp(grip)?;
         Ok(if reply.success {
             Hold::Ready

@@ -4,7 +4,7 @@
 //! already stands is laid down first.
 
 use protocol::pb::reward::ObjectState;
-use protocol::{Command, Gripper, Pose2};
+use protocol::{Command, Gripper, HandPose, Pose2, wrap_angle};
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
 
@@ -121,17 +121,30 @@ impl Task for Dustpan {
             .collect()
     }
 
+    /// Near a railing the free end is approached from the side (the
+    /// wrist makes up for the turn).
     fn approach_turn_deg(&self) -> f64 {
-        45.0
+        90.0
     }
 
-    fn take_hold(&self, rig: &mut Rig, grip: [f64; 3]) -> Result<Hold, LoopError> {
+    fn take_hold(&self, rig: &mut Rig, grip: [f64; 3], turned: f64) -> Result<Hold, LoopError> {
         let reply = rig.links.grasp(grip)?;
         if !reply.success {
             return Ok(Hold::Failed(reply.reason));
         }
-        // Lift the handle to a working height.
-        rig.hand_to(0.6)?;
+        // Lift the handle to a working height, the wrist turned back by
+        // as much as the robot stands turned from looking along the
+        // handle: the hand then holds the handle as from the ideal pose,
+        // so the roll the dustpan stands up by is the same.
+        let hand = hand_of(&rig.links.observe()?);
+        rig.links.command(&Command {
+            hand: HandPose {
+                z: 0.6,
+                yaw: wrap_angle(hand.yaw - turned),
+                ..hand
+            },
+            ..Command::default()
+        })?;
         Ok(Hold::Ready)
     }
 

@@ -96,8 +96,9 @@ pub trait Task: std::fmt::Debug {
     fn approach_turn_deg(&self) -> f64;
 
     /// At the pre-grasp pose: grasp at `grip` where the task holds the
-    /// object.
-    fn take_hold(&self, rig: &mut Rig, grip: [f64; 3]) -> Result<Hold, LoopError>;
+    /// object. `turned_rad` is how far the pose the robot stands at is
+    /// turned from the approach's ideal one (near a railing, say).
+    fn take_hold(&self, rig: &mut Rig, grip: [f64; 3], turned_rad: f64) -> Result<Hold, LoopError>;
 
     /// The episode's prior, for a robot starting at `start` towards `goal`.
     fn prior(

@@ -114,7 +114,7 @@ impl Task for Sweep {
     }
 
     /// Nothing to grasp: the broom pushes.
-    fn take_hold(&self, _rig: &mut Rig, _grip: [f64; 3]) -> Result<Hold, LoopError> {
+    fn take_hold(&self, _rig: &mut Rig, _grip: [f64; 3], _turned: f64) -> Result<Hold, LoopError> {
         Ok(Hold::Ready)
     }
 
