@@ -316,6 +316,24 @@ mod tests {
     use rand::SeedableRng;
     use rand::rngs::StdRng;
 
+    #[test]
+    fn a_robot_inside_the_margin_steps_out_to_the_nearest_free_pose() {
+        let map = pen_with_table();
+        // 0.2 m from the railing at y = 0: its side is inside the margin.
+        let body = Isometry2::new(Vector2::new(1.5, 0.2), 0.0);
+        assert!(!map.is_free(&body));
+        let out = map.nearest_free(body, 0.5).expect("a free pose");
+        assert!(map.is_free(&out));
+        let moved = (out.translation.vector - body.translation.vector).norm();
+        assert!((0.15..=0.2 + 1e-5).contains(&moved), "{moved}");
+        assert!(out.translation.y > body.translation.y, "{out:?}");
+        assert!((out.rotation.angle() - body.rotation.angle()).abs() < 1e-6);
+        // A free pose is its own nearest; none within reach gives none.
+        assert_eq!(map.nearest_free(out, 0.5), Some(out));
+        let deep = Isometry2::new(Vector2::new(3.0, 2.5), 0.0);
+        assert_eq!(map.nearest_free(deep, 0.3), None);
+    }
+
     /// The 6 x 5 m pen with a table top of 1.2 x 2.0 m in the middle.
     fn pen_with_table() -> CollisionMap {
         CollisionMap::pen(Vector2::new(6.0, 5.0), Vector2::new(0.55, 0.25), 0.1).with_obstacle(
