@@ -27,11 +27,14 @@ fn two_robots_train_on_sweep_through_the_spot_path() {
     let dir = scratch_dir("spot-path-sweep");
     let task = with_small_learner("sweep", &dir);
     let mut child = spawn_launch(&task, &dir, &["--spot-emulator"]);
-    // Until the learner trained and the resetting robot was asked for a
-    // reset (real time: about a minute and a half).
+    // Until the learner trained, the sweeper acted with its weights and
+    // the resetting robot was asked for a reset (real time: about two
+    // minutes; weights are taken at an episode's start, and a reset's
+    // walks hold the next start back).
     let deadline = Instant::now() + Duration::from_secs(300);
     while Instant::now() < deadline
         && !(learner_total(&dir, "updates") > 0.0
+            && log(&dir, "actor-spot-1").contains("first policy weights applied")
             && log(&dir, "actor-spot-2").contains("resetting the bag"))
     {
         std::thread::sleep(Duration::from_millis(500));
