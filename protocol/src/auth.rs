@@ -290,6 +290,40 @@ fn constant_time_eq(a: &[u8], b: &[u8]) -> bool {
     a.len() == b.len() && a.iter().zip(b).fold(0u8, |acc, (x, y)| acc | (x ^ y)) == 0
 }
 
+/// Who may call a server: the command-line flags every server of the
+/// project takes (`#[command(flatten)]`).
+#[cfg(feature = "clap")]
+#[derive(clap::Args, Debug, Clone, Default)]
+pub struct AccessArgs {
+    /// File holding the bearer token every call must carry (required to
+    /// listen beyond loopback).
+    #[arg(long)]
+    pub token_file: Option<PathBuf>,
+    /// TLS certificate (PEM), with --tls-key.
+    #[arg(long, requires = "tls_key")]
+    pub tls_cert: Option<PathBuf>,
+    /// TLS private key (PEM), with --tls-cert.
+    #[arg(long, requires = "tls_cert")]
+    pub tls_key: Option<PathBuf>,
+}
+
+#[cfg(feature = "clap")]
+impl AccessArgs {
+    /// The token of `--token-file`, read ([`read_token_file`]).
+    pub fn token(&self) -> Result<Option<String>, TokenError> {
+        self.token_file.as_deref().map(read_token_file).transpose()
+    }
+
+    /// The TLS identity of `--tls-cert` and `--tls-key`, loaded
+    /// ([`server_tls`]).
+    pub fn tls(&self) -> Result<Option<tonic::transport::ServerTlsConfig>, TlsFileError> {
+        match (&self.tls_cert, &self.tls_key) {
+            (Some(cert), Some(key)) => server_tls(cert, key).map(Some),
+            _ => Ok(None),
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

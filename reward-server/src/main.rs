@@ -13,6 +13,7 @@ use std::time::Duration;
 
 use anyhow::Context;
 use clap::Parser;
+use protocol::auth::AccessArgs;
 use protocol::channel::REWARD_MAX_MESSAGE_BYTES;
 use protocol::pb::reward::reward_service_server::RewardServiceServer;
 #[cfg(feature = "torchscript")]
@@ -25,7 +26,7 @@ use reward_server::service::{RewardServer, TokenCheck, task_name};
 #[command(
     name = "reward-server",
     about = "Text-prompted segmentation + depth -> rewards over gRPC",
-    after_help = "Example:\n  reward-server --config deploy/tasks/sweep.toml --listen 127.0.0.1:50062 --token-file reward.token"
+    after_help = "The --token-file token is also sent to a remote backend ([reward] backend = \"remote\").\n\nExample:\n  reward-server --config deploy/tasks/sweep.toml --listen 127.0.0.1:50062 --token-file reward.token"
 )]
 struct Args {
     /// Task file (deploy/tasks/<task>.toml); reads its [reward] section.
@@ -34,16 +35,9 @@ struct Args {
     /// Address to listen on (default: [reward] listen, 127.0.0.1:50062).
     #[arg(long)]
     listen: Option<SocketAddr>,
-    /// File holding the bearer token every call must carry (for use across
-    /// hosts); also used towards a remote backend.
-    #[arg(long)]
-    token_file: Option<PathBuf>,
-    /// PEM certificate chain: serve TLS (with --tls-key).
-    #[arg(long, requires = "tls_key")]
-    tls_cert: Option<PathBuf>,
-    /// PEM private key of --tls-cert.
-    #[arg(long, requires = "tls_cert")]
-    tls_key: Option<PathBuf>,
+    // Who may call it (the token also goes to a remote backend).
+    #[command(flatten)]
+    access: AccessArgs,
 }
 
 fn backend(cfg: &RewardConfig, token: Option<String>) -> anyhow::Result<Arc<dyn Segmenter>> {
@@ -86,15 +80,8 @@ fn backend(cfg: &RewardConfig, token: Option<String>) -> anyhow::Result<Arc<dyn 
 
 fn run(args: Args) -> anyhow::Result<()> {
     let cfg = taskfile::TaskFile::load(&args.config)?.reward()?.clone();
-    let token = args
-        .token_file
-        .as_deref()
-        .map(protocol::auth::read_token_file)
-        .transpose()?;
-    let tls = match (&args.tls_cert, &args.tls_key) {
-        (Some(cert), Some(key)) => Some(protocol::auth::server_tls(cert, key)?),
-        _ => None,
-    };
+    let token = args.access.token()?;
+    let tls = args.access.tls()?;
     let listen = match args.listen {
         Some(a) => a,
         None => cfg.listen.parse()?,

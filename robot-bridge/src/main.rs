@@ -12,6 +12,7 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use clap::{Args, Parser, Subcommand};
+use protocol::auth::AccessArgs;
 use robot_bridge::config::{BridgeConfig, SceneKind, StepMode};
 use robot_bridge::world::World;
 use shm_schemas::robots::Robots;
@@ -175,35 +176,12 @@ struct SpotArgs {
     max_image_age_s: f64,
 }
 
-/// Who may call a server of the robots' protocol.
-#[derive(Args, Debug)]
-struct AccessArgs {
-    /// File holding the bearer token every call must carry (required to
-    /// listen beyond loopback).
-    #[arg(long)]
-    token_file: Option<PathBuf>,
-    /// TLS certificate (PEM), with --tls-key.
-    #[arg(long, requires = "tls_key")]
-    tls_cert: Option<PathBuf>,
-    /// TLS private key (PEM), with --tls-cert.
-    #[arg(long, requires = "tls_cert")]
-    tls_key: Option<PathBuf>,
-}
-
-impl AccessArgs {
-    /// The token read and the TLS identity loaded.
-    fn access(&self) -> anyhow::Result<robot_bridge::server::Access> {
-        let token = self
-            .token_file
-            .as_deref()
-            .map(protocol::auth::read_token_file)
-            .transpose()?;
-        let tls = match (&self.tls_cert, &self.tls_key) {
-            (Some(cert), Some(key)) => Some(protocol::auth::server_tls(cert, key)?),
-            _ => None,
-        };
-        Ok(robot_bridge::server::Access { token, tls })
-    }
+/// The token read and the TLS identity loaded.
+fn access(a: &AccessArgs) -> anyhow::Result<robot_bridge::server::Access> {
+    Ok(robot_bridge::server::Access {
+        token: a.token()?,
+        tls: a.tls()?,
+    })
 }
 
 /// `NAME=HOST:PORT`.
@@ -531,7 +509,7 @@ fn run(cli: Cli) -> anyhow::Result<()> {
         cfg.speedup,
         cfg.seed
     );
-    robot_bridge::server::run_sim(cfg, robots.entries(), listen, sim.access.access()?)
+    robot_bridge::server::run_sim(cfg, robots.entries(), listen, access(&sim.access)?)
 }
 
 /// The login: `--username` or `$BOSDYN_CLIENT_USERNAME`, the password
@@ -577,7 +555,7 @@ fn spot_bridge(a: SpotArgs) -> anyhow::Result<()> {
     let opts = robot_bridge::spot_bridge::Options {
         task,
         listen: a.listen,
-        access: a.access.access()?,
+        access: access(&a.access)?,
         spots: a.spot,
         ca_pem: Vec::new(),
         username: String::new(),
