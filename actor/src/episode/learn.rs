@@ -453,7 +453,8 @@ impl LearnLoop<'_> {
         // free end is not known from its axis alone; where the robot
         // stands after a try says nothing about which end it is).
         candidates.sort_by_key(|a| failed.iter().any(|f| near_grip(f, &a.grip)));
-        let map = self.map_around((object.x, object.y))?;
+        let others = self.other_robots()?;
+        let map = self.map_around((object.x, object.y), &others);
         // Near a railing the ideal pose may be blocked: turn the approach
         // (as far as the task allows).
         let max_turn = self.task.approach_turn_deg();
@@ -471,17 +472,18 @@ impl LearnLoop<'_> {
         }))
     }
 
-    /// The task's map with the object at `object` and the other robots in
-    /// it: what the robot walks over near the object.
-    fn map_around(&mut self, object: (f64, f64)) -> Result<CollisionMap, LoopError> {
+    /// The task's map with the object at `object` and the other robots
+    /// (`others`, as [`Self::other_robots`] found them) in it: what the
+    /// robot walks over near the object.
+    fn map_around(&self, object: (f64, f64), others: &[Pose2]) -> CollisionMap {
         let mut map = with_object(self.rig.prior_map(), object, 0.3);
-        for other in self.other_robots()? {
+        for &other in others {
             map = map.with_obstacle(Obstacle {
                 obstacle_in_world: Pose2::iso(other),
                 shape: Cuboid::new(Vector2::new(0.7, 0.4)),
             });
         }
-        Ok(map)
+        map
     }
 
     fn other_robots(&mut self) -> Result<Vec<Pose2>, LoopError> {
@@ -609,8 +611,9 @@ impl LearnLoop<'_> {
         // sweeper pushed from (beside a railing or in a corner there is no
         // other pose to pick the bag up from), and walks there from its
         // home.
-        if let (Some(o), Some(fetcher)) = (self.last_object, self.other_robots()?.first()) {
-            let map = self.map_around((o.x, o.y))?;
+        let others = self.other_robots()?;
+        if let (Some(o), Some(fetcher)) = (self.last_object, others.first()) {
+            let map = self.map_around((o.x, o.y), &others);
             let body = body_of(&self.rig.links.observe()?);
             let wait = wait_pose(&map, (o.x, o.y), *fetcher, body, CLEAR_OF_RESET_M, ASIDE_M);
             if let Some(stand) = wait
