@@ -1,7 +1,9 @@
 //! Reproducible runs, over real processes: the same seed repeats a
 //! training run and an evaluation step for step (every step's controller,
 //! action, object pose and reward, and the trained weights bit for bit),
-//! and the checked-in Table 2 repeats from its checked-in policies.
+//! and the checked-in Table 2 repeats from its checked-in policies (step
+//! for step on the machine it was made on; elsewhere, the policies'
+//! success counts within rounding and the prior alone's step for step).
 
 // A failed expectation is a failed test: panicking is the point here.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
@@ -149,7 +151,13 @@ fn the_checked_in_table_repeats_from_its_checked_in_policies() {
         .expect("experiments runs");
     let log = String::from_utf8_lossy(&output.stderr);
     assert!(output.status.success(), "{log}");
-    let repeated = log.matches("repeats the earlier one exactly").count();
+    // Exactly on the machine the table was made on; on another CPU a
+    // policy's count within rounding (libtorch's kernels differ by CPU),
+    // the prior alone's still exactly (experiments' `Repeat`).
+    let repeated = log.matches("repeats the earlier one exactly").count()
+        + log
+            .matches("repeats the earlier count within rounding")
+            .count();
     assert_eq!(repeated, rows.len(), "{log}");
     std::fs::remove_dir_all(&out).ok();
 }
