@@ -77,8 +77,8 @@ pub use transition::{
     TransitionHeader, TransitionInvalid,
 };
 pub use transition_port::{
-    IngestStats, PublisherStats, ReceivedTransition, TransitionPublisher, TransitionReceiveError,
-    TransitionSendError, TransitionSubscriber,
+    IngestStats, LoanedPayload, PayloadOverflow, PublisherStats, ReceivedTransition,
+    TransitionPublisher, TransitionReceiveError, TransitionSendError, TransitionSubscriber,
 };
 pub use weights::{WeightsHeader, weights_checksum};
 pub use weights_port::{

@@ -58,10 +58,15 @@ impl Redelivery {
 
     /// Keeps a transition that went out with sequence number `seq`.
     pub fn hold(&mut self, header: &TransitionHeader, seq: u64, frames: &[&[u8]]) {
+        self.keep(header, seq, frames.iter().map(|f| f.to_vec()).collect());
+    }
+
+    /// [`Redelivery::hold`] of frames the caller copied already (out of a
+    /// loaned sample before it went out).
+    pub fn keep(&mut self, header: &TransitionHeader, seq: u64, frames: Vec<Vec<u8>>) {
         let mut header = *header;
         header.publisher_seq = seq;
-        self.held
-            .push_back((header, frames.iter().map(|f| f.to_vec()).collect()));
+        self.held.push_back((header, frames));
         if self.held.len() > MAX_HELD {
             self.held.pop_front();
             self.given_up += 1;

@@ -12,6 +12,7 @@ use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::port::{BackpressureAction, BackpressureInfo, SendError};
 use iceoryx2::prelude::*;
 use iceoryx2::sample::Sample;
+use iceoryx2::sample_mut_uninit::SampleMutUninit;
 use iceoryx2::service::port_factory::PortFactory as _;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory;
 
@@ -19,7 +20,7 @@ use crate::SCHEMA_VERSION;
 use crate::clock::monotonic_ns;
 use crate::service::{PubSubSettings, ServiceKind, ServiceOpenError, Transport};
 use crate::signal::termination_requested;
-use crate::transition::{FrameLayout, TransitionHeader, TransitionInvalid};
+use crate::transition::{FrameLayout, TransitionFlags, TransitionHeader, TransitionInvalid};
 
 type Factory = PortFactory<ipc::Service, [u8], TransitionHeader>;
 
@@ -137,6 +138,9 @@ pub struct TransitionPublisher {
     stats: PublisherStats,
     waited_flag: std::sync::Arc<std::sync::atomic::AtomicBool>,
     wakeup: Notifier<ipc::Service>,
+    /// The last send reached a learner, and none has gone away since: a
+    /// loaned sample can go out once, with no copy kept for a retry.
+    attached: bool,
 }
 
 impl TransitionPublisher {
@@ -155,7 +159,9 @@ impl TransitionPublisher {
             .publisher_builder()
             .initial_max_slice_len(layout.max_payload_bytes().max(1))
             .allocation_strategy(AllocationStrategy::PowerOfTwo)
-            .max_loaned_samples(2)
+            // An actor's pending transition and the next one's, both
+            // loaned, while a send or a redelivery loans another.
+            .max_loaned_samples(4)
             .backpressure_strategy(BackpressureStrategy::RetryUntilDelivered)
             .set_backpressure_handler(move |info: &BackpressureInfo| {
                 flag.store(true, std::sync::atomic::Ordering::Relaxed);
@@ -192,6 +198,7 @@ impl TransitionPublisher {
             stats: PublisherStats::default(),
             waited_flag,
             wakeup,
+            attached: false,
         })
     }
 
@@ -221,13 +228,14 @@ impl TransitionPublisher {
     }
 
     /// Waits up to the connect timeout for a learner to subscribe.
-    pub fn wait_for_subscriber(&self) -> Result<(), TransitionSendError> {
+    pub fn wait_for_subscriber(&mut self) -> Result<(), TransitionSendError> {
         self.wait_for_subscriber_within(self.connect_timeout)
     }
 
-    fn wait_for_subscriber_within(&self, timeout: Duration) -> Result<(), TransitionSendError> {
+    fn wait_for_subscriber_within(&mut self, timeout: Duration) -> Result<(), TransitionSendError> {
         let start = Instant::now();
         while self.subscriber_count() == 0 {
+            self.attached = false;
             if termination_requested() {
                 return Err(TransitionSendError::Interrupted {
                     service: self.service.clone(),
@@ -296,6 +304,83 @@ impl TransitionPublisher {
         result
     }
 
+    /// Loans room in shared memory for a transition with `flags`, for its
+    /// frames to be written straight into the sample that goes out
+    /// ([`LoanedPayload::push`]); [`TransitionPublisher::send_loaned`]
+    /// sends it. One loan may be held (an actor's pending transition)
+    /// while another transition is sent.
+    pub fn loan(&self, flags: TransitionFlags) -> Result<LoanedPayload, TransitionSendError> {
+        let len = self.layout.payload_bytes(flags);
+        let sample =
+            self.publisher
+                .loan_slice_uninit(len)
+                .map_err(|e| TransitionSendError::Transport {
+                    service: self.service.clone(),
+                    cause: format!("loaning {len} bytes: {e:?}"),
+                })?;
+        Ok(LoanedPayload { sample, written: 0 })
+    }
+
+    /// Sends a transition whose frames were written into `payload`, like
+    /// [`TransitionPublisher::send`] but without copying them: the sample
+    /// the frames were written into is the one the learner reads.
+    ///
+    /// A loaned sample goes out once. If that fails (the learner went
+    /// away, or its queue stayed full) the transition is gone: a caller
+    /// that must not lose it copies [`LoanedPayload::bytes`] first, as an
+    /// actor's redelivery hold does. Until a send has reached a learner
+    /// (a new publisher, or one whose learner went away) the payload is
+    /// sent through [`TransitionPublisher::send`]'s copy, which waits for
+    /// the learner to attach.
+    pub fn send_loaned(
+        &mut self,
+        header: &TransitionHeader,
+        payload: LoanedPayload,
+    ) -> Result<u64, TransitionSendError> {
+        let Some(bytes) = payload.bytes() else {
+            return Err(TransitionSendError::Invalid(
+                TransitionInvalid::PayloadLength {
+                    expected: payload.len(),
+                    received: payload.written,
+                },
+            ));
+        };
+        let mut header = *header;
+        header.schema_version = SCHEMA_VERSION;
+        header.actor_id = self.actor_id;
+        header.layout = self.layout;
+        header.validate(bytes.len(), None)?;
+        self.wait_for_subscriber()?;
+        if !self.attached {
+            let copy = bytes.to_vec();
+            drop(payload);
+            return self.send(&header, &[&copy]);
+        }
+        let seq = self.next_seq;
+        self.next_seq += 1;
+        header.publisher_seq = seq;
+        let payload_len = bytes.len();
+        let started = Instant::now();
+        header.sent_ns = monotonic_ns();
+        // SAFETY: `bytes()` returned Some: every byte was written.
+        let mut sample = unsafe { payload.sample.assume_init() };
+        *sample.user_header_mut() = header;
+        let result = self.conclude(seq, sample.send(), started, false, payload_len);
+        match result {
+            Ok(_) => self.stats.sent += 1,
+            // It reached nobody: the number is handed back, and the
+            // caller's copy goes out with it (through `send`, which waits
+            // for a learner that has not attached yet).
+            Err(
+                TransitionSendError::Interrupted { .. }
+                | TransitionSendError::NotAttached { .. }
+                | TransitionSendError::NoSubscriber { .. },
+            ) => self.next_seq = seq,
+            Err(_) => {}
+        }
+        result
+    }
+
     /// This publisher's iceoryx2 id (what the learner's receipts name).
     pub fn origin(&self) -> u128 {
         self.publisher.id().value()
@@ -307,7 +392,6 @@ impl TransitionPublisher {
         frames: &[&[u8]],
         payload_len: usize,
     ) -> Result<u64, TransitionSendError> {
-        let seq = header.publisher_seq;
         let started = Instant::now();
         let mut waited = false;
         let result = loop {
@@ -325,9 +409,27 @@ impl TransitionPublisher {
             waited = true;
             std::thread::sleep(Duration::from_micros(500));
         };
+        self.conclude(header.publisher_seq, result, started, waited, payload_len)
+    }
+
+    /// Counts and names how a send of transition `seq` (`payload_len`
+    /// bytes, begun at `started`) ended.
+    fn conclude(
+        &mut self,
+        seq: u64,
+        result: Result<usize, SendError>,
+        started: Instant,
+        waited: bool,
+        payload_len: usize,
+    ) -> Result<u64, TransitionSendError> {
+        let waited = waited
+            || self
+                .waited_flag
+                .swap(false, std::sync::atomic::Ordering::Relaxed);
         if waited {
             self.stats.waited += 1;
         }
+        self.attached = matches!(result, Ok(n) if n > 0);
         // A signal interrupts iceoryx2's wait on a full queue (EINTR shows
         // as an internal error): the sample reached nobody, so hand the
         // sequence number back and say why.
@@ -424,6 +526,99 @@ impl TransitionPublisher {
         header.sent_ns = monotonic_ns();
         *sample.user_header_mut() = *header;
         sample.send()
+    }
+}
+
+/// A transition's payload in a loaned shared-memory sample, written in
+/// place, frame after frame, in the order the [`crate::transition`] docs
+/// give ([`TransitionPublisher::loan`]).
+pub struct LoanedPayload {
+    sample: SampleMutUninit<ipc::Service, [MaybeUninit<u8>], TransitionHeader>,
+    written: usize,
+}
+
+/// A frame that does not fit in what is left of a [`LoanedPayload`].
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+#[error("a {frame}-byte frame does not fit: {written} of the payload's {len} bytes are written")]
+pub struct PayloadOverflow {
+    /// The frame's bytes.
+    pub frame: usize,
+    /// Bytes already written.
+    pub written: usize,
+    /// The payload's size.
+    pub len: usize,
+}
+
+impl std::fmt::Debug for LoanedPayload {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("LoanedPayload")
+            .field("len", &self.len())
+            .field("written", &self.written)
+            .finish()
+    }
+}
+
+impl LoanedPayload {
+    /// The payload's size (the transition's frames, all of them).
+    pub fn len(&self) -> usize {
+        self.sample.payload().len()
+    }
+
+    /// Whether the transition carries no frames (the state profile).
+    pub fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+
+    /// Bytes written so far.
+    pub fn written(&self) -> usize {
+        self.written
+    }
+
+    /// The next `frame` bytes, not yet counted as written.
+    fn room(&mut self, frame: usize) -> Result<&mut [MaybeUninit<u8>], PayloadOverflow> {
+        let (written, len) = (self.written, self.len());
+        if frame > len - written {
+            return Err(PayloadOverflow {
+                frame,
+                written,
+                len,
+            });
+        }
+        Ok(&mut self.sample.payload_mut()[written..written + frame])
+    }
+
+    /// Writes the next frame (a frame as received) into shared memory.
+    pub fn push(&mut self, frame: &[u8]) -> Result<(), PayloadOverflow> {
+        self.room(frame.len())?.write_copy_of_slice(frame);
+        self.written += frame.len();
+        Ok(())
+    }
+
+    /// Writes the next `len` bytes in place, byte `i` of the frame being
+    /// `pixel(i)` (a frame produced straight into shared memory).
+    pub fn push_with(
+        &mut self,
+        len: usize,
+        mut pixel: impl FnMut(usize) -> u8,
+    ) -> Result<(), PayloadOverflow> {
+        for (i, b) in self.room(len)?.iter_mut().enumerate() {
+            b.write(pixel(i));
+        }
+        // Counted once all are written (a panicking `pixel` counts none).
+        self.written += len;
+        Ok(())
+    }
+
+    /// The whole payload, once every byte is written.
+    pub fn bytes(&self) -> Option<&[u8]> {
+        let payload = self.sample.payload();
+        if self.written < payload.len() {
+            return None;
+        }
+        // SAFETY: `written` grows only by what `push` or `push_with` wrote,
+        // from the start, in order: the first `written` bytes, here the
+        // whole payload, are initialised.
+        Some(unsafe { &*(std::ptr::from_ref(payload) as *const [u8]) })
     }
 }
 

@@ -138,6 +138,67 @@ fn transition_round_trip_keeps_every_field_and_byte() {
 }
 
 #[test]
+fn loaned_frames_are_written_in_place_and_arrive_intact() {
+    let run = run_id("loaned");
+    let config = quick_config();
+    let learner = transport(&run, "learner", &config);
+    let actor = transport(&run, "actor", &config);
+    let mut sub = learner
+        .transition_subscriber(Some(small_layout()))
+        .expect("subscriber");
+    let mut publisher = actor
+        .transition_publisher(7, small_layout())
+        .expect("publisher");
+    let receive = |sub: &mut shm_schemas::TransitionSubscriber| loop {
+        if let Some(t) = sub.receive().expect("receive") {
+            break t;
+        }
+    };
+
+    // The first loan goes out through the copy (no learner has been
+    // reached yet); later ones as they were written.
+    let flags =
+        TransitionFlags::FIRST | TransitionFlags::INITIAL_FRAMES | TransitionFlags::GOAL_FRAMES;
+    for (step, flags) in [(0, flags), (1, TransitionFlags::empty())] {
+        let mut loan = publisher.loan(flags).expect("loan");
+        assert_eq!(loan.len(), if step == 0 { 3 * 96 } else { 96 });
+        let frames = loan.len() / 96;
+        for k in 0..frames - 1 {
+            loan.push(&[k as u8 + 10 * step as u8; 96]).expect("fits");
+        }
+        assert!(loan.bytes().is_none(), "not all written yet");
+        loan.push_with(96, |i| (i + step as usize) as u8)
+            .expect("fits");
+        let seq = publisher
+            .send_loaned(&header(5, step, flags), loan)
+            .expect("send");
+        assert_eq!(seq, u64::from(step));
+        let got = receive(&mut sub);
+        let p = got.payload();
+        assert_eq!(p.len(), frames * 96);
+        for k in 0..frames - 1 {
+            assert_eq!(&p[k * 96..(k + 1) * 96], &[k as u8 + 10 * step as u8; 96]);
+        }
+        let last: Vec<u8> = (0..96).map(|i| (i + step as usize) as u8).collect();
+        assert_eq!(&p[(frames - 1) * 96..], &last[..]);
+        assert_eq!(got.header().step, step);
+    }
+    assert_eq!(publisher.stats().sent, 2);
+    assert_eq!(sub.stats().lost, 0);
+
+    // Too much, or too little, is refused and names the sizes.
+    let mut loan = publisher.loan(TransitionFlags::empty()).expect("loan");
+    let too_much = loan.push(&[0; 97]).expect_err("97 bytes into 96");
+    assert!(too_much.to_string().contains("97-byte"), "{too_much}");
+    loan.push(&[0; 50]).expect("fits");
+    let short = publisher
+        .send_loaned(&header(5, 2, TransitionFlags::empty()), loan)
+        .expect_err("50 of 96 bytes");
+    assert!(matches!(short, TransitionSendError::Invalid(_)), "{short}");
+    assert!(short.to_string().contains("50"), "{short}");
+}
+
+#[test]
 fn a_waiting_learner_is_woken_by_a_send() {
     let run = run_id("wakeup");
     let config = quick_config();

@@ -16,12 +16,12 @@ use protocol::{Command, HandPose, Pose2, wrap_angle};
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
 use shm_schemas::{
-    CycleChannel, Redelivery, TransitionFlags, TransitionHeader, TransitionPublisher,
-    TransitionSendError, Transport,
+    CycleChannel, LoanedPayload, Redelivery, TransitionFlags, TransitionHeader,
+    TransitionPublisher, TransitionSendError, Transport,
 };
 
 use super::eval::success_rate;
-use super::links::{FrameParts, LoopError, bridge_err};
+use super::links::{LoopError, bridge_err};
 use super::map::{free_pose_facing, wait_pose, with_object};
 use super::observation::{body_of, hand_of};
 use super::rig::Rig;
@@ -494,12 +494,15 @@ impl LearnLoop<'_> {
         Ok(out)
     }
 
+    /// Sends a transition whose frames are in shared memory already;
+    /// keeps a copy for the learner's redelivery, which also serves a
+    /// send that has to be tried again.
     pub(super) fn send(
         &mut self,
-        (header, payload): &(TransitionHeader, FrameParts),
+        (header, payload): (TransitionHeader, Option<LoanedPayload>),
         summary: &mut Summary,
     ) -> Result<(), LoopError> {
-        let Some(publisher) = self.publisher.as_mut() else {
+        let (Some(publisher), Some(loaned)) = (self.publisher.as_mut(), payload) else {
             return Ok(());
         };
         if let Some(r) = self.redelivery.as_mut() {
@@ -512,16 +515,16 @@ impl LearnLoop<'_> {
         {
             return Err(LoopError::Stopped);
         }
+        let copy = loaned.bytes().map(<[u8]>::to_vec).unwrap_or_default();
+        let started = Instant::now();
+        let mut sent = publisher.send_loaned(&header, loaned);
+        self.rig.links.times.transport += started.elapsed().as_secs_f64();
         loop {
-            let started = Instant::now();
-            let parts: Vec<&[u8]> = payload.iter().map(Vec::as_slice).collect();
-            let sent = publisher.send(header, &parts);
-            self.rig.links.times.transport += started.elapsed().as_secs_f64();
             match sent {
                 Ok(seq) => {
                     summary.sent += 1;
                     if let Some(r) = self.redelivery.as_mut() {
-                        r.hold(header, seq, &parts);
+                        r.keep(&header, seq, vec![copy]);
                     }
                     return Ok(());
                 }
@@ -538,6 +541,9 @@ impl LearnLoop<'_> {
                     if let Some(r) = self.redelivery.as_mut() {
                         r.sync(publisher).map_err(LoopError::Transport)?;
                     }
+                    let started = Instant::now();
+                    sent = publisher.send(&header, &[&copy]);
+                    self.rig.links.times.transport += started.elapsed().as_secs_f64();
                 }
             }
         }
@@ -547,12 +553,12 @@ impl LearnLoop<'_> {
     /// step goes out marked truncated; the failed step is not sent.
     pub(super) fn truncate(
         &mut self,
-        pending: Option<(TransitionHeader, FrameParts)>,
+        pending: Option<(TransitionHeader, Option<LoanedPayload>)>,
         summary: &mut Summary,
     ) -> Result<End, LoopError> {
         if let Some(mut p) = pending {
             p.0.flags = p.0.flags | TransitionFlags::TRUNCATED;
-            self.send(&p, summary)?;
+            self.send(p, summary)?;
         }
         if self.task.holds_object() {
             let _ = self.rig.let_go();

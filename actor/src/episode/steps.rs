@@ -8,7 +8,9 @@ use nalgebra::Vector2;
 use protocol::pb::reward as rpb;
 use protocol::{Command, Gripper, Pose2};
 use rand::rngs::StdRng;
-use shm_schemas::{Controller, TransitionFlags, TransitionHeader, TransitionSendError};
+use shm_schemas::{
+    Controller, LoanedPayload, TransitionFlags, TransitionHeader, TransitionSendError,
+};
 
 use super::action::command_of;
 use super::learn::{End, LearnLoop};
@@ -34,7 +36,9 @@ struct Ongoing {
     safety: SafetyLayer,
     obs_now: Vec<f32>,
     frames: Option<Frames>,
-    pending: Option<(TransitionHeader, FrameParts)>,
+    /// The last transition, not sent yet: its frames are in shared
+    /// memory already (none without a learner).
+    pending: Option<(TransitionHeader, Option<LoanedPayload>)>,
     success: bool,
     /// The episode's record; its rewards are the episode's.
     record: EpisodeRecord,
@@ -399,7 +403,7 @@ impl LearnLoop<'_> {
             .set_vectors(&run.obs_now, &next, &action_padded, &prior_padded)
             .map_err(|e| LoopError::Transport(TransitionSendError::Invalid(e)))?;
         if let Some(p) = run.pending.take() {
-            self.send(&p, summary)?;
+            self.send(p, summary)?;
         }
         run.pending = Some((header, payload));
         run.obs_now = next;
@@ -407,33 +411,28 @@ impl LearnLoop<'_> {
     }
 
     /// The transition's flags, and its frames: the new observation's (after
-    /// the first ones and the goal in an episode's first transition).
+    /// the first ones and the goal in an episode's first transition),
+    /// written as they arrive into the shared-memory sample they go out
+    /// in (none without a learner to send to).
     fn flags_and_frames(
         &mut self,
         run: &mut Ongoing,
         step: u32,
         end_now: bool,
-    ) -> Result<(TransitionFlags, FrameParts), LoopError> {
+    ) -> Result<(TransitionFlags, Option<LoanedPayload>), LoopError> {
         let mut flags = TransitionFlags::empty();
         if step == 0 {
             flags = flags | TransitionFlags::FIRST;
         }
-        let mut payload = Vec::new();
-        if let Some(f) = run.frames.as_mut() {
-            let next_frames = self.rig.links.frame_set(&f.geometry)?;
-            f.stacker
-                .push_parts(&next_frames)
-                .map_err(|e| bridge_err(&self.rig.links.bridge_addr, e))?;
-            if step == 0 {
-                payload = std::mem::take(&mut f.first);
-                // Replay starts an episode's frames on this flag, even
-                // when the layout has goal sources only.
-                flags = flags | TransitionFlags::INITIAL_FRAMES;
-                if !f.geometry.goal.is_empty() {
-                    flags = flags | TransitionFlags::GOAL_FRAMES;
-                }
+        if let Some(f) = run.frames.as_ref()
+            && step == 0
+        {
+            // Replay starts an episode's frames on this flag, even when
+            // the layout has goal sources only.
+            flags = flags | TransitionFlags::INITIAL_FRAMES;
+            if !f.geometry.goal.is_empty() {
+                flags = flags | TransitionFlags::GOAL_FRAMES;
             }
-            payload.extend(next_frames);
         }
         if run.prior_data {
             flags = flags | TransitionFlags::PRIOR_DATA;
@@ -455,12 +454,33 @@ impl LearnLoop<'_> {
                 flags = flags | TransitionFlags::SUCCESS;
             }
         }
+        let mut payload = match self.publisher.as_ref() {
+            Some(p) => Some(p.loan(flags).map_err(LoopError::Transport)?),
+            None => None,
+        };
+        if let Some(f) = run.frames.as_mut() {
+            let next_frames = self.rig.links.frame_set(&f.geometry)?;
+            f.stacker
+                .push_parts(&next_frames)
+                .map_err(|e| bridge_err(&self.rig.links.bridge_addr, e))?;
+            if let Some(loan) = payload.as_mut() {
+                let first = if step == 0 {
+                    std::mem::take(&mut f.first)
+                } else {
+                    Vec::new()
+                };
+                for frame in first.iter().chain(&next_frames) {
+                    loan.push(frame)
+                        .map_err(|e| bridge_err(&self.rig.links.bridge_addr, e))?;
+                }
+            }
+        }
         Ok((flags, payload))
     }
 
     fn finish(&mut self, mut run: Ongoing, summary: &mut Summary) -> Result<End, LoopError> {
         if let Some(p) = run.pending.take() {
-            self.send(&p, summary)?;
+            self.send(p, summary)?;
         }
         self.task.after_episode(&mut self.rig)?;
         let ok = self.task.episode_success(&run.record.rewards, run.success);

@@ -1,8 +1,9 @@
 //! `bench-transport [--out FILE] [--sizes-kib 16,256,1024,4096]`
 //!
 //! Two publishers stream transitions (header + frames) into one subscriber,
-//! over iceoryx2 shared memory and, in the same run, over tonic gRPC client
-//! streaming on loopback. Prints a table and writes JSON.
+//! over iceoryx2 shared memory (frames copied in from a finished buffer,
+//! or written in place into the loaned sample) and, in the same run, over
+//! tonic gRPC client streaming on loopback. Prints a table and writes JSON.
 
 use std::sync::atomic::{AtomicU64, Ordering};
 use std::sync::{Arc, Barrier, Mutex};
@@ -91,8 +92,12 @@ struct Row {
     mb_per_s: f64,
     latency_p50_us: f64,
     latency_p99_us: f64,
-    /// iceoryx2 only: the publisher's send() including the copy into shared memory.
+    /// iceoryx2 only: the publisher's send() (including the copy into
+    /// shared memory where the frame was finished elsewhere).
     send_call_p50_us: Option<f64>,
+    /// iceoryx2 in place only: loaning the sample and writing the frame
+    /// into it (the producer's work, before send()).
+    write_p50_us: Option<f64>,
 }
 
 fn main() -> anyhow::Result<()> {
@@ -107,8 +112,13 @@ fn main() -> anyhow::Result<()> {
         let size = kib * 1024;
         let per_publisher = (args.bytes_per_publisher / size).clamp(200, 20_000);
         eprintln!("payload {kib} KiB: {per_publisher} messages per publisher");
-        for mode in [Reader::Spin, Reader::Wait] {
-            rows.push(iceoryx2_run(size, per_publisher, args.pin, mode).context("iceoryx2 run")?);
+        for write in [Write::Copy, Write::InPlace] {
+            for mode in [Reader::Spin, Reader::Wait] {
+                rows.push(
+                    iceoryx2_run(size, per_publisher, args.pin, mode, write)
+                        .context("iceoryx2 run")?,
+                );
+            }
         }
         rows.push(
             runtime
@@ -152,8 +162,6 @@ fn payload(size: usize) -> Vec<u8> {
     (0..size).map(|i| (i * 31 % 251) as u8).collect()
 }
 
-/// Both phases over iceoryx2: throughput (as fast as possible), then
-/// latency (each publisher sends every millisecond).
 /// How the iceoryx2 subscriber waits for data.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum Reader {
@@ -163,105 +171,154 @@ enum Reader {
     Wait,
 }
 
+/// How a publisher's frame gets into shared memory.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Write {
+    /// A finished frame (a buffer made once) copied in by `send`.
+    Copy,
+    /// Each frame produced straight into the loaned sample (a gradient
+    /// stamped with the step, written byte by byte), then `send_loaned`:
+    /// what an actor does with the frames it receives. The frame's write
+    /// is counted here and nowhere else: the gRPC and copy rows send
+    /// frames made once before the run.
+    InPlace,
+}
+
+/// Byte `i` of step `step`'s frame in the in-place rows.
+fn stamped(i: usize, step: u32) -> u8 {
+    (i as u8) ^ (step as u8)
+}
+
+/// Both phases over iceoryx2: throughput (as fast as possible), then
+/// latency (each publisher sends every millisecond).
 fn iceoryx2_run(
     size: usize,
     per_publisher: usize,
     pin: bool,
     reader: Reader,
+    write: Write,
 ) -> anyhow::Result<Row> {
-    let run = RunId::new(&format!("bench-{}-{size}-{reader:?}", std::process::id()))?;
+    let run = RunId::new(&format!(
+        "bench-{}-{size}-{reader:?}-{write:?}",
+        std::process::id()
+    ))?;
     let layout = layout_for(size)?;
     let transport = Transport::new(run.clone(), "bench-sub", bench_config())?;
     let mut sub = transport.transition_subscriber(Some(layout))?;
 
-    let mut phase =
-        |count: usize, pace: Option<Duration>| -> anyhow::Result<(f64, Vec<u64>, Vec<u64>)> {
-            let barrier = Arc::new(Barrier::new(PUBLISHERS + 1));
-            let handles: Vec<_> = (0..PUBLISHERS)
-                .map(|actor| {
-                    let run = run.clone();
-                    let barrier = barrier.clone();
-                    std::thread::spawn(move || -> anyhow::Result<Vec<u64>> {
-                        if pin && pace.is_some() {
-                            pin_to_cpu(PUBLISHER_CPU);
-                        }
-                        let t = Transport::new(run, &format!("bench-pub-{actor}"), bench_config())?;
-                        let mut publisher = t.transition_publisher(actor as u32, layout)?;
-                        let frames = payload(size);
-                        let mut header = TransitionHeader::default();
-                        header.set_vectors(&[0.0; 18], &[0.0; 18], &[0.0; 5], &[0.0; 5])?;
-                        let mut send_ns = Vec::with_capacity(count);
-                        barrier.wait();
-                        if let Some(p) = pace {
-                            // Stagger the publishers so their sends do not coincide.
-                            std::thread::sleep(p.mul_f64(actor as f64 / PUBLISHERS as f64));
-                        }
-                        for step in 0..count {
-                            header.step = step as u32;
-                            let started = Instant::now();
-                            publisher.send(&header, &[&frames])?;
-                            send_ns.push(started.elapsed().as_nanos() as u64);
-                            if let Some(p) = pace {
-                                std::thread::sleep(p);
+    type Timings = (f64, Vec<u64>, Vec<u64>, Vec<u64>);
+    let mut phase = |count: usize, pace: Option<Duration>| -> anyhow::Result<Timings> {
+        let barrier = Arc::new(Barrier::new(PUBLISHERS + 1));
+        let handles: Vec<_> = (0..PUBLISHERS)
+            .map(|actor| {
+                let run = run.clone();
+                let barrier = barrier.clone();
+                std::thread::spawn(move || -> anyhow::Result<(Vec<u64>, Vec<u64>)> {
+                    if pin && pace.is_some() {
+                        pin_to_cpu(PUBLISHER_CPU);
+                    }
+                    let t = Transport::new(run, &format!("bench-pub-{actor}"), bench_config())?;
+                    let mut publisher = t.transition_publisher(actor as u32, layout)?;
+                    let frames = payload(size);
+                    let mut header = TransitionHeader::default();
+                    header.set_vectors(&[0.0; 18], &[0.0; 18], &[0.0; 5], &[0.0; 5])?;
+                    let mut send_ns = Vec::with_capacity(count);
+                    let mut write_ns = Vec::with_capacity(count);
+                    barrier.wait();
+                    if let Some(p) = pace {
+                        // Stagger the publishers so their sends do not coincide.
+                        std::thread::sleep(p.mul_f64(actor as f64 / PUBLISHERS as f64));
+                    }
+                    for step in 0..count {
+                        header.step = step as u32;
+                        let started = Instant::now();
+                        let sending = match write {
+                            Write::Copy => {
+                                publisher.send(&header, &[&frames])?;
+                                started
                             }
+                            Write::InPlace => {
+                                let mut loan = publisher.loan(header.flags)?;
+                                loan.push_with(size, |i| stamped(i, header.step))?;
+                                let written = Instant::now();
+                                write_ns.push((written - started).as_nanos() as u64);
+                                publisher.send_loaned(&header, loan)?;
+                                written
+                            }
+                        };
+                        send_ns.push(sending.elapsed().as_nanos() as u64);
+                        if let Some(p) = pace {
+                            std::thread::sleep(p);
                         }
-                        Ok(send_ns)
-                    })
+                    }
+                    Ok((send_ns, write_ns))
                 })
-                .collect();
-            let total = count * PUBLISHERS;
-            let mut latencies = Vec::with_capacity(total);
-            if pin && pace.is_some() {
-                pin_to_cpu(SUBSCRIBER_CPU);
-            }
-            barrier.wait();
-            let started = Instant::now();
-            let mut received = 0;
-            let mut checksum = 0u64;
-            while received < total {
-                match sub.receive()? {
-                    Some(t) => {
-                        latencies.push(monotonic_ns().saturating_sub(t.header().sent_ns));
-                        let p = t.payload();
-                        checksum += u64::from(p[0]) + u64::from(p[p.len() - 1]);
-                        received += 1;
+            })
+            .collect();
+        let total = count * PUBLISHERS;
+        let mut latencies = Vec::with_capacity(total);
+        if pin && pace.is_some() {
+            pin_to_cpu(SUBSCRIBER_CPU);
+        }
+        barrier.wait();
+        let started = Instant::now();
+        let mut received = 0;
+        let mut checksum = 0u64;
+        while received < total {
+            match sub.receive()? {
+                Some(t) => {
+                    latencies.push(monotonic_ns().saturating_sub(t.header().sent_ns));
+                    let p = t.payload();
+                    let (first, last) = (p[0], p[p.len() - 1]);
+                    if write == Write::InPlace {
+                        let step = t.header().step;
+                        anyhow::ensure!(
+                            (first, last) == (stamped(0, step), stamped(p.len() - 1, step)),
+                            "step {step}'s frame arrived with bytes {first}..{last}"
+                        );
                     }
-                    None if reader == Reader::Spin => std::thread::yield_now(),
-                    None => {
-                        sub.wait(Duration::from_millis(1));
-                    }
+                    checksum += u64::from(first) + u64::from(last);
+                    received += 1;
                 }
-                anyhow::ensure!(
-                    started.elapsed() < Duration::from_secs(300),
-                    "iceoryx2 phase stalled at {received}/{total}"
-                );
-            }
-            let elapsed = started.elapsed().as_secs_f64();
-            unpin();
-            std::hint::black_box(checksum);
-            let mut send_ns = Vec::new();
-            for h in handles {
-                send_ns.extend(
-                    h.join()
-                        .map_err(|_| anyhow::anyhow!("publisher panicked"))??,
-                );
+                None if reader == Reader::Spin => std::thread::yield_now(),
+                None => {
+                    sub.wait(Duration::from_millis(1));
+                }
             }
             anyhow::ensure!(
-                sub.stats().lost == 0 && sub.stats().rejected == 0,
-                "losses: {:?}",
-                sub.stats()
+                started.elapsed() < Duration::from_secs(300),
+                "iceoryx2 phase stalled at {received}/{total}"
             );
-            Ok((elapsed, latencies, send_ns))
-        };
+        }
+        let elapsed = started.elapsed().as_secs_f64();
+        unpin();
+        std::hint::black_box(checksum);
+        let (mut send_ns, mut write_ns) = (Vec::new(), Vec::new());
+        for h in handles {
+            let (send, write) = h
+                .join()
+                .map_err(|_| anyhow::anyhow!("publisher panicked"))??;
+            send_ns.extend(send);
+            write_ns.extend(write);
+        }
+        anyhow::ensure!(
+            sub.stats().lost == 0 && sub.stats().rejected == 0,
+            "losses: {:?}",
+            sub.stats()
+        );
+        Ok((elapsed, latencies, send_ns, write_ns))
+    };
 
-    let (elapsed, _, _) = phase(per_publisher, None)?;
-    let (_, mut latencies, mut send_ns) =
+    let (elapsed, _, _, _) = phase(per_publisher, None)?;
+    let (_, mut latencies, mut send_ns, mut write_ns) =
         phase(LATENCY_MESSAGES_PER_PUBLISHER, Some(latency_interval(size)))?;
     let messages = per_publisher * PUBLISHERS;
     Ok(Row {
-        transport: match reader {
-            Reader::Spin => "iceoryx2",
-            Reader::Wait => "iceoryx2 wake-up",
+        transport: match (reader, write) {
+            (Reader::Spin, Write::Copy) => "iceoryx2",
+            (Reader::Wait, Write::Copy) => "iceoryx2 wake-up",
+            (Reader::Spin, Write::InPlace) => "iceoryx2 in place",
+            (Reader::Wait, Write::InPlace) => "iceoryx2 wake-up in place",
         },
         payload_bytes: size,
         messages,
@@ -270,6 +327,7 @@ fn iceoryx2_run(
         latency_p50_us: quantile(&mut latencies, 0.50) as f64 / 1e3,
         latency_p99_us: quantile(&mut latencies, 0.99) as f64 / 1e3,
         send_call_p50_us: Some(quantile(&mut send_ns, 0.50) as f64 / 1e3),
+        write_p50_us: (!write_ns.is_empty()).then(|| quantile(&mut write_ns, 0.50) as f64 / 1e3),
     })
 }
 
@@ -422,6 +480,7 @@ async fn grpc_run(size: usize, per_publisher: usize, tuned: bool) -> anyhow::Res
         latency_p50_us: quantile(&mut latencies, 0.50) as f64 / 1e3,
         latency_p99_us: quantile(&mut latencies, 0.99) as f64 / 1e3,
         send_call_p50_us: None,
+        write_p50_us: None,
     })
 }
 
@@ -448,12 +507,13 @@ fn size_label(bytes: usize) -> String {
 fn print_table(rows: &[Row]) {
     println!();
     println!(
-        "| payload | transport | messages | msgs/s | MB/s | latency p50 us | latency p99 us | send() p50 us |"
+        "| payload | transport | messages | msgs/s | MB/s | latency p50 us | latency p99 us | send() p50 us | write in place p50 us |"
     );
-    println!("|---|---|---:|---:|---:|---:|---:|---:|");
+    println!("|---|---|---:|---:|---:|---:|---:|---:|---:|");
+    let us = |v: Option<f64>| v.map_or("-".to_owned(), |v| format!("{v:.1}"));
     for r in rows {
         println!(
-            "| {} | {} | {} | {:.0} | {:.0} | {:.1} | {:.1} | {} |",
+            "| {} | {} | {} | {:.0} | {:.0} | {:.1} | {:.1} | {} | {} |",
             size_label(r.payload_bytes),
             r.transport,
             r.messages,
@@ -461,20 +521,29 @@ fn print_table(rows: &[Row]) {
             r.mb_per_s,
             r.latency_p50_us,
             r.latency_p99_us,
-            r.send_call_p50_us
-                .map_or("-".to_owned(), |v| format!("{v:.1}"))
+            us(r.send_call_p50_us),
+            us(r.write_p50_us),
         );
     }
     println!();
-    for reader in ["iceoryx2 wake-up", "iceoryx2"] {
+    for reader in READERS {
         let m = summary(rows, reader);
         println!(
-            "{reader:>16}: 1 MiB msgs/s over tuned gRPC {:.1} (target >= 20), over tonic defaults {:.1}; \
+            "{reader:>25}: 1 MiB msgs/s over tuned gRPC {:.1} (target >= 20), over tonic defaults {:.1}; \
              worst p99 {:.1} us (target < 50)",
             m.ratio_tuned, m.ratio_defaults, m.p99_max_us
         );
     }
 }
+
+/// The iceoryx2 rows, the headline (what the actors and the learner do)
+/// first.
+const READERS: [&str; 4] = [
+    "iceoryx2 wake-up in place",
+    "iceoryx2 in place",
+    "iceoryx2 wake-up",
+    "iceoryx2",
+];
 
 /// Headline figures of one iceoryx2 reader mode.
 #[derive(Debug, Clone, Copy)]
@@ -507,26 +576,32 @@ fn summary(rows: &[Row], reader: &str) -> Summary {
 }
 
 fn write_json(path: &std::path::Path, rows: &[Row]) -> anyhow::Result<()> {
-    // Headline: the reader the learner uses (wake-up); the spinning
-    // reader's figures are reported beside it.
-    let learner = summary(rows, "iceoryx2 wake-up");
-    let spin = summary(rows, "iceoryx2");
+    // Headline: what the actors and the learner do (frames written in
+    // place, the wake-up reader); the other rows are reported beside it.
+    let figures = |reader: &str| {
+        let m = summary(rows, reader);
+        serde_json::json!({
+            "throughput_ratio_1MiB": m.ratio_tuned,
+            "throughput_ratio_1MiB_vs_grpc_defaults": m.ratio_defaults,
+            "iceoryx2_p99_us_max": m.p99_max_us,
+        })
+    };
+    let headline = summary(rows, READERS[0]);
     let json = serde_json::json!({
         "benchmark": "transport",
         "publishers": PUBLISHERS,
         "latency_messages_per_publisher": LATENCY_MESSAGES_PER_PUBLISHER,
         "rows": rows,
-        "headline_reader": "iceoryx2 wake-up",
-        "throughput_ratio_1MiB": learner.ratio_tuned,
-        "throughput_ratio_1MiB_vs_grpc_defaults": learner.ratio_defaults,
-        "iceoryx2_p99_us_max": learner.p99_max_us,
-        "spin_reader": {
-            "throughput_ratio_1MiB": spin.ratio_tuned,
-            "throughput_ratio_1MiB_vs_grpc_defaults": spin.ratio_defaults,
-            "iceoryx2_p99_us_max": spin.p99_max_us,
-        },
+        "headline_reader": READERS[0],
+        "throughput_ratio_1MiB": headline.ratio_tuned,
+        "throughput_ratio_1MiB_vs_grpc_defaults": headline.ratio_defaults,
+        "iceoryx2_p99_us_max": headline.p99_max_us,
+        "by_reader": READERS.iter().map(|r| (r.to_string(), figures(r))).collect::<serde_json::Map<_, _>>(),
         "targets": { "throughput_ratio_1MiB_min": 20.0, "iceoryx2_p99_us_max": 50.0 },
-        "meets_targets": learner.ratio_tuned >= 20.0 && learner.p99_max_us < 50.0,
+        "meets_targets": {
+            "throughput": headline.ratio_tuned >= 20.0,
+            "latency": headline.p99_max_us < 50.0,
+        },
     });
     if let Some(dir) = path.parent() {
         std::fs::create_dir_all(dir)?;
