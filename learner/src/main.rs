@@ -222,6 +222,16 @@ fn run(config: Config) -> anyhow::Result<()> {
     let lc = &config.learner;
     let obs = &config.observation;
     let spec = SessionSpec::from_config(lc, obs);
+    if spec.rlpd.precision == learner::nets::Precision::Bf16
+        && config.device == tch::Device::Cpu
+        && !learner::nets::cpu_multiplies_bf16()
+    {
+        tracing::warn!(
+            "[learner] precision = \"bf16\" on a CPU without bf16 units (no amx_bf16 or \
+             avx512_bf16 among its flags): libtorch converts every product, which is far slower \
+             than fp32 (27x on an AVX2 CPU); precision = \"fp32\" is the setting for this machine"
+        );
+    }
     let checkpoint = config.run_dir.join(runfiles::CHECKPOINT_FILE);
     let journal_path = config.run_dir.join(learner::journal::JOURNAL_FILE);
     let journaled = std::fs::metadata(&journal_path).is_ok_and(|m| m.len() > 0);

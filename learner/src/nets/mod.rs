@@ -19,6 +19,22 @@ pub enum Precision {
     Bf16,
 }
 
+/// Whether this machine's CPU multiplies bf16 in hardware (`amx_bf16` or
+/// `avx512_bf16` in `/proc/cpuinfo`; no where it cannot be read). Without,
+/// libtorch converts every bf16 product: on the 2-core AMD EPYC (AVX2)
+/// development VM the state learner ran 0.5 updates/s in bf16 against
+/// 13.3 in fp32 (`BENCHMARKS.md`).
+pub fn cpu_multiplies_bf16() -> bool {
+    std::fs::read_to_string("/proc/cpuinfo").is_ok_and(|info| {
+        info.lines()
+            .find(|l| l.starts_with("flags"))
+            .is_some_and(|l| {
+                l.split_whitespace()
+                    .any(|f| f == "amx_bf16" || f == "avx512_bf16")
+            })
+    })
+}
+
 impl Precision {
     /// `x @ w` in this precision; the result is fp32.
     pub fn matmul(self, x: &Tensor, w: &Tensor) -> Tensor {
