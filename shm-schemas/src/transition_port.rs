@@ -138,8 +138,9 @@ pub struct TransitionPublisher {
     stats: PublisherStats,
     waited_flag: std::sync::Arc<std::sync::atomic::AtomicBool>,
     wakeup: Notifier<ipc::Service>,
-    /// The last send reached a learner, and none has gone away since: a
-    /// loaned sample can go out once, with no copy kept for a retry.
+    /// The last send reached a learner's queue, and no learner has gone
+    /// away since: a loaned sample goes out as it is. Otherwise it goes
+    /// through the copying send, which waits for a learner to attach.
     attached: bool,
 }
 
@@ -325,13 +326,15 @@ impl TransitionPublisher {
     /// [`TransitionPublisher::send`] but without copying them: the sample
     /// the frames were written into is the one the learner reads.
     ///
-    /// A loaned sample goes out once. If that fails (the learner went
-    /// away, or its queue stayed full) the transition is gone: a caller
-    /// that must not lose it copies [`LoanedPayload::bytes`] first, as an
-    /// actor's redelivery hold does. Until a send has reached a learner
-    /// (a new publisher, or one whose learner went away) the payload is
-    /// sent through [`TransitionPublisher::send`]'s copy, which waits for
-    /// the learner to attach.
+    /// A loaned sample goes out once. If that fails the transition is
+    /// gone: a caller that must not lose it copies [`LoanedPayload::bytes`]
+    /// first, as an actor's redelivery hold does. A learner that has not
+    /// polled since this publisher's last sends may not have attached its
+    /// end yet, and a sample sent then reaches nobody:
+    /// [`TransitionSendError::NotAttached`], with the sequence number
+    /// handed back; the next send goes through [`TransitionPublisher::send`]'s
+    /// copy, which waits for the learner to attach (so does the first send
+    /// of a publisher, and the first after a learner went away).
     pub fn send_loaned(
         &mut self,
         header: &TransitionHeader,

@@ -19,7 +19,8 @@ use protocol::pb::bench::{StreamSummary, TransitionMessage};
 use serde::Serialize;
 use shm_schemas::clock::monotonic_ns;
 use shm_schemas::{
-    FrameLayout, FrameSource, FrameSourceDesc, RunId, TransitionHeader, Transport, TransportConfig,
+    FrameLayout, FrameSource, FrameSourceDesc, RunId, TransitionHeader, TransitionSendError,
+    Transport, TransportConfig,
 };
 
 const PUBLISHERS: usize = 2;
@@ -209,7 +210,7 @@ fn iceoryx2_run(
     type Timings = (f64, Vec<u64>, Vec<u64>, Vec<u64>);
     let mut phase = |count: usize, pace: Option<Duration>| -> anyhow::Result<Timings> {
         let barrier = Arc::new(Barrier::new(PUBLISHERS + 1));
-        let handles: Vec<_> = (0..PUBLISHERS)
+        let mut handles: Vec<_> = (0..PUBLISHERS)
             .map(|actor| {
                 let run = run.clone();
                 let barrier = barrier.clone();
@@ -237,14 +238,20 @@ fn iceoryx2_run(
                                 publisher.send(&header, &[&frames])?;
                                 started
                             }
-                            Write::InPlace => {
+                            Write::InPlace => loop {
+                                let started = Instant::now();
                                 let mut loan = publisher.loan(header.flags)?;
                                 loan.push_with(size, |i| stamped(i, header.step))?;
                                 let written = Instant::now();
                                 write_ns.push((written - started).as_nanos() as u64);
-                                publisher.send_loaned(&header, loan)?;
-                                written
-                            }
+                                match publisher.send_loaned(&header, loan) {
+                                    Ok(_) => break written,
+                                    // The subscriber had not attached yet (it
+                                    // waits at the barrier): produce it again.
+                                    Err(TransitionSendError::NotAttached { .. }) => {}
+                                    Err(e) => return Err(e.into()),
+                                }
+                            },
                         };
                         send_ns.push(sending.elapsed().as_nanos() as u64);
                         if let Some(p) = pace {
@@ -264,6 +271,7 @@ fn iceoryx2_run(
         let started = Instant::now();
         let mut received = 0;
         let mut checksum = 0u64;
+        let mut finished = Vec::new();
         while received < total {
             match sub.receive()? {
                 Some(t) => {
@@ -289,15 +297,28 @@ fn iceoryx2_run(
                 started.elapsed() < Duration::from_secs(300),
                 "iceoryx2 phase stalled at {received}/{total}"
             );
+            // A publisher that failed sends no more: say why now.
+            if let Some(k) = handles.iter().position(|h| h.is_finished()) {
+                match handles.remove(k).join() {
+                    Ok(Ok(done)) => finished.push(done),
+                    Ok(Err(e)) => {
+                        return Err(e.context(format!("a publisher failed at {received}/{total}")));
+                    }
+                    Err(_) => anyhow::bail!("publisher panicked"),
+                }
+            }
         }
         let elapsed = started.elapsed().as_secs_f64();
         unpin();
         std::hint::black_box(checksum);
         let (mut send_ns, mut write_ns) = (Vec::new(), Vec::new());
         for h in handles {
-            let (send, write) = h
-                .join()
-                .map_err(|_| anyhow::anyhow!("publisher panicked"))??;
+            finished.push(
+                h.join()
+                    .map_err(|_| anyhow::anyhow!("publisher panicked"))??,
+            );
+        }
+        for (send, write) in finished {
             send_ns.extend(send);
             write_ns.extend(write);
         }
