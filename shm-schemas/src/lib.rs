@@ -51,6 +51,7 @@ pub mod clock;
 pub mod config;
 pub mod cycle;
 mod cycle_port;
+mod loaned;
 pub mod logging;
 pub mod observation;
 pub mod progress;
@@ -67,6 +68,7 @@ mod weights_port;
 pub use config::{ConfigError, TransportConfig};
 pub use cycle::{CycleKind, CycleMessage};
 pub use cycle_port::{CycleChannel, CycleError};
+pub use loaned::{LoanedPayload, PayloadOverflow};
 pub use observation::{ObservationConfig, ObservationProfile};
 pub use progress::{LearnerProgress, SampleToInsertRatio};
 pub use progress_port::{ProgressError, ProgressPublisher, ProgressSubscriber};
@@ -77,8 +79,8 @@ pub use transition::{
     TransitionHeader, TransitionInvalid,
 };
 pub use transition_port::{
-    IngestStats, LoanedPayload, PayloadOverflow, PublisherStats, ReceivedTransition,
-    TransitionPublisher, TransitionReceiveError, TransitionSendError, TransitionSubscriber,
+    IngestStats, PublisherStats, ReceivedTransition, TransitionPublisher, TransitionReceiveError,
+    TransitionSendError, TransitionSubscriber,
 };
 pub use weights::{WeightsHeader, weights_checksum};
 pub use weights_port::{

@@ -12,12 +12,12 @@ use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::port::{BackpressureAction, BackpressureInfo, SendError};
 use iceoryx2::prelude::*;
 use iceoryx2::sample::Sample;
-use iceoryx2::sample_mut_uninit::SampleMutUninit;
 use iceoryx2::service::port_factory::PortFactory as _;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory;
 
 use crate::SCHEMA_VERSION;
 use crate::clock::monotonic_ns;
+use crate::loaned::LoanedPayload;
 use crate::service::{PubSubSettings, ServiceKind, ServiceOpenError, Transport};
 use crate::signal::termination_requested;
 use crate::transition::{FrameLayout, TransitionFlags, TransitionHeader, TransitionInvalid};
@@ -265,14 +265,8 @@ impl TransitionPublisher {
         header: &TransitionHeader,
         frames: &[&[u8]],
     ) -> Result<u64, TransitionSendError> {
-        let mut header = *header;
-        header.schema_version = SCHEMA_VERSION;
-        header.actor_id = self.actor_id;
-        header.layout = self.layout;
         let payload_len: usize = frames.iter().map(|f| f.len()).sum();
-        header.validate(payload_len, None)?;
-        self.wait_for_subscriber()?;
-
+        let mut header = self.addressed(header, payload_len)?;
         let seq = self.next_seq;
         self.next_seq += 1;
         header.publisher_seq = seq;
@@ -284,6 +278,23 @@ impl TransitionPublisher {
             Err(_) => {}
         }
         result
+    }
+
+    /// `header` as this publisher sends it (schema version, actor id,
+    /// layout), checked against a payload of `payload_len` bytes, once a
+    /// learner is there to take it.
+    fn addressed(
+        &mut self,
+        header: &TransitionHeader,
+        payload_len: usize,
+    ) -> Result<TransitionHeader, TransitionSendError> {
+        let mut header = *header;
+        header.schema_version = SCHEMA_VERSION;
+        header.actor_id = self.actor_id;
+        header.layout = self.layout;
+        header.validate(payload_len, None)?;
+        self.wait_for_subscriber()?;
+        Ok(header)
     }
 
     /// Sends again a transition this publisher sent before, with the
@@ -319,7 +330,7 @@ impl TransitionPublisher {
                     service: self.service.clone(),
                     cause: format!("loaning {len} bytes: {e:?}"),
                 })?;
-        Ok(LoanedPayload { sample, written: 0 })
+        Ok(LoanedPayload::new(sample))
     }
 
     /// Sends a transition whose frames were written into `payload`, like
@@ -340,33 +351,26 @@ impl TransitionPublisher {
         header: &TransitionHeader,
         payload: LoanedPayload,
     ) -> Result<u64, TransitionSendError> {
-        let Some(bytes) = payload.bytes() else {
+        let (payload_len, written) = (payload.len(), payload.written());
+        let Some(mut sample) = payload.into_sample() else {
             return Err(TransitionSendError::Invalid(
                 TransitionInvalid::PayloadLength {
-                    expected: payload.len(),
-                    received: payload.written,
+                    expected: payload_len,
+                    received: written,
                 },
             ));
         };
-        let mut header = *header;
-        header.schema_version = SCHEMA_VERSION;
-        header.actor_id = self.actor_id;
-        header.layout = self.layout;
-        header.validate(bytes.len(), None)?;
-        self.wait_for_subscriber()?;
+        let mut header = self.addressed(header, payload_len)?;
         if !self.attached {
-            let copy = bytes.to_vec();
-            drop(payload);
+            let copy = sample.payload().to_vec();
+            drop(sample);
             return self.send(&header, &[&copy]);
         }
         let seq = self.next_seq;
         self.next_seq += 1;
         header.publisher_seq = seq;
-        let payload_len = bytes.len();
         let started = Instant::now();
         header.sent_ns = monotonic_ns();
-        // SAFETY: `bytes()` returned Some: every byte was written.
-        let mut sample = unsafe { payload.sample.assume_init() };
         *sample.user_header_mut() = header;
         let result = self.conclude(seq, sample.send(), started, false, payload_len);
         match result {
@@ -529,99 +533,6 @@ impl TransitionPublisher {
         header.sent_ns = monotonic_ns();
         *sample.user_header_mut() = *header;
         sample.send()
-    }
-}
-
-/// A transition's payload in a loaned shared-memory sample, written in
-/// place, frame after frame, in the order the [`crate::transition`] docs
-/// give ([`TransitionPublisher::loan`]).
-pub struct LoanedPayload {
-    sample: SampleMutUninit<ipc::Service, [MaybeUninit<u8>], TransitionHeader>,
-    written: usize,
-}
-
-/// A frame that does not fit in what is left of a [`LoanedPayload`].
-#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
-#[error("a {frame}-byte frame does not fit: {written} of the payload's {len} bytes are written")]
-pub struct PayloadOverflow {
-    /// The frame's bytes.
-    pub frame: usize,
-    /// Bytes already written.
-    pub written: usize,
-    /// The payload's size.
-    pub len: usize,
-}
-
-impl std::fmt::Debug for LoanedPayload {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        f.debug_struct("LoanedPayload")
-            .field("len", &self.len())
-            .field("written", &self.written)
-            .finish()
-    }
-}
-
-impl LoanedPayload {
-    /// The payload's size (the transition's frames, all of them).
-    pub fn len(&self) -> usize {
-        self.sample.payload().len()
-    }
-
-    /// Whether the transition carries no frames (the state profile).
-    pub fn is_empty(&self) -> bool {
-        self.len() == 0
-    }
-
-    /// Bytes written so far.
-    pub fn written(&self) -> usize {
-        self.written
-    }
-
-    /// The next `frame` bytes, not yet counted as written.
-    fn room(&mut self, frame: usize) -> Result<&mut [MaybeUninit<u8>], PayloadOverflow> {
-        let (written, len) = (self.written, self.len());
-        if frame > len - written {
-            return Err(PayloadOverflow {
-                frame,
-                written,
-                len,
-            });
-        }
-        Ok(&mut self.sample.payload_mut()[written..written + frame])
-    }
-
-    /// Writes the next frame (a frame as received) into shared memory.
-    pub fn push(&mut self, frame: &[u8]) -> Result<(), PayloadOverflow> {
-        self.room(frame.len())?.write_copy_of_slice(frame);
-        self.written += frame.len();
-        Ok(())
-    }
-
-    /// Writes the next `len` bytes in place, byte `i` of the frame being
-    /// `pixel(i)` (a frame produced straight into shared memory).
-    pub fn push_with(
-        &mut self,
-        len: usize,
-        mut pixel: impl FnMut(usize) -> u8,
-    ) -> Result<(), PayloadOverflow> {
-        for (i, b) in self.room(len)?.iter_mut().enumerate() {
-            b.write(pixel(i));
-        }
-        // Counted once all are written (a panicking `pixel` counts none).
-        self.written += len;
-        Ok(())
-    }
-
-    /// The whole payload, once every byte is written.
-    pub fn bytes(&self) -> Option<&[u8]> {
-        let payload = self.sample.payload();
-        if self.written < payload.len() {
-            return None;
-        }
-        // SAFETY: `written` grows only by what `push` or `push_with` wrote,
-        // from the start, in order: the first `written` bytes, here the
-        // whole payload, are initialised.
-        Some(unsafe { &*(std::ptr::from_ref(payload) as *const [u8]) })
     }
 }
 

@@ -54,6 +54,38 @@ fn header(episode: u64, step: u32, flags: TransitionFlags) -> TransitionHeader {
     h
 }
 
+/// A learner's and an actor's transport (kept alive with their ports), the
+/// learner's subscriber and actor 7's publisher, both of [`small_layout`].
+fn connected(
+    test: &str,
+) -> (
+    Transport,
+    Transport,
+    shm_schemas::TransitionSubscriber,
+    shm_schemas::TransitionPublisher,
+) {
+    let run = run_id(test);
+    let config = quick_config();
+    let learner = transport(&run, "learner", &config);
+    let actor = transport(&run, "actor", &config);
+    let sub = learner
+        .transition_subscriber(Some(small_layout()))
+        .expect("subscriber");
+    let publisher = actor
+        .transition_publisher(7, small_layout())
+        .expect("publisher");
+    (learner, actor, sub, publisher)
+}
+
+/// The next transition, waiting for it.
+fn next(sub: &mut shm_schemas::TransitionSubscriber) -> shm_schemas::ReceivedTransition {
+    loop {
+        if let Some(t) = sub.receive().expect("receive") {
+            return t;
+        }
+    }
+}
+
 fn drain(sub: &mut shm_schemas::TransitionSubscriber, want: usize, timeout: Duration) -> usize {
     let start = Instant::now();
     let mut got = 0;
@@ -68,16 +100,7 @@ fn drain(sub: &mut shm_schemas::TransitionSubscriber, want: usize, timeout: Dura
 
 #[test]
 fn transition_round_trip_keeps_every_field_and_byte() {
-    let run = run_id("round-trip");
-    let config = quick_config();
-    let learner = transport(&run, "learner", &config);
-    let actor = transport(&run, "actor", &config);
-    let mut sub = learner
-        .transition_subscriber(Some(small_layout()))
-        .expect("subscriber");
-    let mut publisher = actor
-        .transition_publisher(7, small_layout())
-        .expect("publisher");
+    let (_learner, _actor, mut sub, mut publisher) = connected("round-trip");
 
     let step_frame: Vec<u8> = (0..96).map(|i| i as u8).collect();
     let initial_frame: Vec<u8> = (0..96).map(|i| 255 - i as u8).collect();
@@ -94,11 +117,7 @@ fn transition_round_trip_keeps_every_field_and_byte() {
     let second = header(5, 1, TransitionFlags::TERMINAL);
     assert_eq!(publisher.send(&second, &[&step_frame]).expect("send"), 1);
 
-    let got = loop {
-        if let Some(t) = sub.receive().expect("receive") {
-            break t;
-        }
-    };
+    let got = next(&mut sub);
     let h = got.header();
     assert_eq!(h.schema_version, SCHEMA_VERSION);
     assert_eq!(h.actor_id, 7);
@@ -123,11 +142,7 @@ fn transition_round_trip_keeps_every_field_and_byte() {
     assert_eq!(&payload[192..], &step_frame[..]);
     drop(got);
 
-    let got = loop {
-        if let Some(t) = sub.receive().expect("receive") {
-            break t;
-        }
-    };
+    let got = next(&mut sub);
     assert_eq!(got.header().step, 1);
     assert!(got.header().flags.contains(TransitionFlags::TERMINAL));
     assert_eq!(got.payload(), &step_frame[..]);
@@ -139,21 +154,7 @@ fn transition_round_trip_keeps_every_field_and_byte() {
 
 #[test]
 fn loaned_frames_are_written_in_place_and_arrive_intact() {
-    let run = run_id("loaned");
-    let config = quick_config();
-    let learner = transport(&run, "learner", &config);
-    let actor = transport(&run, "actor", &config);
-    let mut sub = learner
-        .transition_subscriber(Some(small_layout()))
-        .expect("subscriber");
-    let mut publisher = actor
-        .transition_publisher(7, small_layout())
-        .expect("publisher");
-    let receive = |sub: &mut shm_schemas::TransitionSubscriber| loop {
-        if let Some(t) = sub.receive().expect("receive") {
-            break t;
-        }
-    };
+    let (_learner, _actor, mut sub, mut publisher) = connected("loaned");
 
     // The first loan goes out through the copy (no learner has been
     // reached yet); later ones as they were written.
@@ -173,7 +174,7 @@ fn loaned_frames_are_written_in_place_and_arrive_intact() {
             .send_loaned(&header(5, step, flags), loan)
             .expect("send");
         assert_eq!(seq, u64::from(step));
-        let got = receive(&mut sub);
+        let got = next(&mut sub);
         let p = got.payload();
         assert_eq!(p.len(), frames * 96);
         for k in 0..frames - 1 {

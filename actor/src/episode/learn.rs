@@ -518,10 +518,13 @@ impl LearnLoop<'_> {
         let copy = loaned.bytes().map(<[u8]>::to_vec).unwrap_or_default();
         let started = Instant::now();
         let mut sent = publisher.send_loaned(&header, loaned);
+        // The loaned sample reached a learner that had not attached yet:
+        // the copy goes out with the same number, once it has.
+        if matches!(sent, Err(TransitionSendError::NotAttached { .. })) {
+            sent = publisher.send(&header, &[&copy]);
+        }
         self.rig.links.times.transport += started.elapsed().as_secs_f64();
-        let mut first_try = true;
         loop {
-            let this_try = std::mem::replace(&mut first_try, false);
             match sent {
                 Ok(seq) => {
                     summary.sent += 1;
@@ -533,14 +536,6 @@ impl LearnLoop<'_> {
                 Err(TransitionSendError::Interrupted { .. }) => return Err(LoopError::Stopped),
                 Err(TransitionSendError::Invalid(e)) => {
                     return Err(LoopError::Transport(TransitionSendError::Invalid(e)));
-                }
-                // The loaned sample reached a learner that had not
-                // attached yet: the copy goes out with the same number,
-                // once it has.
-                Err(TransitionSendError::NotAttached { .. }) if this_try => {
-                    let started = Instant::now();
-                    sent = publisher.send(&header, &[&copy]);
-                    self.rig.links.times.transport += started.elapsed().as_secs_f64();
                 }
                 Err(e) => {
                     tracing::warn!("{e}; retrying");
