@@ -99,8 +99,8 @@ impl Machine {
                 .map(|(_, v)| v.trim().to_owned())
                 .unwrap_or_default()
         };
-        let flags = field(&cpuinfo, "flags");
-        let has = |f: &str| flags.split_whitespace().any(|x| x == f);
+        let flags = flags_of(&cpuinfo);
+        let has = |f: &str| flags.iter().any(|x| x == f);
         let mem_kib: f64 = field(&read("/proc/meminfo"), "MemTotal")
             .trim_end_matches("kB")
             .trim()
@@ -116,6 +116,21 @@ impl Machine {
             kernel: read("/proc/sys/kernel/osrelease").trim().to_owned(),
         }
     }
+}
+
+/// The feature flags of `/proc/cpuinfo`'s first CPU (`avx512f`,
+/// `amx_bf16`, ...); none where it cannot be read.
+pub fn cpu_flags() -> Vec<String> {
+    flags_of(&std::fs::read_to_string("/proc/cpuinfo").unwrap_or_default())
+}
+
+fn flags_of(cpuinfo: &str) -> Vec<String> {
+    cpuinfo
+        .lines()
+        .find(|l| l.starts_with("flags"))
+        .and_then(|l| l.split_once(':'))
+        .map(|(_, v)| v.split_whitespace().map(str::to_owned).collect())
+        .unwrap_or_default()
 }
 
 impl Source {

@@ -25,14 +25,9 @@ pub enum Precision {
 /// development VM the state learner ran 0.5 updates/s in bf16 against
 /// 13.3 in fp32 (`BENCHMARKS.md`).
 pub fn cpu_multiplies_bf16() -> bool {
-    std::fs::read_to_string("/proc/cpuinfo").is_ok_and(|info| {
-        info.lines()
-            .find(|l| l.starts_with("flags"))
-            .is_some_and(|l| {
-                l.split_whitespace()
-                    .any(|f| f == "amx_bf16" || f == "avx512_bf16")
-            })
-    })
+    runfiles::manifest::cpu_flags()
+        .iter()
+        .any(|f| f == "amx_bf16" || f == "avx512_bf16")
 }
 
 impl Precision {
