@@ -147,6 +147,41 @@ fn a_released_chair_comes_to_rest() {
 }
 
 #[test]
+fn a_chair_turned_and_released_stops_turning() {
+    // Turning with the chair in hand twists it (the grip's spring and the
+    // force at the backrest both push on its yaw); once let go, nothing
+    // does: its yaw comes to rest with its position.
+    let mut w = holding_chair(
+        TablePlacement::None,
+        Pose2::new(1.5, 2.4, 0.0),
+        Pose2::new(2.54, 2.4, 0.0),
+    );
+    let (step_m, turn) = (
+        0.5 * w.config().max_speed_mps * w.config().control_dt_s,
+        0.4,
+    );
+    for _ in 0..6 {
+        let hand = hand_of(&w, 0);
+        step(&mut w, 0, step_m, 0.0, turn, hand);
+    }
+    assert_eq!(
+        truth(&w, ObjectId::Chair).held_by.as_deref(),
+        Some("spot-1")
+    );
+    w.release(0).unwrap();
+    w.run_for(3.0);
+    let rest = truth(&w, ObjectId::Chair).pose;
+    w.run_for(5.0);
+    let later = truth(&w, ObjectId::Chair).pose;
+    let turned = (later.yaw - rest.yaw).abs();
+    let moved = ((later.x - rest.x).powi(2) + (later.y - rest.y).powi(2)).sqrt();
+    assert!(
+        turned < 1e-3 && moved < 1e-3,
+        "the released chair went on turning {turned:.3} rad and moving {moved:.3} m in 5 s"
+    );
+}
+
+#[test]
 fn a_chair_pinned_against_the_table_slips_from_the_gripper() {
     // The arm reaches forward with the chair held: in the open the chair
     // follows the hand; pinned against the table's west side the grip's

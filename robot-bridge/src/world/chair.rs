@@ -31,9 +31,13 @@ pub const CHAIR_SLIP_M: f64 = 0.3;
 impl World {
     pub(super) fn apply_chair_grip(&mut self) {
         let Some(h) = self.chair else { return };
-        // User forces persist in rapier until reset: clear last step's grip
-        // force first, so a released chair is not pushed on for ever.
-        self.phys.bodies[h].reset_forces(true);
+        // User forces and torques persist in rapier until reset, each on its
+        // own (a force at a point adds to the torque too): clear last
+        // step's grip first, so the grip does not add up step after step
+        // and a released chair is not pushed or turned on for ever.
+        let body = &mut self.phys.bodies[h];
+        body.reset_forces(true);
+        body.reset_torques(true);
         let Some((robot, local, twist)) = self.chair_grip else {
             return;
         };
