@@ -101,9 +101,12 @@ pub struct ActorConfig {
     pub prior_steps: u32,
     /// Separate: prior episodes collected before the policy's.
     pub prior_episodes: u64,
-    /// Episodes per goal before the goal cycle switches (the paper's K).
+    /// Episodes per goal before the goal cycle switches (the paper's K);
+    /// in practice, with `early_stop`, an episode that reaches the goal
+    /// switches it at once (Algorithm 1's break).
     pub episodes_per_goal: u64,
-    /// Stop an episode early once a step meets the success condition.
+    /// Stop an episode early once a step meets the success condition (and,
+    /// in practice, go on to the next goal).
     pub early_stop: bool,
     /// Table top of the collision map `[x, y, half_x, half_y]` (none: no
     /// table): the prior's simplified model knows only this and the pen.

@@ -99,10 +99,13 @@ impl GoalCycle {
         self.cycles
     }
 
-    /// Records a finished trajectory; returns the new goal when it switches.
-    pub fn trajectory_done(&mut self) -> Option<usize> {
+    /// Records a finished trajectory; returns the new goal when it switches:
+    /// after `trajectories_per_goal` trajectories, or at once when this one
+    /// `reached` the goal (Algorithm 1's optional break: practising again
+    /// from the goal itself would be no practice).
+    pub fn trajectory_done(&mut self, reached: bool) -> Option<usize> {
         self.done_for_current += 1;
-        if self.done_for_current < self.trajectories_per_goal {
+        if self.done_for_current < self.trajectories_per_goal && !reached {
             return None;
         }
         self.done_for_current = 0;
@@ -170,12 +173,23 @@ mod tests {
     #[test]
     fn the_goal_switches_after_k_trajectories_and_wraps() {
         let mut cycle = GoalCycle::new(2, 3);
-        let switches: Vec<Option<usize>> = (0..7).map(|_| cycle.trajectory_done()).collect();
+        let switches: Vec<Option<usize>> = (0..7).map(|_| cycle.trajectory_done(false)).collect();
         assert_eq!(
             switches,
             vec![None, None, Some(1), None, None, Some(0), None]
         );
         assert_eq!(cycle.current(), 0);
+        assert_eq!(cycle.switches(), 2);
+    }
+
+    #[test]
+    fn a_trajectory_that_reaches_the_goal_switches_it_at_once() {
+        let mut cycle = GoalCycle::new(2, 5);
+        assert_eq!(cycle.trajectory_done(false), None);
+        assert_eq!(cycle.trajectory_done(true), Some(1));
+        // The count starts again for the new goal.
+        let next: Vec<Option<usize>> = (0..5).map(|_| cycle.trajectory_done(false)).collect();
+        assert_eq!(next, vec![None, None, None, None, Some(0)]);
         assert_eq!(cycle.switches(), 2);
     }
 }

@@ -232,7 +232,12 @@ impl LearnLoop<'_> {
                 Err(LoopError::Stopped) => break,
                 Err(e) => return Err(e),
             };
-            let switched = cycle.trajectory_done().is_some();
+            // In practice a trajectory that reaches the goal (and stops
+            // there) moves on to the next goal; evaluation keeps its
+            // episodes per goal, each from its own start.
+            let reached =
+                !self.eval && self.rig.cfg.early_stop && matches!(end, End::Done { success: true });
+            let switched = cycle.trajectory_done(reached).is_some();
             if !self.count(end, switched, &mut tally, &mut rng, summary)? {
                 break;
             }
