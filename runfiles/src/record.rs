@@ -21,16 +21,20 @@ pub enum EndReason {
     LostDetection,
     /// The object could not be found or grasped: no step was taken.
     Skipped,
+    /// The run stopped during the episode (its sample budget was reached,
+    /// or a signal came): the steps it took, and nothing after them.
+    Stopped,
 }
 
 impl EndReason {
     /// Every reason, in the order `diagnose` reports them.
-    pub const ALL: [Self; 5] = [
+    pub const ALL: [Self; 6] = [
         Self::Success,
         Self::TimeLimit,
         Self::EarlyStop,
         Self::LostDetection,
         Self::Skipped,
+        Self::Stopped,
     ];
 
     /// The reason as the records spell it.
@@ -41,6 +45,7 @@ impl EndReason {
             Self::EarlyStop => "early_stop",
             Self::LostDetection => "lost_detection",
             Self::Skipped => "skipped",
+            Self::Stopped => "stopped",
         }
     }
 }

@@ -113,7 +113,15 @@ impl LearnLoop<'_> {
         record.grasp_failures = summary.grasp_failures - failures_before;
         let mut run = self.start(episode, object, goal, rng, record)?;
         for step in 0..self.horizon {
-            match self.step(&mut run, goal, step, rng, summary)? {
+            let after = match self.step(&mut run, goal, step, rng, summary) {
+                // The run stops mid-episode: its record keeps the steps taken.
+                Err(LoopError::Stopped) => {
+                    self.write_record(run.record, EndReason::Stopped, TdEnd::None, false);
+                    return Err(LoopError::Stopped);
+                }
+                other => other?,
+            };
+            match after {
                 After::Next => {}
                 After::Ended => break,
                 After::Cut => {
