@@ -324,7 +324,12 @@ impl LearnLoop<'_> {
     ) -> Result<Option<Scored>, LoopError> {
         let (mut command, last) = (acted.command, acted.last);
         self.task.finish_command(&mut command, last);
-        self.rig.links.command(&command)?;
+        let reply = self.rig.links.command(&command)?;
+        // What happened to the robot during the step (a grasp that
+        // slipped, an object let go) goes to the log.
+        for event in &reply.events {
+            tracing::info!(step, "{event}");
+        }
         self.task.after_command(&mut self.rig, last)?;
         let seen = self.rig.links.evaluate(
             self.transport,
