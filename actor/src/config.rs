@@ -102,11 +102,11 @@ pub struct ActorConfig {
     /// Separate: prior episodes collected before the policy's.
     pub prior_episodes: u64,
     /// Episodes per goal before the goal cycle switches (the paper's K);
-    /// in practice, with `early_stop`, an episode that reaches the goal
-    /// switches it at once (Algorithm 1's break).
+    /// in practice, with `early_stop` and several goals, an episode that
+    /// reaches the goal switches it at once (Algorithm 1's break).
     pub episodes_per_goal: u64,
     /// Stop an episode early once a step meets the success condition (and,
-    /// in practice, go on to the next goal).
+    /// in practice with several goals, go on to the next goal).
     pub early_stop: bool,
     /// Table top of the collision map `[x, y, half_x, half_y]` (none: no
     /// table): the prior's simplified model knows only this and the pen.
