@@ -29,8 +29,9 @@ fn bytes(dir: &Path, file: &str) -> Vec<u8> {
 #[test]
 fn a_seed_repeats_training_and_evaluation_step_for_step() {
     // Past the learner's warm-up (256), so the policy trains (144 updates)
-    // and acts in the later episodes.
-    let train = ["--mode", "ours", "--samples", "400", "--seed", "7"];
+    // and acts in the later episodes. Only RL: with ours the chair prior
+    // reaches this task's goals within its own steps, before the policy's.
+    let train = ["--mode", "only-rl", "--samples", "400", "--seed", "7"];
     let a = launched_chair(scratch_dir("repeat-train-a"), &train);
     let b = launched_chair(scratch_dir("repeat-train-b"), &train);
     let records = runfiles::episode_records_file("spot-1");
@@ -65,7 +66,7 @@ fn a_seed_repeats_training_and_evaluation_step_for_step() {
     let policy = a.join(runfiles::POLICY_FILE).display().to_string();
     let eval = [
         "--mode",
-        "ours",
+        "only-rl",
         "--eval-episodes",
         "4",
         "--seed",
@@ -116,7 +117,7 @@ fn a_seed_repeats_training_and_evaluation_step_for_step() {
         m.machine
     );
     let t = Manifest::read(&a).expect("manifest");
-    assert_eq!((t.samples, t.mode.as_str()), (Some(400), "ours"));
+    assert_eq!((t.samples, t.mode.as_str()), (Some(400), "only-rl"));
 }
 
 #[test]
