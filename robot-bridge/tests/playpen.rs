@@ -124,6 +124,16 @@ fn a_chair_taken_round_the_table_arrives() {
     );
 }
 
+/// Robot 0 lets the chair go: where the chair is 3 s later, and 5 s after
+/// that.
+fn let_go_and_wait(w: &mut World) -> (Pose2, Pose2) {
+    w.release(0).unwrap();
+    w.run_for(3.0);
+    let rest = truth(w, ObjectId::Chair).pose;
+    w.run_for(5.0);
+    (rest, truth(w, ObjectId::Chair).pose)
+}
+
 #[test]
 fn a_released_chair_comes_to_rest() {
     let mut w = holding_chair(
@@ -136,11 +146,7 @@ fn a_released_chair_comes_to_rest() {
         let hand = hand_of(&w, 0);
         step(&mut w, 0, max, 0.0, 0.0, hand);
     }
-    w.release(0).unwrap();
-    w.run_for(3.0);
-    let rest = truth(&w, ObjectId::Chair).pose;
-    w.run_for(5.0);
-    let later = truth(&w, ObjectId::Chair).pose;
+    let (rest, later) = let_go_and_wait(&mut w);
     let moved = ((later.x - rest.x).powi(2) + (later.y - rest.y).powi(2)).sqrt();
     assert!(moved < 1e-3, "the released chair drifted {moved:.3} m");
     assert!(rest.x < 3.6, "the chair slid on to x = {:.2}", rest.x);
@@ -168,11 +174,7 @@ fn a_chair_turned_and_released_stops_turning() {
         truth(&w, ObjectId::Chair).held_by.as_deref(),
         Some("spot-1")
     );
-    w.release(0).unwrap();
-    w.run_for(3.0);
-    let rest = truth(&w, ObjectId::Chair).pose;
-    w.run_for(5.0);
-    let later = truth(&w, ObjectId::Chair).pose;
+    let (rest, later) = let_go_and_wait(&mut w);
     let turned = (later.yaw - rest.yaw).abs();
     let moved = ((later.x - rest.x).powi(2) + (later.y - rest.y).powi(2)).sqrt();
     assert!(
