@@ -4,8 +4,8 @@
 use robot_bridge::config::{BridgeConfig, SceneKind, StepMode, TablePlacement};
 use robot_bridge::render::{BodyCamera, Camera, Culling, Lighting, render};
 use robot_bridge::world::{
-    Command, GraspHint, GraspOutcome, Gripper, HandPose, NavStatus, ObjectId, Pose2, Tag, World,
-    footprint_corners,
+    CHAIR_HOLD_M, Command, GraspHint, GraspOutcome, Gripper, HandPose, NavStatus, ObjectId, Pose2,
+    Tag, World, footprint_corners,
 };
 use shm_schemas::robots::{RobotEntry, Role};
 
@@ -91,6 +91,8 @@ fn a_chair_dragged_straight_through_the_table_jams() {
     assert!(dist > 2.5, "the chair came within {dist:.2} m of its goal");
     let robot = w.robot_pose(0);
     assert!(robot.x < 1.5, "the robot got through: x = {:.2}", robot.x);
+    // Jammed, not lost: the chair is still in the hand.
+    assert_eq!(chair.held_by.as_deref(), Some("spot-1"));
 }
 
 #[test]
@@ -184,10 +186,11 @@ fn a_chair_turned_and_released_stops_turning() {
 }
 
 #[test]
-fn a_chair_pinned_against_the_table_slips_from_the_gripper() {
+fn a_chair_pinned_against_the_table_holds_the_robot_back() {
     // The arm reaches forward with the chair held: in the open the chair
-    // follows the hand; pinned against the table's west side the grip's
-    // force limit gives and the chair slips out of the hand.
+    // follows the hand; pinned against the table's west side it stays in
+    // the hand and holds the hand back, and then the base, until the
+    // robot backs off, when it follows again.
     let reach = |table| {
         let mut w = holding_chair(table, Pose2::new(1.0, 2.4, 0.0), Pose2::new(2.04, 2.4, 0.0));
         let mut hand = hand_of(&w, 0);
@@ -197,30 +200,82 @@ fn a_chair_pinned_against_the_table_slips_from_the_gripper() {
             step(&mut w, 0, 0.0, 0.0, 0.0, hand);
             events.extend(w.take_events(0));
         }
-        (truth(&w, ObjectId::Chair), w.observe(0), events)
+        (w, events)
     };
-    let (chair, robot, events) = reach(TablePlacement::None);
+    let (w, events) = reach(TablePlacement::None);
+    let chair = truth(&w, ObjectId::Chair);
     assert_eq!(chair.held_by.as_deref(), Some("spot-1"), "{events:?}");
     assert!(
         chair.pose.x > 2.3,
         "the chair followed the hand: x = {:.2}",
         chair.pose.x
     );
-    assert_eq!(robot.holding, Some(ObjectId::Chair));
+    // The hand got where it was sent (the chair slowed it at most).
+    assert!(
+        (hand_of(&w, 0).x - 1.3).abs() < 0.01,
+        "{:?} {events:?}",
+        hand_of(&w, 0)
+    );
 
-    let (chair, robot, events) = reach(TablePlacement::Middle);
-    assert!(chair.held_by.is_none(), "the chair is still held");
-    assert!(robot.holding.is_none() && robot.gripper_open);
+    let (mut w, events) = reach(TablePlacement::Middle);
+    let stretch = |w: &World| {
+        let chair = truth(w, ObjectId::Chair).pose;
+        let grasp = chair.apply(-0.22, 0.0);
+        let body = w.robot_pose(0);
+        let h = hand_of(w, 0);
+        let hand = body.apply(h.x, h.y);
+        ((hand[0] - grasp[0]).powi(2) + (hand[1] - grasp[1]).powi(2)).sqrt()
+    };
+    let chair = truth(&w, ObjectId::Chair);
+    assert_eq!(chair.held_by.as_deref(), Some("spot-1"), "{events:?}");
     assert!(
         chair.pose.x < 2.1,
         "the chair went into the table: x = {:.2}",
         chair.pose.x
     );
     assert!(
-        events
-            .iter()
-            .any(|e| e.contains("slipped from the gripper")),
+        hand_of(&w, 0).x < 1.25,
+        "the hand reached on: {:?}",
+        hand_of(&w, 0)
+    );
+    assert!(stretch(&w) <= CHAIR_HOLD_M + 0.01, "{:.3}", stretch(&w));
+    assert!(w.observe(0).held_steps > 0);
+    assert!(
+        events.iter().any(|e| e.contains("holds the robot back")),
         "{events:?}"
+    );
+    // Walking on into the table: the base goes no further than the grip
+    // lets it, and the chair stays in the hand.
+    let max = w.config().max_speed_mps * w.config().control_dt_s;
+    let x0 = w.robot_pose(0).x;
+    for _ in 0..6 {
+        let hand = hand_of(&w, 0);
+        step(&mut w, 0, max, 0.0, 0.0, hand);
+    }
+    assert!(
+        w.robot_pose(0).x - x0 < 0.05,
+        "the robot walked on {:.2} m",
+        w.robot_pose(0).x - x0
+    );
+    assert_eq!(w.observe(0).holding, Some(ObjectId::Chair));
+    assert!(stretch(&w) <= CHAIR_HOLD_M + 0.01, "{:.3}", stretch(&w));
+    // Backing off frees it: the chair comes along.
+    let before = (truth(&w, ObjectId::Chair).pose.x, w.robot_pose(0).x);
+    for _ in 0..2 {
+        let hand = hand_of(&w, 0);
+        step(&mut w, 0, -0.5 * max, 0.0, 0.0, hand);
+    }
+    let after = (truth(&w, ObjectId::Chair), w.robot_pose(0).x);
+    assert_eq!(after.0.held_by.as_deref(), Some("spot-1"));
+    assert!(
+        after.0.pose.x < before.0 - 0.05 && stretch(&w) <= CHAIR_HOLD_M + 0.01,
+        "the chair stayed at x = {:.2} (from {:.2}, {:.2} m from the hand); the robot went \
+         from {:.2} to {:.2}",
+        after.0.pose.x,
+        before.0,
+        stretch(&w),
+        before.1,
+        after.1
     );
 }
 

@@ -1,11 +1,16 @@
 //! The chair and the hand's grip on it: a force- and torque-limited spring
 //! at the backrest rather than a rigid joint, so the chair keeps its angle
-//! to the hand while nothing resists more than the grip can hold, turns in
-//! the hand when it catches on something, and slips from the gripper when
-//! the spring is stretched too far.
+//! to the hand while nothing resists more than the grip can hold, and
+//! turns in the hand when it catches on something. A chair that does not
+//! follow holds back the robot holding it: its base and its hand go no
+//! further than the stretch at which the grip pulls its hardest
+//! ([`CHAIR_HOLD_M`]), so a chair jammed against the table stops the robot
+//! (the paper's prior "gets stuck in a collision with the table"). It
+//! slips from the gripper only when something else pulls it further.
 
 use nalgebra::{Point2, Vector2};
 
+use super::motion::largest_fraction;
 use super::{Pose2, World, wrap_angle};
 
 /// Half size of the chair's footprint, metres.
@@ -27,8 +32,31 @@ pub const CHAIR_TWIST_DAMPING: f64 = 15.0;
 pub const CHAIR_MAX_TORQUE_N_M: f64 = 25.0;
 /// Spring stretch at which the chair slips from the gripper, metres.
 pub const CHAIR_SLIP_M: f64 = 0.3;
+/// Spring stretch beyond which the chair holds back the robot holding it,
+/// metres: where the spring's pull reaches the grip's force limit.
+pub const CHAIR_HOLD_M: f64 = CHAIR_MAX_FORCE_N / CHAIR_SPRING_N_PER_M;
+
+/// The largest fraction (0..=1) of a hand motion, `hand_at(s)` its
+/// position at fraction `s`, that keeps the hand within [`CHAIR_HOLD_M`]
+/// of the chair's grasp point `grasp`; a hand already further out may
+/// still come closer.
+pub(super) fn chair_hold_fraction(hand_at: impl Fn(f64) -> [f64; 2], grasp: [f64; 2]) -> f64 {
+    let stretch = |p: [f64; 2]| ((p[0] - grasp[0]).powi(2) + (p[1] - grasp[1]).powi(2)).sqrt();
+    let start = stretch(hand_at(0.0));
+    largest_fraction(|s| {
+        let d = stretch(hand_at(s));
+        d <= CHAIR_HOLD_M || d <= start
+    })
+}
 
 impl World {
+    /// The chair's grasp point (x, y) when robot `index` holds the chair.
+    pub(super) fn chair_grasp_of(&self, index: usize) -> Option<[f64; 2]> {
+        let (robot, local, _) = self.chair_grip?;
+        let h = self.chair?;
+        (robot == index).then(|| self.phys.pose(h).apply(local[0], local[1]))
+    }
+
     pub(super) fn apply_chair_grip(&mut self) {
         let Some(h) = self.chair else { return };
         // User forces and torques persist in rapier until reset, each on its
@@ -64,11 +92,7 @@ impl World {
                 "{}: the chair slipped from the gripper (pulled {:.2} m from the grasp)",
                 r.name, stretch
             );
-            // Bounded: events nobody collects are dropped oldest first.
-            if self.events.len() >= 64 {
-                self.events.remove(0);
-            }
-            self.events.push(event);
+            self.push_event(event);
             return;
         }
         let rel = hand_vel - chair.velocity_at_point(&gp);

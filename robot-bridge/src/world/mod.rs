@@ -10,8 +10,10 @@
 //!   drags through a force- and torque-limited spring at its backrest: it
 //!   keeps its angle to the hand while nothing resists more than the grip
 //!   can hold, turns in the hand when it catches on something, jams against
-//!   the table base, and slips from the gripper when the spring is
-//!   stretched past `CHAIR_SLIP_M`;
+//!   the table base and then holds back the robot holding it (its base and
+//!   hand go no further than the stretch `CHAIR_HOLD_M` at which the grip
+//!   pulls its hardest), and slips from the gripper only when something
+//!   else stretches the spring past `CHAIR_SLIP_M`;
 //! - a light, highly damped paper bag that the sweeper's broom head (a
 //!   kinematic bar at the hand) pushes, and that a hand can carry and drop;
 //! - a dustpan, with a small model of its own (top-down physics cannot
@@ -67,7 +69,7 @@ use shm_schemas::robots::{RobotEntry, Role};
 use crate::config::{BridgeConfig, SceneKind};
 
 pub use chair::{
-    CHAIR_DAMPING_N_S_PER_M, CHAIR_GRASP_LOCAL, CHAIR_HALF_M, CHAIR_MAX_FORCE_N,
+    CHAIR_DAMPING_N_S_PER_M, CHAIR_GRASP_LOCAL, CHAIR_HALF_M, CHAIR_HOLD_M, CHAIR_MAX_FORCE_N,
     CHAIR_MAX_TORQUE_N_M, CHAIR_SLIP_M, CHAIR_SPRING_N_PER_M, CHAIR_TWIST_DAMPING,
     CHAIR_TWIST_N_M_PER_RAD,
 };
@@ -104,6 +106,10 @@ struct Robot {
     nav_status: NavStatus,
     clipped_steps: u64,
     clipped_commands: u64,
+    /// Physics steps whose base or hand motion a chair in hand held back.
+    held_steps: u64,
+    /// Whether this command's hold-back was reported as an event.
+    held_reported: bool,
 }
 
 /// The playpen world.
@@ -219,6 +225,15 @@ impl World {
             .partition(|e| e.starts_with(&prefix));
         self.events = others;
         mine
+    }
+
+    /// Records an event for whoever collects it; bounded, events nobody
+    /// collects are dropped oldest first.
+    fn push_event(&mut self, event: String) {
+        if self.events.len() >= 64 {
+            self.events.remove(0);
+        }
+        self.events.push(event);
     }
 
     /// Advances the world by one physics step.

@@ -6,6 +6,7 @@
 
 use nalgebra::Vector2;
 
+use super::chair::chair_hold_fraction;
 use super::error::invalid_arg;
 use super::{
     Command, Gripper, HAND_X_RANGE, HAND_Y_RANGE, HAND_Z_RANGE, HandPose, PEN_X_M, PEN_Y_M, Pose2,
@@ -109,6 +110,7 @@ impl World {
         if allowed < 1.0 {
             r.clipped_commands += 1;
         }
+        r.held_reported = false;
         r.command = Some(ActiveCommand {
             vel,
             until_s: self.time_s + dt - 1e-9,
@@ -250,6 +252,7 @@ impl World {
         let now = self.time_s;
         let r = &mut self.robots[index];
         r.command = None;
+        r.held_reported = false;
         r.nav = Some(Navigation {
             waypoints: waypoints.to_vec(),
             next: 0,
@@ -295,7 +298,7 @@ impl World {
         vel[0] = vel[0].clamp(-vmax, vmax);
         vel[1] = vel[1].clamp(-vmax, vmax);
         vel[2] = vel[2].clamp(-wmax, wmax);
-        let allowed = if vel == [0.0; 3] {
+        let mut allowed = if vel == [0.0; 3] {
             1.0
         } else {
             self.allowed_fraction(pose, vel, dt)
@@ -303,13 +306,32 @@ impl World {
         if allowed < 1.0 {
             self.robots[i].clipped_steps += 1;
         }
+        // A chair in hand that does not follow holds the base back.
+        let grasp = self.chair_grasp_of(i);
+        let hand = self.robots[i].hand;
+        let mut held_back = false;
+        if let Some(g) = grasp
+            && vel != [0.0; 3]
+        {
+            let v = vel.map(|x| x * allowed);
+            let held = chair_hold_fraction(
+                |s| integrate_twist(pose, v, dt * s).apply(hand.x, hand.y),
+                g,
+            );
+            held_back = held < 1.0;
+            allowed *= held;
+        }
+        let vel = vel.map(|x| x * allowed);
         let (s, c) = pose.yaw.sin_cos();
-        let (vx, vy) = (vel[0] * allowed, vel[1] * allowed);
-        let world_v = Vector2::new((c * vx - s * vy) as f32, (s * vx + c * vy) as f32);
+        let world_v = Vector2::new(
+            (c * vel[0] - s * vel[1]) as f32,
+            (s * vel[0] + c * vel[1]) as f32,
+        );
         let body = &mut self.phys.bodies[self.robots[i].body];
         body.set_linvel(world_v, true);
-        body.set_angvel((vel[2] * allowed) as f32, true);
-        // The hand moves towards its target at the hand's speed limit.
+        body.set_angvel(vel[2] as f32, true);
+        // The hand moves towards its target at the hand's speed limit, and
+        // no further than a chair in hand lets it.
         let r = &mut self.robots[i];
         let step = self.cfg.max_hand_speed_mps * dt;
         let d = [
@@ -318,12 +340,44 @@ impl World {
             r.hand_target.z - r.hand.z,
         ];
         let n = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
-        let k = if n > step { step / n } else { 1.0 };
+        let mut k = if n > step { step / n } else { 1.0 };
+        if let Some(g) = grasp
+            && (d[0], d[1]) != (0.0, 0.0)
+        {
+            let body_after = integrate_twist(pose, vel, dt);
+            let held = chair_hold_fraction(
+                |s| body_after.apply(hand.x + d[0] * k * s, hand.y + d[1] * k * s),
+                g,
+            );
+            k *= held;
+            held_back |= held < 1.0;
+        }
+        if held_back {
+            self.held_back(i);
+        }
+        let r = &mut self.robots[i];
         r.hand.x += d[0] * k;
         r.hand.y += d[1] * k;
         r.hand.z += d[2] * k;
         let dyaw = wrap_angle(r.hand_target.yaw - r.hand.yaw);
         r.hand.yaw = wrap_angle(r.hand.yaw + dyaw.clamp(-3.0 * dt, 3.0 * dt));
+    }
+}
+
+impl World {
+    /// Counts a physics step whose motion a chair in hand held back, and
+    /// says so once a command.
+    fn held_back(&mut self, index: usize) {
+        let r = &mut self.robots[index];
+        r.held_steps += 1;
+        if !r.held_reported {
+            r.held_reported = true;
+            let event = format!(
+                "{}: the chair in hand holds the robot back (it does not follow)",
+                r.name
+            );
+            self.push_event(event);
+        }
     }
 }
 
@@ -342,7 +396,12 @@ pub fn clearance(pose: Pose2) -> f64 {
 /// still move away. The playpen and the Spot bridge clip alike.
 pub fn railing_fraction(margin_m: f64, start: Pose2, vel: [f64; 3], dt: f64) -> f64 {
     let at = |s: f64| integrate_twist(start, vel, dt * s);
-    let ok = |s: f64| clearance(at(s)) >= margin_m || clearance(at(s)) >= clearance(start);
+    largest_fraction(|s| clearance(at(s)) >= margin_m || clearance(at(s)) >= clearance(start))
+}
+
+/// The largest fraction `s` of a motion (0..=1) up to which `ok(s)` holds
+/// all along: sampled in twentieths, then bisected where it first fails.
+pub(super) fn largest_fraction(ok: impl Fn(f64) -> bool) -> f64 {
     const SAMPLES: usize = 20;
     for k in 1..=SAMPLES {
         let s = k as f64 / SAMPLES as f64;

@@ -208,6 +208,8 @@ impl World {
             nav_status: NavStatus::Idle,
             clipped_steps: 0,
             clipped_commands: 0,
+            held_steps: 0,
+            held_reported: false,
         });
     }
 

@@ -39,6 +39,8 @@ pub struct RobotObservation {
     pub clipped_steps: u64,
     /// Commands whose motion was clipped at a railing.
     pub clipped_commands: u64,
+    /// Physics steps whose base or hand motion a chair in hand held back.
+    pub held_steps: u64,
     /// Simulated time, seconds.
     pub time_s: f64,
 }
@@ -56,6 +58,7 @@ impl World {
             nav: r.nav_status,
             clipped_steps: r.clipped_steps,
             clipped_commands: r.clipped_commands,
+            held_steps: r.held_steps,
             time_s: self.time_s,
         }
     }
