@@ -159,6 +159,7 @@ impl World {
         if r.nav.take().is_some() {
             r.nav_status = NavStatus::Cancelled;
         }
+        r.held_reported = false;
         r.command = Some(ActiveCommand { vel, until_s });
         Ok(())
     }
