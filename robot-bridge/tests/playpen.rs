@@ -189,8 +189,8 @@ fn a_chair_turned_and_released_stops_turning() {
 fn a_chair_pinned_against_the_table_holds_the_robot_back() {
     // The arm reaches forward with the chair held: in the open the chair
     // follows the hand; pinned against the table's west side it stays in
-    // the hand and holds the hand back, and then the base, until the
-    // robot backs off, when it follows again.
+    // the hand and holds the hand back, and then the base, which may
+    // still step aside; once the robot backs off, it follows again.
     let reach = |table| {
         let mut w = holding_chair(table, Pose2::new(1.0, 2.4, 0.0), Pose2::new(2.04, 2.4, 0.0));
         let mut hand = hand_of(&w, 0);
@@ -258,6 +258,23 @@ fn a_chair_pinned_against_the_table_holds_the_robot_back() {
         w.robot_pose(0).x - x0
     );
     assert_eq!(w.observe(0).holding, Some(ObjectId::Chair));
+    assert!(stretch(&w) <= CHAIR_HOLD_M + 0.01, "{:.3}", stretch(&w));
+    // Held at that stretch, the robot still steps aside along the table:
+    // only the motion away from the grip is held back, and the chair
+    // slides along with the hand.
+    let (y0, chair_y0) = (w.robot_pose(0).y, truth(&w, ObjectId::Chair).pose.y);
+    for _ in 0..3 {
+        let hand = hand_of(&w, 0);
+        step(&mut w, 0, 0.0, 0.5 * max, 0.0, hand);
+    }
+    let chair = truth(&w, ObjectId::Chair);
+    assert!(
+        w.robot_pose(0).y - y0 > 0.1 && chair.pose.y - chair_y0 > 0.05,
+        "the robot stepped {:.2} m aside, the chair {:.2} m",
+        w.robot_pose(0).y - y0,
+        chair.pose.y - chair_y0
+    );
+    assert_eq!(chair.held_by.as_deref(), Some("spot-1"));
     assert!(stretch(&w) <= CHAIR_HOLD_M + 0.01, "{:.3}", stretch(&w));
     // Backing off frees it: the chair comes along.
     let before = (truth(&w, ObjectId::Chair).pose.x, w.robot_pose(0).x);

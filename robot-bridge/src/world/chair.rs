@@ -3,14 +3,15 @@
 //! to the hand while nothing resists more than the grip can hold, and
 //! turns in the hand when it catches on something. A chair that does not
 //! follow holds back the robot holding it: its base and its hand go no
-//! further than the stretch at which the grip pulls its hardest
-//! ([`CHAIR_HOLD_M`]), so a chair jammed against the table stops the robot
-//! (the paper's prior "gets stuck in a collision with the table"). It
-//! slips from the gripper only when something else pulls it further.
+//! further from the chair than the stretch at which the grip pulls its
+//! hardest ([`CHAIR_HOLD_M`]), so a chair jammed against the table stops
+//! the robot pushing it there (the paper's prior "gets stuck in a
+//! collision with the table"), while the robot may still turn, step
+//! aside or back off, keeping the hand at that stretch. It slips from the
+//! gripper only when something else pulls it further.
 
 use nalgebra::{Point2, Vector2};
 
-use super::motion::largest_fraction;
 use super::{Pose2, World, wrap_angle};
 
 /// Half size of the chair's footprint, metres.
@@ -36,17 +37,24 @@ pub const CHAIR_SLIP_M: f64 = 0.3;
 /// metres: where the spring's pull reaches the grip's force limit.
 pub const CHAIR_HOLD_M: f64 = CHAIR_MAX_FORCE_N / CHAIR_SPRING_N_PER_M;
 
-/// The largest fraction (0..=1) of a hand motion, `hand_at(s)` its
-/// position at fraction `s`, that keeps the hand within [`CHAIR_HOLD_M`]
-/// of the chair's grasp point `grasp`; a hand already further out may
-/// still come closer.
-pub(super) fn chair_hold_fraction(hand_at: impl Fn(f64) -> [f64; 2], grasp: [f64; 2]) -> f64 {
-    let stretch = |p: [f64; 2]| ((p[0] - grasp[0]).powi(2) + (p[1] - grasp[1]).powi(2)).sqrt();
-    let start = stretch(hand_at(0.0));
-    largest_fraction(|s| {
-        let d = stretch(hand_at(s));
-        d <= CHAIR_HOLD_M || d <= start
+/// How far (x, y) a hand that would end at `hand` is held back by the
+/// chair's grasp point `grasp`, its stretch `start` before the motion: the
+/// hand ends no further from the grasp than [`CHAIR_HOLD_M`] (or than it
+/// already was), at the nearest such point, so it still moves along the
+/// limit and towards the grasp. `None` when nothing holds it back.
+pub(super) fn chair_hold_back(hand: [f64; 2], grasp: [f64; 2], start: f64) -> Option<[f64; 2]> {
+    let delta = [hand[0] - grasp[0], hand[1] - grasp[1]];
+    let stretch = (delta[0] * delta[0] + delta[1] * delta[1]).sqrt();
+    let limit = CHAIR_HOLD_M.max(start);
+    (stretch > limit).then(|| {
+        let excess = 1.0 - limit / stretch;
+        [delta[0] * excess, delta[1] * excess]
     })
+}
+
+/// Distance between two points of the plane.
+pub(super) fn distance(a: [f64; 2], b: [f64; 2]) -> f64 {
+    ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2)).sqrt()
 }
 
 impl World {

@@ -11,9 +11,10 @@
 //!   keeps its angle to the hand while nothing resists more than the grip
 //!   can hold, turns in the hand when it catches on something, jams against
 //!   the table base and then holds back the robot holding it (its base and
-//!   hand go no further than the stretch `CHAIR_HOLD_M` at which the grip
-//!   pulls its hardest), and slips from the gripper only when something
-//!   else stretches the spring past `CHAIR_SLIP_M`;
+//!   hand go no further from the chair than the stretch `CHAIR_HOLD_M` at
+//!   which the grip pulls its hardest, while they may still turn, step
+//!   aside along that limit or come back), and slips from the gripper only
+//!   when something else stretches the spring past `CHAIR_SLIP_M`;
 //! - a light, highly damped paper bag that the sweeper's broom head (a
 //!   kinematic bar at the hand) pushes, and that a hand can carry and drop;
 //! - a dustpan, with a small model of its own (top-down physics cannot

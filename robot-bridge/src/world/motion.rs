@@ -6,7 +6,7 @@
 
 use nalgebra::Vector2;
 
-use super::chair::chair_hold_fraction;
+use super::chair::{chair_hold_back, distance};
 use super::error::invalid_arg;
 use super::{
     Command, Gripper, HAND_X_RANGE, HAND_Y_RANGE, HAND_Z_RANGE, HandPose, PEN_X_M, PEN_Y_M, Pose2,
@@ -299,7 +299,7 @@ impl World {
         vel[0] = vel[0].clamp(-vmax, vmax);
         vel[1] = vel[1].clamp(-vmax, vmax);
         vel[2] = vel[2].clamp(-wmax, wmax);
-        let mut allowed = if vel == [0.0; 3] {
+        let allowed = if vel == [0.0; 3] {
             1.0
         } else {
             self.allowed_fraction(pose, vel, dt)
@@ -307,32 +307,43 @@ impl World {
         if allowed < 1.0 {
             self.robots[i].clipped_steps += 1;
         }
-        // A chair in hand that does not follow holds the base back.
+        let vel = vel.map(|x| x * allowed);
+        let (s, c) = pose.yaw.sin_cos();
+        let mut world_v = [c * vel[0] - s * vel[1], s * vel[0] + c * vel[1]];
+        let mut yaw_rate = vel[2];
+        let after = |v: [f64; 2], w: f64| {
+            Pose2::new(pose.x + v[0] * dt, pose.y + v[1] * dt, pose.yaw + w * dt)
+        };
+        // A chair in hand that does not follow holds the base back: the
+        // body keeps its turn and moves no further from the chair than
+        // the hand may go (rapier moves it straight at `world_v`).
         let grasp = self.chair_grasp_of(i);
         let hand = self.robots[i].hand;
         let mut held_back = false;
         if let Some(g) = grasp
             && vel != [0.0; 3]
         {
-            let v = vel.map(|x| x * allowed);
-            let held = chair_hold_fraction(
-                |s| integrate_twist(pose, v, dt * s).apply(hand.x, hand.y),
-                g,
-            );
-            held_back = held < 1.0;
-            allowed *= held;
+            let start = distance(pose.apply(hand.x, hand.y), g);
+            let to = after(world_v, yaw_rate).apply(hand.x, hand.y);
+            if let Some(pull) = chair_hold_back(to, g, start) {
+                let held = [world_v[0] - pull[0] / dt, world_v[1] - pull[1] / dt];
+                // Held back towards the chair, the footprint still keeps
+                // off the railings; where it would not, the base stays.
+                let end = after(held, yaw_rate);
+                if clearance(end) >= self.cfg.railing_margin_m.min(clearance(pose)) {
+                    world_v = held;
+                } else {
+                    (world_v, yaw_rate) = ([0.0; 2], 0.0);
+                }
+                held_back = true;
+            }
         }
-        let vel = vel.map(|x| x * allowed);
-        let (s, c) = pose.yaw.sin_cos();
-        let world_v = Vector2::new(
-            (c * vel[0] - s * vel[1]) as f32,
-            (s * vel[0] + c * vel[1]) as f32,
-        );
+        let body_after = after(world_v, yaw_rate);
         let body = &mut self.phys.bodies[self.robots[i].body];
-        body.set_linvel(world_v, true);
-        body.set_angvel(vel[2] as f32, true);
+        body.set_linvel(Vector2::new(world_v[0] as f32, world_v[1] as f32), true);
+        body.set_angvel(yaw_rate as f32, true);
         // The hand moves towards its target at the hand's speed limit, and
-        // no further than a chair in hand lets it.
+        // no further from a chair in hand than the chair lets it.
         let r = &mut self.robots[i];
         let step = self.cfg.max_hand_speed_mps * dt;
         let d = [
@@ -341,25 +352,32 @@ impl World {
             r.hand_target.z - r.hand.z,
         ];
         let n = (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt();
-        let mut k = if n > step { step / n } else { 1.0 };
+        let k = if n > step { step / n } else { 1.0 };
+        let mut moved = [d[0] * k, d[1] * k, d[2] * k];
         if let Some(g) = grasp
             && (d[0], d[1]) != (0.0, 0.0)
         {
-            let body_after = integrate_twist(pose, vel, dt);
-            let held = chair_hold_fraction(
-                |s| body_after.apply(hand.x + d[0] * k * s, hand.y + d[1] * k * s),
-                g,
-            );
-            k *= held;
-            held_back |= held < 1.0;
+            let start = distance(body_after.apply(hand.x, hand.y), g);
+            let to = body_after.apply(hand.x + moved[0], hand.y + moved[1]);
+            if let Some(pull) = chair_hold_back(to, g, start) {
+                // The pull in the body's frame.
+                let (s, c) = body_after.yaw.sin_cos();
+                let x = (hand.x + moved[0] - (c * pull[0] + s * pull[1]))
+                    .clamp(HAND_X_RANGE[0], HAND_X_RANGE[1]);
+                let y = (hand.y + moved[1] - (-s * pull[0] + c * pull[1]))
+                    .clamp(HAND_Y_RANGE[0], HAND_Y_RANGE[1]);
+                moved[0] = x - hand.x;
+                moved[1] = y - hand.y;
+                held_back = true;
+            }
         }
         if held_back {
             self.held_back(i);
         }
         let r = &mut self.robots[i];
-        r.hand.x += d[0] * k;
-        r.hand.y += d[1] * k;
-        r.hand.z += d[2] * k;
+        r.hand.x += moved[0];
+        r.hand.y += moved[1];
+        r.hand.z += moved[2];
         let dyaw = wrap_angle(r.hand_target.yaw - r.hand.yaw);
         r.hand.yaw = wrap_angle(r.hand.yaw + dyaw.clamp(-3.0 * dt, 3.0 * dt));
     }
