@@ -1,7 +1,9 @@
 //! The safety layer: every base command is checked against the collision
 //! map with the robot's footprint before it leaves the actor, and the
 //! unsafe part is clipped so the footprint keeps the margin from railings
-//! and obstacles along the whole motion.
+//! and obstacles along the whole motion. What is clipped is only what
+//! would break the margin: a robot at an obstacle still moves along it
+//! and turns.
 
 use nalgebra::{Isometry2, Vector2};
 
@@ -18,10 +20,19 @@ pub struct BaseCommand {
 
 impl BaseCommand {
     fn scaled(&self, s: f32) -> Self {
+        self.scaled_parts([s; 3])
+    }
+
+    /// Forward, sideways and turn each scaled by its own factor.
+    fn scaled_parts(&self, s: [f32; 3]) -> Self {
         Self {
-            delta_m: self.delta_m * s,
-            delta_yaw_rad: self.delta_yaw_rad * s,
+            delta_m: Vector2::new(self.delta_m.x * s[0], self.delta_m.y * s[1]),
+            delta_yaw_rad: self.delta_yaw_rad * s[2],
         }
+    }
+
+    fn parts(&self) -> [f32; 3] {
+        [self.delta_m.x, self.delta_m.y, self.delta_yaw_rad]
     }
 
     /// Where the body ends up after this command from `body_in_world`.
@@ -35,7 +46,8 @@ impl BaseCommand {
 pub struct Checked {
     /// The command to send.
     pub command: BaseCommand,
-    /// Fraction of the requested command kept (1: untouched).
+    /// Fraction of the requested command kept (1: untouched); of a
+    /// command clipped part by part, the smallest part's.
     pub kept: f32,
 }
 
@@ -78,14 +90,20 @@ impl SafetyLayer {
             return self.map.edge_is_free(body_in_world, &target);
         }
         let start = self.map.clearance(body_in_world);
-        (0..=8).all(|i| {
-            let pose = interpolate(body_in_world, &target, i as f32 / 8.0);
-            self.map.clearance(&pose) >= start
-        })
+        // The end itself, not its interpolation, which may round apart.
+        self.map.clearance(&target) >= start
+            && (0..8).all(|i| {
+                let pose = interpolate(body_in_world, &target, i as f32 / 8.0);
+                self.map.clearance(&pose) >= start
+            })
     }
 
-    /// The largest safe part of `command` (a scaling of it, found by
-    /// bisection), so the robot goes as far as it safely can.
+    /// The largest safe part of `command`, so the robot goes as far as it
+    /// safely can: the largest safe scaling of the whole command (found
+    /// by bisection), and then each of its parts (forward, sideways,
+    /// turn, in that order) let go further on its own while the whole
+    /// motion stays safe. A robot at the table that asks to go forward
+    /// and sideways still goes sideways along it.
     pub fn check(&mut self, body_in_world: &Isometry2<f32>, command: BaseCommand) -> Checked {
         if self.allows(body_in_world, &command) {
             return Checked { command, kept: 1.0 };
@@ -105,9 +123,37 @@ impl SafetyLayer {
         } else {
             0.0
         };
-        tracing::debug!(kept, "safety layer clipped a base command");
+        let mut scales = [kept; 3];
+        let parts = command.parts();
+        for part in 0..3 {
+            if parts[part] == 0.0 {
+                scales[part] = 1.0;
+                continue;
+            }
+            let with = |s: f32| {
+                let mut scales = scales;
+                scales[part] = s;
+                command.scaled_parts(scales)
+            };
+            let (mut lo, mut hi) = (scales[part], 1.0f32);
+            if self.allows(body_in_world, &with(hi)) {
+                scales[part] = hi;
+                continue;
+            }
+            for _ in 0..8 {
+                let mid = 0.5 * (lo + hi);
+                if self.allows(body_in_world, &with(mid)) {
+                    lo = mid;
+                } else {
+                    hi = mid;
+                }
+            }
+            scales[part] = lo;
+        }
+        let kept = scales.iter().copied().fold(1.0f32, f32::min);
+        tracing::debug!(?scales, "safety layer clipped a base command");
         Checked {
-            command: command.scaled(kept),
+            command: command.scaled_parts(scales),
             kept,
         }
     }
@@ -157,6 +203,37 @@ mod tests {
             },
         );
         assert!(!back.clipped());
+    }
+
+    #[test]
+    fn at_the_margin_the_robot_still_moves_along_it() {
+        let mut safety = layer();
+        // Facing the +x railing with the front edge at the margin: forward
+        // is refused, sideways along the railing is not.
+        let body = Isometry2::new(Vector2::new(5.3, 0.8), 0.0);
+        let forward = safety.check(
+            &body,
+            BaseCommand {
+                delta_m: Vector2::new(0.2, 0.0),
+                delta_yaw_rad: 0.0,
+            },
+        );
+        assert!(forward.kept < 0.01, "{forward:?}");
+        let both = safety.check(
+            &body,
+            BaseCommand {
+                delta_m: Vector2::new(0.2, 0.25),
+                delta_yaw_rad: 0.0,
+            },
+        );
+        assert!(both.command.delta_m.x < 0.01, "{both:?}");
+        assert!((both.command.delta_m.y - 0.25).abs() < 1e-6, "{both:?}");
+        assert!(both.clipped());
+        let end = both.command.target(&body);
+        assert!(
+            safety.map().edge_is_free(&body, &end)
+                || safety.map().clearance(&end) >= safety.map().clearance(&body)
+        );
     }
 
     /// The safety property over 100,000 random poses and commands: from a
