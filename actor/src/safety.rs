@@ -167,6 +167,14 @@ mod tests {
     use rand::rngs::StdRng;
     use rand::{Rng, SeedableRng};
 
+    /// A command of `x` forward, `y` to the left and `yaw` of turn.
+    fn command(x: f32, y: f32, yaw: f32) -> BaseCommand {
+        BaseCommand {
+            delta_m: Vector2::new(x, y),
+            delta_yaw_rad: yaw,
+        }
+    }
+
     fn layer() -> SafetyLayer {
         SafetyLayer::new(
             CollisionMap::pen(Vector2::new(6.0, 5.0), Vector2::new(0.55, 0.25), 0.15)
@@ -182,26 +190,14 @@ mod tests {
         let mut safety = layer();
         // Facing the +x railing, 1 m away from it (front edge 0.45 m away).
         let body = Isometry2::new(Vector2::new(5.0, 0.8), 0.0);
-        let checked = safety.check(
-            &body,
-            BaseCommand {
-                delta_m: Vector2::new(0.5, 0.0),
-                delta_yaw_rad: 0.0,
-            },
-        );
+        let checked = safety.check(&body, command(0.5, 0.0, 0.0));
         assert!(checked.clipped());
         assert!(checked.kept > 0.5 && checked.kept < 0.65, "{checked:?}");
         let end = checked.command.target(&body);
         assert!(safety.map().clearance(&end) >= 0.15);
         assert_eq!(safety.clips(), 1);
         // Backing away is never clipped.
-        let back = safety.check(
-            &body,
-            BaseCommand {
-                delta_m: Vector2::new(-0.3, 0.0),
-                delta_yaw_rad: 0.2,
-            },
-        );
+        let back = safety.check(&body, command(-0.3, 0.0, 0.2));
         assert!(!back.clipped());
     }
 
@@ -211,21 +207,9 @@ mod tests {
         // Facing the +x railing with the front edge at the margin: forward
         // is refused, sideways along the railing is not.
         let body = Isometry2::new(Vector2::new(5.3, 0.8), 0.0);
-        let forward = safety.check(
-            &body,
-            BaseCommand {
-                delta_m: Vector2::new(0.2, 0.0),
-                delta_yaw_rad: 0.0,
-            },
-        );
+        let forward = safety.check(&body, command(0.2, 0.0, 0.0));
         assert!(forward.kept < 0.01, "{forward:?}");
-        let both = safety.check(
-            &body,
-            BaseCommand {
-                delta_m: Vector2::new(0.2, 0.25),
-                delta_yaw_rad: 0.0,
-            },
-        );
+        let both = safety.check(&body, command(0.2, 0.25, 0.0));
         assert!(both.command.delta_m.x < 0.01, "{both:?}");
         assert!((both.command.delta_m.y - 0.25).abs() < 1e-6, "{both:?}");
         assert!(both.clipped());
