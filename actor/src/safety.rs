@@ -108,15 +108,7 @@ impl SafetyLayer {
         if self.allows(body_in_world, &command) {
             return Checked { command, kept: 1.0 };
         }
-        let (mut lo, mut hi) = (0.0f32, 1.0f32);
-        for _ in 0..8 {
-            let mid = 0.5 * (lo + hi);
-            if self.allows(body_in_world, &command.scaled(mid)) {
-                lo = mid;
-            } else {
-                hi = mid;
-            }
-        }
+        let lo = largest_allowed(0.0, |s| self.allows(body_in_world, &command.scaled(s)));
         self.clips += 1;
         let kept = if lo > 0.0 && self.allows(body_in_world, &command.scaled(lo)) {
             lo
@@ -135,20 +127,11 @@ impl SafetyLayer {
                 scales[part] = s;
                 command.scaled_parts(scales)
             };
-            let (mut lo, mut hi) = (scales[part], 1.0f32);
-            if self.allows(body_in_world, &with(hi)) {
-                scales[part] = hi;
-                continue;
-            }
-            for _ in 0..8 {
-                let mid = 0.5 * (lo + hi);
-                if self.allows(body_in_world, &with(mid)) {
-                    lo = mid;
-                } else {
-                    hi = mid;
-                }
-            }
-            scales[part] = lo;
+            scales[part] = if self.allows(body_in_world, &with(1.0)) {
+                1.0
+            } else {
+                largest_allowed(scales[part], |s| self.allows(body_in_world, &with(s)))
+            };
         }
         let kept = scales.iter().copied().fold(1.0f32, f32::min);
         tracing::debug!(?scales, "safety layer clipped a base command");
@@ -157,6 +140,21 @@ impl SafetyLayer {
             kept,
         }
     }
+}
+
+/// The largest scale in [`lo`, 1] that `allowed` accepts, to 8 bisection
+/// steps: `lo` itself is taken as allowed, 1 as not.
+fn largest_allowed(mut lo: f32, allowed: impl Fn(f32) -> bool) -> f32 {
+    let mut hi = 1.0f32;
+    for _ in 0..8 {
+        let mid = 0.5 * (lo + hi);
+        if allowed(mid) {
+            lo = mid;
+        } else {
+            hi = mid;
+        }
+    }
+    lo
 }
 
 #[cfg(test)]
