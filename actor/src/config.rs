@@ -102,11 +102,17 @@ pub struct ActorConfig {
     /// Separate: prior episodes collected before the policy's.
     pub prior_episodes: u64,
     /// Episodes per goal before the goal cycle switches (the paper's K);
-    /// in practice, with `early_stop` and several goals, an episode that
-    /// reaches the goal switches it at once (Algorithm 1's break).
+    /// in practice, with several goals, an episode that reaches the goal
+    /// switches it at once (Algorithm 1's break, after the episode).
     pub episodes_per_goal: u64,
-    /// Stop an episode early once a step meets the success condition (and,
-    /// in practice with several goals, go on to the next goal).
+    /// Chairs: stop an episode at the first step that meets the success
+    /// condition. Off by default, as in the paper's Algorithm 1, where an
+    /// episode runs its whole horizon and only the goal switches after a
+    /// success: stopping there ends the learner's episode on a terminal
+    /// with the success reward alone, so every positive reward the steps
+    /// after it would have earned is lost, and the critic learns to stay
+    /// just short of the goal. Sweeping and the dustpan end by their own
+    /// rules.
     pub early_stop: bool,
     /// Table top of the collision map `[x, y, half_x, half_y]` (none: no
     /// table): the prior's simplified model knows only this and the pen.
@@ -155,7 +161,7 @@ impl Default for ActorConfig {
             prior_steps: 8,
             prior_episodes: 20,
             episodes_per_goal: 5,
-            early_stop: true,
+            early_stop: false,
             table: None,
             safety_margin_m: 0.1,
             grasp_attempts: 3,

@@ -233,14 +233,12 @@ impl LearnLoop<'_> {
                 Err(e) => return Err(e),
             };
             // In practice a trajectory that reaches one of several goals
-            // (and stops there, by the task's own rule) moves on to the
-            // next; evaluation keeps its episodes per goal, each from its
-            // own start. With one goal the task's own reset follows a
+            // moves on to the next (Algorithm 1's break, after the whole
+            // episode); evaluation keeps its episodes per goal, each from
+            // its own start. With one goal the task's own reset follows a
             // success (the resetting robot) and the count goes on.
-            let reached = !self.eval
-                && goals.len() > 1
-                && matches!(end, End::Done { success: true })
-                && self.task.stops_early(&self.rig.cfg, false, true);
+            let reached =
+                !self.eval && goals.len() > 1 && matches!(end, End::Done { success: true });
             let switched = cycle.trajectory_done(reached).is_some();
             if !self.count(end, switched, &mut tally, &mut rng, summary)? {
                 break;
