@@ -254,6 +254,35 @@ pub fn json(path: &std::path::Path) -> serde_json::Value {
     serde_json::from_str(&text).expect("json")
 }
 
+/// Successes of `episodes` evaluation episodes of `mode` on `task` from
+/// the protocol's starts (evaluation seed 1000), with `weights` if given.
+#[allow(clippy::expect_used)] // a harness fails its test by panicking
+pub fn evaluated_successes(
+    test: &str,
+    task: &std::path::Path,
+    mode: &str,
+    weights: Option<&str>,
+    episodes: u64,
+) -> u64 {
+    let dir = scratch_dir(test);
+    let episodes = episodes.to_string();
+    let mut args = vec![
+        "--mode",
+        mode,
+        "--eval-episodes",
+        &episodes,
+        "--seed",
+        "1000",
+    ];
+    if let Some(w) = weights {
+        args.extend(["--weights", w]);
+    }
+    let (status, log) = launch_to_end(&dir, task, &args);
+    assert!(status.success(), "evaluation exited {status}:\n{log}");
+    let summary = json(&dir.join(runfiles::eval_summary_file("spot-1")));
+    summary["successes"].as_u64().expect("successes")
+}
+
 /// Runs `launch TASK ARGS...` to its end; (exit status, launch's output).
 #[allow(clippy::expect_used)] // a harness fails its test by panicking
 pub fn launch_to_end(

@@ -2,18 +2,25 @@
 //! an episode that reaches its goal runs its whole horizon, and only then
 //! does the goal cycle move on to the other goal. Stopping at the first
 //! success would end the learner's episode on a terminal with the success
-//! reward alone, and teach the critic to stay just short of the goal.
+//! reward alone, and teach the critic to stay just short of the goal; the
+//! second test is that lesson as a learning result.
 
 // A failed expectation is a failed test: panicking is the point here.
 #![allow(clippy::unwrap_used, clippy::expect_used)]
 
-use autopractice_tests::{launch_to_end, repo_root, scratch_dir};
+use std::path::PathBuf;
+
+use autopractice_tests::{evaluated_successes, launch_to_end, repo_root, scratch_dir};
 use runfiles::record::{EndReason, TdEnd, read_records};
+
+fn tablecorner() -> PathBuf {
+    repo_root().join("deploy/tasks/chair-tablecorner.toml")
+}
 
 #[test]
 fn a_chair_episode_that_reaches_its_goal_runs_its_horizon_then_the_goal_switches() {
     let dir = scratch_dir("chair-episodes");
-    let task = repo_root().join("deploy/tasks/chair-tablecorner.toml");
+    let task = tablecorner();
     // The prior alone reaches this task's goals from most starts; 160
     // samples are ten whole episodes.
     let (status, log) = launch_to_end(
@@ -62,4 +69,29 @@ fn a_chair_episode_that_reaches_its_goal_runs_its_horizon_then_the_goal_switches
             );
         }
     }
+}
+
+/// RL alone, no prior, 1,200 samples (about two minutes here): on this
+/// machine, seeds 0 to 2 evaluate 20, 20 and 20 of 20 with episodes run
+/// to their horizon, and 3, 0 and 7 of 20 when they stopped at the first
+/// success. The margin is for another CPU's rounding.
+#[test]
+fn rl_alone_learns_to_bring_the_chair_to_its_goal() {
+    let train = scratch_dir("chair-episodes-train");
+    let (status, log) = launch_to_end(
+        &train,
+        &tablecorner(),
+        &["--mode", "only-rl", "--samples", "1200", "--seed", "0"],
+    );
+    assert!(status.success(), "training exited {status}:\n{log}");
+    let policy = train.join(runfiles::POLICY_FILE).display().to_string();
+    let n = 20;
+    let rl = evaluated_successes(
+        "chair-episodes-eval",
+        &tablecorner(),
+        "only-rl",
+        Some(&policy),
+        n,
+    );
+    assert!(rl >= 14, "only RL {rl}/{n} on chair-tablecorner");
 }

@@ -11,31 +11,10 @@
 
 use std::path::PathBuf;
 
-use autopractice_tests::{json, launch_to_end, repo_root, scratch_dir};
+use autopractice_tests::{evaluated_successes, launch_to_end, repo_root, scratch_dir};
 
 fn dustpan() -> PathBuf {
     repo_root().join("deploy/tasks/dustpan-standup.toml")
-}
-
-/// Successes of `episodes` evaluation episodes (seed 1000) of `mode`.
-fn evaluated(test: &str, mode: &str, weights: Option<&str>, episodes: u64) -> u64 {
-    let dir = scratch_dir(test);
-    let episodes = episodes.to_string();
-    let mut args = vec![
-        "--mode",
-        mode,
-        "--eval-episodes",
-        &episodes,
-        "--seed",
-        "1000",
-    ];
-    if let Some(w) = weights {
-        args.extend(["--weights", w]);
-    }
-    let (status, log) = launch_to_end(&dir, &dustpan(), &args);
-    assert!(status.success(), "evaluation exited {status}:\n{log}");
-    let summary = json(&dir.join(runfiles::eval_summary_file("spot-1")));
-    summary["successes"].as_u64().expect("successes")
 }
 
 #[test]
@@ -49,8 +28,8 @@ fn practice_with_the_prior_beats_the_prior_alone() {
     assert!(status.success(), "training exited {status}:\n{log}");
     let policy = train.join(runfiles::POLICY_FILE).display().to_string();
     let n = 20;
-    let ours = evaluated("improvement-ours", "ours", Some(&policy), n);
-    let prior = evaluated("improvement-prior", "only-prior", None, n);
+    let ours = evaluated_successes("improvement-ours", &dustpan(), "ours", Some(&policy), n);
+    let prior = evaluated_successes("improvement-prior", &dustpan(), "only-prior", None, n);
     // This machine: 19/20 against 3/20. At least 8 episodes of 20 apart
     // (40 points) and ours at least half.
     assert!(
