@@ -254,6 +254,24 @@ pub fn json(path: &std::path::Path) -> serde_json::Value {
     serde_json::from_str(&text).expect("json")
 }
 
+/// Trains with `launch TASK ARGS` into DIR/train, which must end by itself
+/// and cleanly and save a policy; returns the run folder and launch's
+/// output.
+pub fn train_until_done(
+    dir: &std::path::Path,
+    task: &std::path::Path,
+    args: &[&str],
+) -> (std::path::PathBuf, String) {
+    let train = dir.join("train");
+    let (status, log) = launch_to_end(&train, task, args);
+    assert!(status.success(), "training exited {status}:\n{log}");
+    assert!(
+        train.join(runfiles::POLICY_FILE).is_file(),
+        "no saved policy"
+    );
+    (train, log)
+}
+
 /// Successes of `episodes` evaluation episodes of `mode` on `task` from
 /// the protocol's starts (evaluation seed 1000), with `weights` if given.
 #[allow(clippy::expect_used)] // a harness fails its test by panicking

@@ -10,7 +10,9 @@
 
 use std::path::PathBuf;
 
-use autopractice_tests::{evaluated_successes, launch_to_end, repo_root, scratch_dir};
+use autopractice_tests::{
+    evaluated_successes, launch_to_end, repo_root, scratch_dir, train_until_done,
+};
 use runfiles::record::{EndReason, TdEnd, read_records};
 
 fn tablecorner() -> PathBuf {
@@ -31,25 +33,24 @@ fn a_chair_episode_that_reaches_its_goal_runs_its_horizon_then_the_goal_switches
     assert!(status.success(), "practice exited {status}:\n{log}");
     let records = read_records(&dir.join(runfiles::episode_records_file("spot-1")))
         .unwrap_or_else(|e| panic!("{e}"));
-    let played: Vec<_> = records
+    // Episodes that reached their end (not skipped, cut by a lost
+    // detection or stopped by the budget mid-episode).
+    let ended: Vec<_> = records
         .iter()
-        .filter(|r| !matches!(r.end, Some(EndReason::Skipped)))
+        .filter(|r| {
+            matches!(
+                r.end,
+                Some(EndReason::Success | EndReason::TimeLimit | EndReason::EarlyStop)
+            )
+        })
         .collect();
-    let successes = played.iter().filter(|r| r.success).count();
+    let successes = ended.iter().filter(|r| r.success).count();
     assert!(
         successes >= 3,
         "{successes} of {} episodes reached the goal: {records:?}",
-        played.len()
+        ended.len()
     );
-    // Episodes that reached their end (not skipped, cut by a lost
-    // detection or stopped by the budget mid-episode).
-    let ended = played.iter().filter(|r| {
-        matches!(
-            r.end,
-            Some(EndReason::Success | EndReason::TimeLimit | EndReason::EarlyStop)
-        )
-    });
-    for r in ended {
+    for r in &ended {
         assert_eq!(
             r.rewards.len(),
             16,
@@ -77,13 +78,11 @@ fn a_chair_episode_that_reaches_its_goal_runs_its_horizon_then_the_goal_switches
 /// success. The margin is for another CPU's rounding.
 #[test]
 fn rl_alone_learns_to_bring_the_chair_to_its_goal() {
-    let train = scratch_dir("chair-episodes-train");
-    let (status, log) = launch_to_end(
-        &train,
+    let (train, _) = train_until_done(
+        &scratch_dir("chair-episodes-train"),
         &tablecorner(),
         &["--mode", "only-rl", "--samples", "1200", "--seed", "0"],
     );
-    assert!(status.success(), "training exited {status}:\n{log}");
     let policy = train.join(runfiles::POLICY_FILE).display().to_string();
     let n = 20;
     let rl = evaluated_successes(

@@ -11,7 +11,8 @@ use std::time::{Duration, Instant};
 
 use autopractice_tests::{
     interrupt_launch, json, launch_to_end, listened_on, pid_of, repo_root, scratch_dir, signal,
-    spawn_launch, spawn_logged, wait_with_timeout, with_small_learner, workspace_bin,
+    spawn_launch, spawn_logged, train_until_done, wait_with_timeout, with_small_learner,
+    workspace_bin,
 };
 use shm_schemas::{RunId, Transport, TransportConfig};
 
@@ -604,23 +605,6 @@ fn an_actor_against_a_stopped_reward_server_sends_no_transition() {
         summary["skipped"].as_u64().expect("skipped") >= 1,
         "{summary}"
     );
-}
-
-/// Trains with `launch TASK ARGS` into DIR/train, which must end by itself
-/// and cleanly; returns the run folder and launch's output.
-fn train_until_done(
-    dir: &std::path::Path,
-    task: &std::path::Path,
-    args: &[&str],
-) -> (std::path::PathBuf, String) {
-    let train = dir.join("train");
-    let (status, log) = launch_to_end(&train, task, args);
-    assert!(status.success(), "training exited {status}:\n{log}");
-    assert!(
-        train.join(runfiles::POLICY_FILE).is_file(),
-        "no saved policy"
-    );
-    (train, log)
 }
 
 /// Evaluates the policy TRAIN/policy.safetensors for `episodes` episodes

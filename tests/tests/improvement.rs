@@ -11,7 +11,7 @@
 
 use std::path::PathBuf;
 
-use autopractice_tests::{evaluated_successes, launch_to_end, repo_root, scratch_dir};
+use autopractice_tests::{evaluated_successes, repo_root, scratch_dir, train_until_done};
 
 fn dustpan() -> PathBuf {
     repo_root().join("deploy/tasks/dustpan-standup.toml")
@@ -19,13 +19,11 @@ fn dustpan() -> PathBuf {
 
 #[test]
 fn practice_with_the_prior_beats_the_prior_alone() {
-    let train = scratch_dir("improvement-train");
-    let (status, log) = launch_to_end(
-        &train,
+    let (train, _) = train_until_done(
+        &scratch_dir("improvement-train"),
         &dustpan(),
         &["--mode", "ours", "--samples", "1200", "--seed", "0"],
     );
-    assert!(status.success(), "training exited {status}:\n{log}");
     let policy = train.join(runfiles::POLICY_FILE).display().to_string();
     let n = 20;
     let ours = evaluated_successes("improvement-ours", &dustpan(), "ours", Some(&policy), n);
