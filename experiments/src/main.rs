@@ -1,6 +1,7 @@
 //! `experiments table2 [--tasks T,...] [--samples N] [--seeds S]
-//! [--eval-episodes K] [--max-minutes M] [--out DIR]`: the paper's Table 2
-//! and Figure 4 in the simulated playpen. For each task and seed it trains
+//! [--first-seed F] [--eval-episodes K] [--max-minutes M] [--out DIR]`:
+//! the paper's Table 2 and Figure 4 in the simulated playpen. For each
+//! task and seed (F, F+1, ..., S of them) it trains
 //! ours, only RL and offline RL for N samples (`launch --samples`), then
 //! evaluates every final policy, and the prior alone, for K deterministic
 //! episodes started near the opposite goal (`launch --eval-episodes`).
@@ -58,9 +59,14 @@ struct Args {
     /// Training samples (transitions) per run.
     #[arg(long, default_value_t = 3000)]
     samples: u64,
-    /// Seeds per task and method (0, 1, ...).
+    /// Seeds per task and method (F, F+1, ...; F is --first-seed).
     #[arg(long, default_value_t = 1)]
     seeds: u64,
+    /// The first seed. The table keeps the rows of earlier invocations
+    /// with the same budget, so a long table can be made a seed at a
+    /// time: `--seeds 1 --first-seed 2` adds seed 2 to seeds 0 and 1.
+    #[arg(long, default_value_t = 0)]
+    first_seed: u64,
     /// Evaluation episodes per final policy.
     #[arg(long, default_value_t = 10)]
     eval_episodes: u64,
@@ -112,6 +118,14 @@ fn run(args: Args) -> anyhow::Result<()> {
     if args.samples == 0 || args.seeds == 0 || args.eval_episodes == 0 {
         anyhow::bail!("--samples, --seeds and --eval-episodes must be positive");
     }
+    if args.first_seed.checked_add(args.seeds).is_none() {
+        anyhow::bail!(
+            "--first-seed {} with --seeds {}: the last seed is beyond {}",
+            args.first_seed,
+            args.seeds,
+            u64::MAX
+        );
+    }
     if !(args.max_minutes > 0.0 && args.max_minutes.is_finite()) {
         anyhow::bail!("--max-minutes {}: must be positive", args.max_minutes);
     }
@@ -142,14 +156,24 @@ fn run(args: Args) -> anyhow::Result<()> {
         .map(|m| (*m).to_owned())
         .filter(|m| modes.contains(m) || rows.iter().any(|r| &r.mode == m))
         .collect();
+    let seeds = args.first_seed..args.first_seed + args.seeds;
     let mut bar = progress::Bar::new(tasks.len() * args.seeds as usize * modes.len());
     for task in &tasks {
-        for seed in 0..args.seeds {
+        for seed in seeds.clone() {
             for mode in &modes {
                 let earlier = rows
                     .iter()
                     .find(|r| &r.task == task && &r.mode == mode && r.seed == seed)
                     .cloned();
+                if args.eval_only && earlier.is_none() {
+                    // A table made a seed at a time may lack this cell.
+                    eprintln!(
+                        "experiments: {task} {mode} seed {seed}: not in the earlier table; \
+                         nothing to evaluate again"
+                    );
+                    bar.cell_done();
+                    continue;
+                }
                 let row = one(&launch, &args, task, mode, seed, earlier.clone(), &mut bar)?;
                 bar.cell_done();
                 if args.eval_only {

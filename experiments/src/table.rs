@@ -88,12 +88,20 @@ pub(crate) fn mode_title(mode: &str) -> &'static str {
     }
 }
 
-/// `table2.json`: the budget and every row.
+/// The seeds the rows span: 0 to the highest seed of any row (a table
+/// made a seed at a time, `--first-seed`, may hold other seeds in other
+/// cells); 0 without rows.
+pub(crate) fn seed_span(rows: &[Row]) -> u64 {
+    rows.iter().map(|r| r.seed + 1).max().unwrap_or(0)
+}
+
+/// `table2.json`: the budget and every row. `seeds` is [`seed_span`]:
+/// `--eval-only --seeds` with it evaluates every row again.
 pub(crate) fn table2_json(args: &Args, rows: &[Row]) -> serde_json::Value {
     serde_json::json!({
         "experiment": "table2",
         "samples_per_run": args.samples,
-        "seeds": args.seeds,
+        "seeds": seed_span(rows),
         "eval_episodes": args.eval_episodes,
         "max_minutes_per_run": args.max_minutes,
         "rows": rows,
@@ -117,7 +125,7 @@ pub(crate) fn table2_md(args: &Args, tasks: &[String], modes: &[String], rows: &
          training. Cells: mean success over seeds (successes / attempts; the 95 % Wilson \
          interval of the pooled episodes, in percent).\n\n",
         args.samples,
-        args.seeds,
+        seed_span(rows),
         args.eval_episodes,
         args.max_minutes,
         if tasks.len() < TASKS.len() {
@@ -152,6 +160,34 @@ pub(crate) fn table2_md(args: &Args, tasks: &[String], modes: &[String], rows: &
             .collect()
     };
     per_task(&mut md, &|task, mode| cell(&rows_of(task, mode)));
+    let seeds_of = |task: &str, mode: &str| {
+        let mut seeds: Vec<u64> = rows_of(task, mode).iter().map(|r| r.seed).collect();
+        seeds.sort_unstable();
+        seeds
+    };
+    let mut seed_sets: Vec<Vec<u64>> = tasks
+        .iter()
+        .flat_map(|t| modes.iter().map(move |m| (t, m)))
+        .map(|(t, m)| seeds_of(t, m))
+        .filter(|s| !s.is_empty())
+        .collect();
+    seed_sets.sort();
+    seed_sets.dedup();
+    if seed_sets.len() > 1 {
+        md.push_str("\nSeeds in each cell (the table is still being made a seed at a time):\n\n");
+        per_task(&mut md, &|task, mode| {
+            let seeds = seeds_of(task, mode);
+            if seeds.is_empty() {
+                "-".to_owned()
+            } else {
+                seeds
+                    .iter()
+                    .map(u64::to_string)
+                    .collect::<Vec<_>>()
+                    .join(", ")
+            }
+        });
+    }
     md.push_str("\nSamples reached in training (mean over seeds; - : not trained):\n\n");
     per_task(&mut md, &|task, mode| {
         let trained: Vec<&Row> = rows_of(task, mode)
@@ -339,6 +375,33 @@ mod tests {
         assert_eq!(cell(&[&a, &failed]), "80% (8/10; 49-94)");
         assert_eq!(cell(&[&failed]), "failed");
         assert_eq!(cell(&[]), "-");
+    }
+
+    #[test]
+    fn a_table_made_a_seed_at_a_time_says_which_seeds_each_cell_holds() {
+        use clap::Parser;
+        let args = Args::parse_from(["experiments", "table2", "--samples", "100"]);
+        let tasks = ["sweep".to_owned()];
+        let modes = ["ours".to_owned(), "only-rl".to_owned()];
+        let even = [
+            row("ours", 0, Some((10, 8))),
+            row("only-rl", 0, Some((10, 6))),
+        ];
+        let md = table2_md(&args, &tasks, &modes, &even);
+        assert!(!md.contains("Seeds in each cell"), "{md}");
+        assert_eq!(table2_json(&args, &even)["seeds"], 1);
+        // Seed 2 added for ours only (`--first-seed 2`): the span is 0-2.
+        let grown = [
+            even[0].clone(),
+            even[1].clone(),
+            row("ours", 2, Some((10, 9))),
+        ];
+        let md = table2_md(&args, &tasks, &modes, &grown);
+        assert!(md.contains("Seeds in each cell"), "{md}");
+        assert!(md.contains("| Sweeping | 0, 2 | 0 |"), "{md}");
+        assert!(md.contains("| Sweeping | 85% (17/20;"), "{md}");
+        assert_eq!(table2_json(&args, &grown)["seeds"], 3);
+        assert_eq!(seed_span(&[]), 0);
     }
 
     #[test]
