@@ -81,6 +81,11 @@ struct Args {
     /// under OUT/runs) again, without training.
     #[arg(long)]
     eval_only: bool,
+    /// Run nothing: write OUT/table2.md, table2.json and the figures again
+    /// from the earlier table and its run folders (the rows with this
+    /// --samples and --eval-episodes), for a change in what they report.
+    #[arg(long, conflicts_with = "eval_only")]
+    report_only: bool,
 }
 
 fn main() -> std::process::ExitCode {
@@ -93,7 +98,7 @@ fn main() -> std::process::ExitCode {
     }
 }
 
-fn run(args: Args) -> anyhow::Result<()> {
+fn run(mut args: Args) -> anyhow::Result<()> {
     if args.experiment != "table2" {
         anyhow::bail!("experiment {:?}: the only one is table2", args.experiment);
     }
@@ -140,12 +145,32 @@ fn run(args: Args) -> anyhow::Result<()> {
     // Rows of an earlier invocation with the same budget are kept (a rerun
     // of some tasks or methods replaces just those), so the table can grow
     // task by task.
-    let mut rows: Vec<Row> = std::fs::read_to_string(args.out.join("table2.json"))
+    let earlier_table = std::fs::read_to_string(args.out.join("table2.json"))
         .ok()
-        .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok())
+        .and_then(|t| serde_json::from_str::<serde_json::Value>(&t).ok());
+    let mut rows: Vec<Row> = earlier_table
+        .as_ref()
         .and_then(|v| serde_json::from_value(v.get("rows")?.clone()).ok())
         .unwrap_or_default();
     rows.retain(|r| r.samples_budget == args.samples && r.eval_budget == args.eval_episodes);
+    if args.report_only {
+        if rows.is_empty() {
+            anyhow::bail!(
+                "--report-only: {} has no rows with --samples {} and --eval-episodes {}",
+                args.out.join("table2.json").display(),
+                args.samples,
+                args.eval_episodes
+            );
+        }
+        // The header repeats the earlier invocation's cap, not this one's.
+        if let Some(m) = earlier_table
+            .as_ref()
+            .and_then(|v| v.get("max_minutes_per_run")?.as_f64())
+        {
+            args.max_minutes = m;
+        }
+        return report(&args, &mut rows);
+    }
     let all_tasks: Vec<String> = TASKS
         .iter()
         .map(|t| (*t).to_owned())
@@ -226,6 +251,43 @@ fn run(args: Args) -> anyhow::Result<()> {
         );
     }
     Ok(())
+}
+
+/// `--report-only`: the table, its figures and each row's training fifths
+/// again from the run folders, for the tasks and methods the rows have.
+fn report(args: &Args, rows: &mut [Row]) -> anyhow::Result<()> {
+    for r in rows.iter_mut() {
+        r.train_fifths = train_fifths(&run_dir(args, &r.task, &r.mode, r.seed).join("train"));
+    }
+    let tasks: Vec<String> = TASKS
+        .iter()
+        .filter(|t| rows.iter().any(|r| r.task == **t))
+        .map(|t| (*t).to_owned())
+        .collect();
+    let modes: Vec<String> = MODES
+        .iter()
+        .filter(|m| rows.iter().any(|r| r.mode == **m))
+        .map(|m| (*m).to_owned())
+        .collect();
+    write_results(args, &tasks, &modes, rows)?;
+    for task in &tasks {
+        draw_figure(args, task, &modes)?;
+    }
+    eprintln!(
+        "experiments: {} written again from {} rows",
+        args.out.join("table2.md").display(),
+        rows.len()
+    );
+    Ok(())
+}
+
+/// Training success over the first and the last fifth of the training
+/// episodes in `train` that took a step (none without its records).
+fn train_fifths(train: &Path) -> Option<[(u64, u64); 2]> {
+    let records = runfiles::record::read_records(&records_in(train)?).ok()?;
+    let [first, last] = runfiles::record::first_and_last_fifth(&records);
+    use runfiles::record::successes;
+    Some([successes(&first), successes(&last)])
 }
 
 /// How an `--eval-only` evaluation repeated the earlier one.
@@ -327,6 +389,7 @@ fn one(
         provenance: None,
         eval_records_sha256: None,
         videos: Vec::new(),
+        train_fifths: None,
     };
     let mut weights = None;
     if mode != "only-prior" && args.eval_only {
@@ -340,6 +403,7 @@ fn one(
         }
         row.samples = last_transitions(&train.join(runfiles::METRICS_FILE));
         row.train_s = earlier.map_or(0.0, |r| r.train_s);
+        row.train_fifths = train_fifths(&train);
         weights = Some(policy);
     } else if mode != "only-prior" {
         // A fresh folder: the learner refuses to overwrite a checkpoint.
@@ -373,6 +437,7 @@ fn one(
         )?;
         row.train_s = t0.elapsed().as_secs_f64();
         row.samples = last_transitions(&train.join(runfiles::METRICS_FILE));
+        row.train_fifths = train_fifths(&train);
         let policy = train.join(runfiles::POLICY_FILE);
         if !ok || !policy.is_file() {
             row.error = Some(format!(
@@ -403,14 +468,14 @@ fn one(
     }
     let episodes = args.eval_episodes;
     let mut watch = |dir: &Path| {
-        let n = eval_records(dir).map_or(0, |p| lines_in(&p));
+        let n = records_in(dir).map_or(0, |p| lines_in(&p));
         let share = (n as f64 / episodes as f64).min(1.0);
         let what = format!("{cell}: evaluating, {n} of {episodes} episodes");
         bar.show(eval_base + (1.0 - eval_base) * share, &what);
     };
     let ok = launch_run(launch, task, &eval, &mut watch, &eval_args)?;
     row.provenance = provenance(&train, &eval);
-    row.eval_records_sha256 = eval_records(&eval).and_then(|p| sha256_file(&p).ok());
+    row.eval_records_sha256 = records_in(&eval).and_then(|p| sha256_file(&p).ok());
     row.videos = videos_of(&args.out, &eval);
     match read_eval(&eval) {
         Some((attempts, _)) if ok && attempts != args.eval_episodes => {
@@ -457,8 +522,9 @@ fn provenance(train: &Path, eval: &Path) -> Option<Provenance> {
     })
 }
 
-/// The evaluation's per-step records file, if it wrote one.
-fn eval_records(dir: &Path) -> Option<PathBuf> {
+/// The per-step records file of a run folder (training or evaluation),
+/// if it wrote one.
+fn records_in(dir: &Path) -> Option<PathBuf> {
     file_in(dir, runfiles::is_episode_records_file)
 }
 
@@ -650,6 +716,7 @@ mod tests {
             }),
             eval_records_sha256: Some(records.to_owned()),
             videos: Vec::new(),
+            train_fifths: None,
         }
     }
 

@@ -44,6 +44,11 @@ pub(crate) struct Row {
     /// repository keeps the first of each run).
     #[serde(default)]
     pub(crate) videos: Vec<String>,
+    /// Training success over the first and the last fifth of the training
+    /// episodes that took a step, (successes, episodes) each (Figure 4
+    /// rising: the last above the first); none without training records.
+    #[serde(default)]
+    pub(crate) train_fifths: Option<[(u64, u64); 2]>,
 }
 
 /// Where a row came from: enough to repeat it.
@@ -202,6 +207,13 @@ pub(crate) fn table2_md(args: &Args, tasks: &[String], modes: &[String], rows: &
         let minutes = trained.iter().map(|r| r.train_s).sum::<f64>() / 60.0 / n;
         format!("{mean:.0} ({minutes:.1} min)")
     });
+    md.push_str(
+        "\nTraining success, first fifth -> last fifth of each run's training episodes \
+         (the episodes that took a step; pooled over seeds; Figure 4 rises where the \
+         last fifth is above the first; offline RL's are the prior's, collecting its \
+         data):\n\n",
+    );
+    per_task(&mut md, &|task, mode| fifths_cell(&rows_of(task, mode)));
     md.push_str("\nThe paper's Table 2 (real robots, hours of practice):\n\n| | Ours | Only RL | Only Prior | Offline RL |\n|---|---:|---:|---:|---:|\n");
     for (task, paper) in TASKS.iter().zip(PAPER) {
         md.push_str(&format!(
@@ -327,6 +339,21 @@ fn cell(rows: &[&Row]) -> String {
     )
 }
 
+/// Training success by fifths, pooled over the rows that have it:
+/// "a/b -> c/d", or "-".
+fn fifths_cell(rows: &[&Row]) -> String {
+    let with: Vec<[(u64, u64); 2]> = rows.iter().filter_map(|r| r.train_fifths).collect();
+    if with.is_empty() {
+        return "-".to_owned();
+    }
+    let pooled = |i: usize| {
+        with.iter()
+            .fold((0, 0), |(s, n), f| (s + f[i].0, n + f[i].1))
+    };
+    let ((s0, n0), (s1, n1)) = (pooled(0), pooled(1));
+    format!("{s0}/{n0} -> {s1}/{n1}")
+}
+
 /// The 95 % Wilson score interval of a success rate.
 pub(crate) fn wilson(successes: u64, attempts: u64) -> (f64, f64) {
     if attempts == 0 {
@@ -363,7 +390,19 @@ mod tests {
             provenance: None,
             eval_records_sha256: None,
             videos: Vec::new(),
+            train_fifths: None,
         }
+    }
+
+    #[test]
+    fn the_training_fifths_pool_over_seeds() {
+        let mut a = row("ours", 0, Some((10, 8)));
+        let mut b = row("ours", 1, Some((10, 6)));
+        assert_eq!(fifths_cell(&[&a, &b]), "-");
+        a.train_fifths = Some([(1, 10), (6, 10)]);
+        assert_eq!(fifths_cell(&[&a, &b]), "1/10 -> 6/10");
+        b.train_fifths = Some([(2, 12), (3, 11)]);
+        assert_eq!(fifths_cell(&[&a, &b]), "3/22 -> 9/21");
     }
 
     #[test]

@@ -242,7 +242,6 @@ fn robot_figures(
         &control,
     )?;
     // Distance to the goal by step: the first fifth against the last.
-    let fifth = stepped.len().div_ceil(5).max(1);
     let mean_by_step = |eps: &[&EpisodeRecord]| -> Vec<(f64, f64)> {
         let longest = eps.iter().map(|e| e.distance_m.len()).max().unwrap_or(0);
         (0..longest)
@@ -256,8 +255,8 @@ fn robot_figures(
             .collect()
     };
     if !stepped.is_empty() {
-        let first = &stepped[..fifth.min(stepped.len())];
-        let last = &stepped[stepped.len().saturating_sub(fifth)..];
+        let [first, last] = crate::record::first_and_last_fifth(records);
+        let (first, last) = (first.as_slice(), last.as_slice());
         d.draw(
             out.join(format!("distance-{robot}.png")),
             &LineChart {

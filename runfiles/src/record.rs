@@ -157,6 +157,27 @@ impl EpisodeRecord {
     }
 }
 
+/// The episodes that took a step (a skipped one took none), split into
+/// their first and last fifth: ceil(n / 5) episodes each (all of them
+/// when there are fewer than 5). Figure 4's curve rises when the last
+/// fifth succeeds more often than the first.
+pub fn first_and_last_fifth(records: &[EpisodeRecord]) -> [Vec<&EpisodeRecord>; 2] {
+    let stepped: Vec<&EpisodeRecord> = records.iter().filter(|e| !e.rewards.is_empty()).collect();
+    let fifth = stepped.len().div_ceil(5);
+    let last = stepped[stepped.len() - fifth..].to_vec();
+    let mut first = stepped;
+    first.truncate(fifth);
+    [first, last]
+}
+
+/// (successes, episodes) of some episodes.
+pub fn successes(episodes: &[&EpisodeRecord]) -> (u64, u64) {
+    (
+        episodes.iter().filter(|e| e.success).count() as u64,
+        episodes.len() as u64,
+    )
+}
+
 /// Why a records file could not be read.
 #[derive(Debug, thiserror::Error)]
 pub enum RecordsError {
@@ -233,6 +254,29 @@ mod tests {
         // 3 and -3 rad are 2 pi - 6 apart.
         assert!((r.yaw_error_rad[0] - (std::f64::consts::TAU - 6.0)).abs() < 1e-12);
         assert_eq!((r.saturated, r.policy_components), (2, 3));
+    }
+
+    #[test]
+    fn the_fifths_are_of_the_episodes_that_took_a_step() {
+        let episode = |success: bool, steps: usize| EpisodeRecord {
+            success,
+            rewards: vec![0.0; steps],
+            ..EpisodeRecord::default()
+        };
+        // 12 practised episodes and 3 skipped: fifths of ceil(12 / 5) = 3.
+        let mut records: Vec<EpisodeRecord> = (0..12).map(|i| episode(i >= 8, 4)).collect();
+        records.insert(1, episode(false, 0));
+        records.insert(5, episode(false, 0));
+        records.push(episode(false, 0));
+        let [first, last] = first_and_last_fifth(&records);
+        assert_eq!(successes(&first), (0, 3));
+        assert_eq!(successes(&last), (3, 3));
+        assert!(first.iter().chain(&last).all(|e| !e.rewards.is_empty()));
+        // Fewer than five: each fifth is one episode.
+        let [first, last] = first_and_last_fifth(&records[..3]);
+        assert_eq!((first.len(), last.len()), (1, 1));
+        let [first, last] = first_and_last_fifth(&[]);
+        assert!(first.is_empty() && last.is_empty());
     }
 
     #[test]
