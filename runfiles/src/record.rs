@@ -109,9 +109,10 @@ pub struct EpisodeRecord {
     /// A lost detection: why the reward server refused what it saw
     /// (`camera: reason`; empty: it detected nothing at all).
     pub lost_because: Vec<String>,
-    /// A lost detection in the playpen: where the object and the robots
-    /// truly were at that step (`WorldService.GroundTruth`; never a source
-    /// of reward). `None` on a real robot or when nothing was lost.
+    /// A lost detection or a skipped episode in the playpen: where the
+    /// object and the robots truly were at that step, or when the last
+    /// grasp failed (`WorldService.GroundTruth`; never a source of
+    /// reward). `None` on a real robot or when nothing was lost.
     pub lost_truth: Option<Truth>,
 }
 

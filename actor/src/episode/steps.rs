@@ -107,6 +107,8 @@ impl LearnLoop<'_> {
                 self.rig.cfg.grasp_attempts
             );
             record.grasp_failures = summary.grasp_failures - failures_before;
+            // Where the object lay that no grasp reached (the playpen only).
+            record.lost_truth = self.rig.links.truth(self.task.object())?;
             self.write_record(record, EndReason::Skipped, TdEnd::None, false);
             return Ok(End::Skipped);
         };

@@ -1,7 +1,9 @@
 //! Dustpan stand-up: the robot grasps the lying dustpan at its handle's
 //! free end, lifts and turns the wrist, and lets go on the last step; the
 //! prior is the paper's Algorithm 2 ([`DustpanPrior`]). A dustpan that
-//! already stands is laid down first.
+//! already stands is laid down first, and one whose free end lies near a
+//! railing is pushed back along its handle before practice
+//! ([`push_distance`]).
 
 use protocol::pb::reward::ObjectState;
 use protocol::{Command, Gripper, HandPose, Pose2, wrap_angle};
@@ -14,6 +16,18 @@ use crate::episode::action::ActionSpace;
 use crate::episode::links::LoopError;
 use crate::episode::observation::{body_of, hand_of};
 use crate::episode::rig::Rig;
+use taskfile::bridge::{PEN_X_M, PEN_Y_M};
+
+/// How far the estimate's handle ends lie from its centre, metres.
+const END_M: f64 = 0.7;
+/// How far the held dustpan's free end is kept from the railing it points
+/// at, metres: a practised episode drags it up to about 0.75 m towards the
+/// robot, and the next approach, 0.9 m beyond the end with the robot's
+/// half length (0.55 m) and the margin clear of the railing, needs 1.55 m.
+pub const KEEP_CLEAR_M: f64 = 2.3;
+/// The longest base step of a push, metres (within one control step's
+/// walk).
+const PUSH_STEP_M: f64 = 0.25;
 
 /// Dustpan stand-up.
 #[derive(Debug, Clone, Copy, Default)]
@@ -95,10 +109,10 @@ impl Task for Dustpan {
         // nearer the robot is tried first.
         let (s, c) = object.yaw.sin_cos();
         let ends = [
-            (object.x + 0.7 * c, object.y + 0.7 * s, object.yaw),
+            (object.x + END_M * c, object.y + END_M * s, object.yaw),
             (
-                object.x - 0.7 * c,
-                object.y - 0.7 * s,
+                object.x - END_M * c,
+                object.y - END_M * s,
                 object.yaw + std::f64::consts::PI,
             ),
         ];
@@ -137,14 +151,16 @@ impl Task for Dustpan {
         // handle: the hand then holds the handle as from the ideal pose,
         // so the roll the dustpan stands up by is the same.
         let hand = hand_of(&rig.links.observe()?);
+        let lifted = HandPose {
+            z: 0.6,
+            yaw: wrap_angle(hand.yaw - turned),
+            ..hand
+        };
         rig.links.command(&Command {
-            hand: HandPose {
-                z: 0.6,
-                yaw: wrap_angle(hand.yaw - turned),
-                ..hand
-            },
+            hand: lifted,
             ..Command::default()
         })?;
+        push_clear(rig, lifted, turned)?;
         Ok(Hold::Ready)
     }
 
@@ -188,6 +204,74 @@ impl Task for Dustpan {
     fn holds_object(&self) -> bool {
         true
     }
+}
+
+/// Held by its free end and lifted, the dustpan's pan slides towards the
+/// robot, and where it falls its free end lies farther that way: with
+/// every practised episode it creeps along its handle, until the free end
+/// lies against a railing where no pose reaches it (the skipped episodes
+/// and interventions of a run). Before practice the robot walks the held
+/// dustpan back along its handle by [`push_distance`], keeping its pose
+/// and the wrist's, so the free end lies [`KEEP_CLEAR_M`] from the
+/// railing behind it. Nothing moves where it lies that far already (the
+/// scene's start: about 2.1 to 2.8 m).
+fn push_clear(rig: &mut Rig, hand: HandPose, turned: f64) -> Result<(), LoopError> {
+    let body = body_of(&rig.links.observe()?);
+    let grip = body.apply(hand.x, hand.y);
+    // The robot faces back along the handle, turned by `turned`.
+    let along = body.yaw - turned;
+    let push = push_distance(grip, along, rig.cfg.safety_margin_m);
+    if push <= 0.0 {
+        return Ok(());
+    }
+    tracing::info!(
+        push_m = push,
+        "the dustpan's free end lies near a railing: pushing it back along its handle"
+    );
+    let steps = (push / PUSH_STEP_M).ceil();
+    let (s, c) = (-turned).sin_cos();
+    for _ in 0..steps as u32 {
+        let d = push / steps;
+        rig.links.command(&Command {
+            base_dx_m: d * c,
+            base_dy_m: d * s,
+            hand,
+            ..Command::default()
+        })?;
+    }
+    Ok(())
+}
+
+/// How far to push a dustpan held at its free end `grip` along `along`
+/// (the world direction from the free end towards the pan), metres: until
+/// the free end is [`KEEP_CLEAR_M`] from the railing behind it, as far as
+/// the pan end (the estimate's span from the free end) stays `margin` inside
+/// the railing ahead; 0 when it lies clear already.
+pub fn push_distance(grip: [f64; 2], along: f64, margin: f64) -> f64 {
+    let behind = to_railing(grip, along + std::f64::consts::PI);
+    if behind >= KEEP_CLEAR_M {
+        return 0.0;
+    }
+    let (s, c) = along.sin_cos();
+    let pan = [grip[0] + 2.0 * END_M * c, grip[1] + 2.0 * END_M * s];
+    let room = to_railing(pan, along) - margin;
+    (KEEP_CLEAR_M - behind).min(room).max(0.0)
+}
+
+/// Distance from `p` along the world direction `yaw` to the pen's railings
+/// (0 from outside).
+fn to_railing(p: [f64; 2], yaw: f64) -> f64 {
+    let (s, c) = yaw.sin_cos();
+    let axis = |v: f64, d: f64, len: f64| {
+        if d > 1e-9 {
+            (len - v) / d
+        } else if d < -1e-9 {
+            -v / d
+        } else {
+            f64::INFINITY
+        }
+    };
+    axis(p[0], c, PEN_X_M).min(axis(p[1], s, PEN_Y_M)).max(0.0)
 }
 
 /// Lays a standing dustpan down for the next episode: walk up to it, grasp
@@ -249,6 +333,31 @@ mod tests {
         assert!(all.iter().any(|a| a[0] > 0.0) && all.iter().any(|a| a[0] < 0.0));
         // The gripper is drawn over its whole range, so some steps release.
         assert!(all.iter().any(|a| a[2] > 0.9));
+    }
+
+    #[test]
+    fn a_free_end_near_a_railing_is_pushed_back_to_keep_clear() {
+        use std::f64::consts::PI;
+        let close = |a: f64, b: f64| assert!((a - b).abs() < 1e-9, "{a} != {b}");
+        // The handle points west, its free end 0.6 m from the west
+        // railing; the robot faces east, back along the handle.
+        close(push_distance([0.6, 2.5], 0.0, 0.1), KEEP_CLEAR_M - 0.6);
+        // Clear already (the scene's start lies about 2.35 m out).
+        close(push_distance([2.35, 2.5], 0.0, 0.1), 0.0);
+        // Pointing south-west at 45 degrees: along the handle, the south
+        // railing is nearer (0.5 / sin 45).
+        let d = 0.5 / (PI / 4.0).sin();
+        close(push_distance([3.0, 0.5], PI / 4.0, 0.1), KEEP_CLEAR_M - d);
+        // As far as the pan end stays inside the railing ahead: the free
+        // end 0.4 m from the north railing, the pen 5 m deep, the span 1.4 m.
+        close(
+            push_distance([3.0, 4.6], -PI / 2.0, 0.1),
+            KEEP_CLEAR_M - 0.4,
+        );
+        let short = push_distance([3.0, 0.2], PI / 2.0, 2.5);
+        close(short, 5.0 - 0.2 - 1.4 - 2.5);
+        // Outside the pen (a handle through a railing): pushed the whole way.
+        close(push_distance([-0.3, 2.5], 0.0, 0.1), KEEP_CLEAR_M);
     }
 
     #[test]
