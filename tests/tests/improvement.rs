@@ -28,8 +28,9 @@ fn practice_with_the_prior_beats_the_prior_alone() {
     let n = 20;
     let ours = evaluated_successes("improvement-ours", &dustpan(), "ours", Some(&policy), n);
     let prior = evaluated_successes("improvement-prior", &dustpan(), "only-prior", None, n);
-    // This machine: 19/20 against 3/20. At least 8 episodes of 20 apart
-    // (40 points) and ours at least half.
+    // The AMD EPYC VM at 1501a3a: 16/20 against 3/20 (20/20 before the
+    // dustpan was pushed clear of the railings). At least 8 episodes of 20
+    // apart (40 points) and ours at least half.
     assert!(
         ours >= prior + 8 && 2 * ours >= n,
         "ours {ours}/{n} against the prior alone {prior}/{n}"
