@@ -122,13 +122,34 @@ fn a_seed_repeats_training_and_evaluation_step_for_step() {
 
 #[test]
 fn the_checked_in_table_repeats_from_its_checked_in_policies() {
-    let results = repo_root().join("results");
+    repeats(&repo_root().join("results"), "repeat-table");
+}
+
+/// The 10,000-sample table, made a seed at a time (`--first-seed`), repeats
+/// too, as far as it has been made.
+#[test]
+fn the_checked_in_longer_table_repeats_from_its_checked_in_policies() {
+    let results = repo_root().join("results").join("10k");
+    assert!(
+        results.join("table2.json").is_file(),
+        "{} is checked in",
+        results.display()
+    );
+    repeats(&results, "repeat-table-10k");
+}
+
+/// `experiments table2 --eval-only` over the table in `results` (a copy of
+/// it: the evaluation folders are rewritten) repeats every row.
+fn repeats(results: &Path, scratch: &str) {
     let table = json(&results.join("table2.json"));
     let rows = table["rows"].as_array().expect("rows");
-    assert!(!rows.is_empty(), "results/table2.json has rows");
-    // A copy: the evaluation folders are rewritten.
-    let out = scratch_dir("repeat-table");
-    copy_tree(&results, &out);
+    assert!(
+        !rows.is_empty(),
+        "{}/table2.json has rows",
+        results.display()
+    );
+    let out = scratch_dir(scratch);
+    copy_tree(results, &out);
     let list = |key: &str| {
         let mut v: Vec<String> = rows
             .iter()
