@@ -155,7 +155,7 @@ fn robot_figures(
     for (why, k) in &lost {
         d.summary.push(format!("  lost detection: {k} x {why}"));
     }
-    let stepped: Vec<&EpisodeRecord> = records.iter().filter(|e| !e.rewards.is_empty()).collect();
+    let stepped = crate::record::stepped(records);
     let steps: usize = stepped.iter().map(|e| e.controllers.len()).sum();
     let policy_steps: usize = stepped.iter().map(|e| e.policy_steps()).sum();
     let (sat, comps) = stepped.iter().fold((0u64, 0u64), |(s, c), e| {

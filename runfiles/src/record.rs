@@ -158,12 +158,17 @@ impl EpisodeRecord {
     }
 }
 
-/// The episodes that took a step (a skipped one took none), split into
+/// The episodes that took a step (a skipped one took none).
+pub fn stepped(records: &[EpisodeRecord]) -> Vec<&EpisodeRecord> {
+    records.iter().filter(|e| !e.rewards.is_empty()).collect()
+}
+
+/// The episodes that took a step ([`stepped`]), split into
 /// their first and last fifth: ceil(n / 5) episodes each (all of them
 /// when there are fewer than 5). Figure 4's curve rises when the last
 /// fifth succeeds more often than the first.
 pub fn first_and_last_fifth(records: &[EpisodeRecord]) -> [Vec<&EpisodeRecord>; 2] {
-    let stepped: Vec<&EpisodeRecord> = records.iter().filter(|e| !e.rewards.is_empty()).collect();
+    let stepped = stepped(records);
     let fifth = stepped.len().div_ceil(5);
     let last = stepped[stepped.len() - fifth..].to_vec();
     let mut first = stepped;

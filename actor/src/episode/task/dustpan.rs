@@ -229,9 +229,9 @@ fn push_clear(rig: &mut Rig, hand: HandPose, turned: f64) -> Result<(), LoopErro
         "the dustpan's free end lies near a railing: pushing it back along its handle"
     );
     let steps = (push / PUSH_STEP_M).ceil();
+    let d = push / steps;
     let (s, c) = (-turned).sin_cos();
     for _ in 0..steps as u32 {
-        let d = push / steps;
         rig.links.command(&Command {
             base_dx_m: d * c,
             base_dy_m: d * s,
