@@ -746,6 +746,38 @@ mod tests {
     }
 
     #[test]
+    fn a_seed_range_past_the_last_seed_and_a_report_of_nothing_are_refused() {
+        let dir = std::env::temp_dir().join(format!("table2-refusals-{}", std::process::id()));
+        let out = dir.display().to_string();
+        let args = |extra: &[&str]| {
+            let mut v = vec!["experiments", "table2", "--out", &out];
+            v.extend_from_slice(extra);
+            Args::parse_from(v)
+        };
+        let e = run(args(&[
+            "--first-seed",
+            &u64::MAX.to_string(),
+            "--seeds",
+            "2",
+        ]))
+        .expect_err("past the last seed");
+        assert!(
+            e.to_string().contains("--first-seed 18446744073709551615"),
+            "{e}"
+        );
+        // No table there yet: nothing to report, and nothing is written.
+        let e = run(args(&["--report-only", "--samples", "100"])).expect_err("no rows");
+        let msg = e.to_string();
+        assert!(
+            msg.contains("--report-only") && msg.contains("table2.json"),
+            "{msg}"
+        );
+        assert!(msg.contains("--samples 100"), "{msg}");
+        assert!(!dir.join("table2.md").exists());
+        std::fs::remove_dir_all(&dir).ok();
+    }
+
+    #[test]
     fn the_samples_reached_come_from_the_last_metrics_row() {
         let dir = std::env::temp_dir().join(format!("table2-csv-{}", std::process::id()));
         std::fs::create_dir_all(&dir).expect("dir");
