@@ -19,6 +19,12 @@
 //! It starts `launch` and never links the learner (nor libtorch): the run
 //! folder's file names, the `metrics.csv` reader and the plots come from
 //! the `runfiles` crate.
+//!
+//! SIGINT or SIGTERM stops it cleanly: the run under way is passed the
+//! stop (`launch` stops everything it started), the cells finished before
+//! it stay in the table, the stopped one is left out (its folders were
+//! cleared when it began, so an earlier row of it goes too), and it exits
+//! 130.
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
@@ -89,14 +95,31 @@ struct Args {
 }
 
 fn main() -> std::process::ExitCode {
+    shm_schemas::signal::install();
     match run(Args::parse()) {
         Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) if e.is::<Stopped>() => {
+            eprintln!("experiments: {e:#}");
+            std::process::ExitCode::from(130)
+        }
         Err(e) => {
             eprintln!("experiments: error: {e:#}");
             std::process::ExitCode::from(2)
         }
     }
 }
+
+/// SIGINT or SIGTERM arrived: what was under way has been stopped.
+#[derive(Debug)]
+struct Stopped;
+
+impl std::fmt::Display for Stopped {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("stopped by SIGINT or SIGTERM")
+    }
+}
+
+impl std::error::Error for Stopped {}
 
 fn run(mut args: Args) -> anyhow::Result<()> {
     if args.experiment != "table2" {
@@ -186,6 +209,13 @@ fn run(mut args: Args) -> anyhow::Result<()> {
     for task in &tasks {
         for seed in seeds.clone() {
             for mode in &modes {
+                if shm_schemas::signal::termination_requested() {
+                    return Err(anyhow::Error::new(Stopped).context(format!(
+                        "{task} {mode} seed {seed} was not begun; the cells finished \
+                         before it are in {}",
+                        args.out.join("table2.md").display()
+                    )));
+                }
                 let earlier = rows
                     .iter()
                     .find(|r| &r.task == task && &r.mode == mode && r.seed == seed)
@@ -199,7 +229,29 @@ fn run(mut args: Args) -> anyhow::Result<()> {
                     bar.cell_done();
                     continue;
                 }
-                let row = one(&launch, &args, task, mode, seed, earlier.clone(), &mut bar)?;
+                let row = match one(&launch, &args, task, mode, seed, earlier.clone(), &mut bar) {
+                    Ok(row) => row,
+                    Err(e) if e.is::<Stopped>() => {
+                        // Its run folders were cleared when it began.
+                        if earlier.is_some() {
+                            rows.retain(|r| {
+                                !(&r.task == task && &r.mode == mode && r.seed == seed)
+                            });
+                            write_results(&args, &all_tasks, &all_modes, &rows)?;
+                        }
+                        return Err(e.context(format!(
+                            "{task} {mode} seed {seed} was stopped and is left out of the \
+                             table{}; the cells finished before it are in {}",
+                            if earlier.is_some() {
+                                " (its earlier row went with its cleared run folders)"
+                            } else {
+                                ""
+                            },
+                            args.out.join("table2.md").display()
+                        )));
+                    }
+                    Err(e) => return Err(e),
+                };
                 bar.cell_done();
                 if args.eval_only {
                     match earlier.as_ref().map(|e| same_evaluation(e, &row)) {
@@ -536,11 +588,11 @@ fn file_in(dir: &Path, wanted: fn(&str) -> bool) -> Option<PathBuf> {
     })
 }
 
-/// Runs `launch TASK --run-dir DIR ARGS...` with its output in
-/// DIR/launch.log; whether it exited 0.
 /// Runs `launch TASK --run-dir DIR EXTRA...` to its end, its output in
 /// DIR/launch.log, calling `watch` with DIR every second meanwhile (the
-/// progress bar); whether it ended well.
+/// progress bar); whether it ended well. On SIGINT or SIGTERM it passes
+/// the stop on to `launch`, waits for it (launch stops what it started,
+/// each within its grace) and fails with [`Stopped`].
 fn launch_run(
     launch: &Path,
     task: &str,
@@ -562,13 +614,28 @@ fn launch_run(
         .stderr(log)
         .spawn()
         .with_context(|| format!("starting {}", launch.display()))?;
+    let mut stopping = false;
+    let mut watched = Instant::now();
+    watch(dir);
     loop {
-        watch(dir);
+        if watched.elapsed() >= Duration::from_secs(1) {
+            watch(dir);
+            watched = Instant::now();
+        }
         if let Some(status) = child.try_wait()? {
             watch(dir);
+            if stopping {
+                return Err(Stopped.into());
+            }
             return Ok(status.success());
         }
-        std::thread::sleep(Duration::from_secs(1));
+        if !stopping && shm_schemas::signal::termination_requested() {
+            // Ctrl-C reaches launch too (one process group); a signal
+            // for this process alone does not.
+            shm_schemas::signal::send(&child, libc::SIGINT);
+            stopping = true;
+        }
+        std::thread::sleep(Duration::from_millis(200));
     }
 }
 

@@ -165,6 +165,10 @@ pub(crate) fn table2_md(args: &Args, tasks: &[String], modes: &[String], rows: &
             .collect()
     };
     per_task(&mut md, &|task, mode| cell(&rows_of(task, mode)));
+    if tasks.len() > 1 {
+        md.push_str(&mean_row(tasks, modes, &rows_of));
+    }
+    md.push_str(&against_ours_md(tasks, modes, &rows_of));
     let seeds_of = |task: &str, mode: &str| {
         let mut seeds: Vec<u64> = rows_of(task, mode).iter().map(|r| r.seed).collect();
         seeds.sort_unstable();
@@ -339,6 +343,147 @@ fn cell(rows: &[&Row]) -> String {
     )
 }
 
+/// Successes and attempts pooled over the rows that have a result; None
+/// without one.
+fn pooled(rows: &[&Row]) -> Option<(u64, u64)> {
+    let done = rows.iter().filter(|r| r.success_pct.is_some());
+    let (s, n) = done.fold((0, 0), |(s, n), r| {
+        (s + r.eval_successes, n + r.eval_attempts)
+    });
+    (n > 0).then_some((s, n))
+}
+
+/// A weighted sum of success rates, `sum c * successes / attempts` over
+/// `terms` (c, successes, attempts), with its 95 % interval by the method
+/// of variance estimates recovery from each rate's Wilson interval (Zou
+/// and Donner 2008; for a difference of two rates it is Newcombe's
+/// square-and-add interval, Newcombe 1998, method 10).
+pub(crate) fn combined(terms: &[(f64, u64, u64)]) -> (f64, f64, f64) {
+    let (mut est, mut below, mut above) = (0.0, 0.0, 0.0);
+    for &(c, s, n) in terms {
+        let p = if n == 0 { 0.0 } else { s as f64 / n as f64 };
+        let (lo, hi) = wilson(s, n);
+        let (a, b) = (c * lo, c * hi);
+        est += c * p;
+        below += (c * p - a.min(b)).powi(2);
+        above += (a.max(b) - c * p).powi(2);
+    }
+    (est, est - below.sqrt(), est + above.sqrt())
+}
+
+/// The task count a mean covers, said when it is not every task.
+fn of_tasks(k: usize, all: usize) -> String {
+    if k < all {
+        format!(", of {k} tasks")
+    } else {
+        String::new()
+    }
+}
+
+/// The main table's last row: each method's success rate averaged over
+/// the tasks it has a result on (each task's episodes pooled over seeds).
+fn mean_row<'r>(
+    tasks: &[String],
+    modes: &[String],
+    rows_of: &dyn Fn(&str, &str) -> Vec<&'r Row>,
+) -> String {
+    let mut md = String::from("| Mean over the tasks |");
+    for mode in modes {
+        let per_task: Vec<(u64, u64)> = tasks
+            .iter()
+            .filter_map(|t| pooled(&rows_of(t, mode)))
+            .collect();
+        if per_task.is_empty() {
+            md.push_str(" - |");
+            continue;
+        }
+        let k = per_task.len() as f64;
+        let terms: Vec<(f64, u64, u64)> = per_task.iter().map(|&(s, n)| (1.0 / k, s, n)).collect();
+        let (m, lo, hi) = combined(&terms);
+        md.push_str(&format!(
+            " {:.0}% ({:.0}-{:.0}{}) |",
+            100.0 * m,
+            100.0 * lo.max(0.0),
+            100.0 * hi.min(1.0),
+            of_tasks(per_task.len(), tasks.len())
+        ));
+    }
+    md.push('\n');
+    md
+}
+
+/// Ours minus each other method, in percentage points, per task and
+/// averaged over the tasks both have, each with its 95 % interval
+/// ([`combined`]); empty without ours or another method.
+fn against_ours_md<'r>(
+    tasks: &[String],
+    modes: &[String],
+    rows_of: &dyn Fn(&str, &str) -> Vec<&'r Row>,
+) -> String {
+    let others: Vec<&String> = modes.iter().filter(|m| *m != "ours").collect();
+    if !modes.iter().any(|m| m == "ours") || others.is_empty() {
+        return String::new();
+    }
+    let mut md = String::from(
+        "\nOurs minus each other method, in percentage points (95 % interval of the \
+         difference: Newcombe's square-and-add method from the two Wilson intervals; the \
+         mean over the tasks both have, by the same method):\n\n| |",
+    );
+    for m in &others {
+        md.push_str(&format!(" {} |", mode_title(m)));
+    }
+    md.push_str("\n|---|");
+    md.push_str(&"---:|".repeat(others.len()));
+    md.push('\n');
+    let points = |(d, lo, hi): (f64, f64, f64)| {
+        format!(
+            "{:+.0} ({:+.0} to {:+.0})",
+            100.0 * d,
+            100.0 * lo,
+            100.0 * hi
+        )
+    };
+    let pair = |task: &str, other: &str| {
+        Some((
+            pooled(&rows_of(task, "ours"))?,
+            pooled(&rows_of(task, other))?,
+        ))
+    };
+    for task in tasks {
+        md.push_str(&format!("| {} |", task_title(task)));
+        for other in &others {
+            let text = pair(task, other).map_or_else(
+                || "-".to_owned(),
+                |((s0, n0), (s1, n1))| points(combined(&[(1.0, s0, n0), (-1.0, s1, n1)])),
+            );
+            md.push_str(&format!(" {text} |"));
+        }
+        md.push('\n');
+    }
+    if tasks.len() > 1 {
+        md.push_str("| Mean over the tasks |");
+        for other in &others {
+            let both: Vec<_> = tasks.iter().filter_map(|t| pair(t, other)).collect();
+            if both.is_empty() {
+                md.push_str(" - |");
+                continue;
+            }
+            let k = both.len() as f64;
+            let terms: Vec<(f64, u64, u64)> = both
+                .iter()
+                .flat_map(|&((s0, n0), (s1, n1))| [(1.0 / k, s0, n0), (-1.0 / k, s1, n1)])
+                .collect();
+            md.push_str(&format!(
+                " {}{} |",
+                points(combined(&terms)),
+                of_tasks(both.len(), tasks.len())
+            ));
+        }
+        md.push('\n');
+    }
+    md
+}
+
 /// Training success by fifths, pooled over the rows that have it:
 /// "a/b -> c/d", or "-".
 fn fifths_cell(rows: &[&Row]) -> String {
@@ -441,6 +586,61 @@ mod tests {
         assert!(md.contains("| Sweeping | 85% (17/20;"), "{md}");
         assert_eq!(table2_json(&args, &grown)["seeds"], 3);
         assert_eq!(seed_span(&[]), 0);
+    }
+
+    #[test]
+    fn a_difference_of_rates_has_newcombes_interval() {
+        // Newcombe 1998, example (a): 56/70 - 48/80 = 0.2, method 10
+        // gives 0.0524 to 0.3339.
+        let (d, lo, hi) = combined(&[(1.0, 56, 70), (-1.0, 48, 80)]);
+        assert!((d - 0.2).abs() < 1e-12, "{d}");
+        assert!(
+            (lo - 0.0524).abs() < 1e-4 && (hi - 0.3339).abs() < 1e-4,
+            "{lo} {hi}"
+        );
+        // One rate alone: its Wilson interval.
+        let (p, lo, hi) = combined(&[(1.0, 8, 10)]);
+        let (wl, wh) = wilson(8, 10);
+        assert!((p - 0.8).abs() < 1e-12 && (lo - wl).abs() < 1e-12 && (hi - wh).abs() < 1e-12);
+    }
+
+    #[test]
+    fn the_table_gives_each_methods_mean_and_ours_against_the_others() {
+        use clap::Parser;
+        let args = Args::parse_from(["experiments", "table2", "--samples", "100"]);
+        let tasks = ["chair-tablecorner".to_owned(), "sweep".to_owned()];
+        let modes = ["ours".to_owned(), "only-rl".to_owned()];
+        let on = |task: &str, mut r: Row| {
+            r.task = task.to_owned();
+            r
+        };
+        let rows = [
+            on("chair-tablecorner", row("ours", 0, Some((10, 10)))),
+            on("chair-tablecorner", row("only-rl", 0, Some((10, 4)))),
+            on("sweep", row("ours", 0, Some((10, 6)))),
+            on("sweep", row("ours", 1, Some((10, 8)))),
+            // Only RL's sweeping run failed: its mean covers one task.
+            on("sweep", row("only-rl", 0, None)),
+        ];
+        let md = table2_md(&args, &tasks, &modes, &rows);
+        // Ours: (100 + 70) / 2; only RL: 40 on its one task.
+        assert!(md.contains("| Mean over the tasks | 85% ("), "{md}");
+        assert!(md.contains(", of 1 tasks) |"), "{md}");
+        // Ours minus only RL: +60 on the corner, nothing on sweeping, and
+        // the mean over the one task both have.
+        let (d, lo, hi) = combined(&[(1.0, 10, 10), (-1.0, 4, 10)]);
+        let corner = format!(
+            "| Chair-tablecorner | {:+.0} ({:+.0} to {:+.0}) |",
+            100.0 * d,
+            100.0 * lo,
+            100.0 * hi
+        );
+        assert!(md.contains(&corner), "{corner}\n{md}");
+        assert!(md.contains("| Sweeping | - |"), "{md}");
+        assert!(md.contains("| Mean over the tasks | +60 ("), "{md}");
+        // Without ours there is nothing to compare.
+        let alone = table2_md(&args, &tasks, &modes[1..], &rows[1..2]);
+        assert!(!alone.contains("Ours minus"), "{alone}");
     }
 
     #[test]

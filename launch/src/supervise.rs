@@ -390,7 +390,7 @@ impl<'a> Supervisor<'a> {
             let Some(p) = self.procs.get_mut(i) else {
                 continue; // never started
             };
-            signal(&p.child, libc::SIGINT);
+            shm_schemas::signal::send(&p.child, libc::SIGINT);
             let started = Instant::now();
             let status = loop {
                 match p.child.try_wait() {
@@ -417,15 +417,6 @@ impl<'a> Supervisor<'a> {
             }
         }
         clean
-    }
-}
-
-fn signal(child: &Child, sig: libc::c_int) {
-    if let Ok(pid) = libc::pid_t::try_from(child.id()) {
-        // SAFETY: kill(2) on our own child's pid has no memory-safety concerns.
-        unsafe {
-            libc::kill(pid, sig);
-        }
     }
 }
 

@@ -86,3 +86,14 @@ pub async fn terminated() {
     })
     .await;
 }
+
+/// Sends `sig` to `child` (a process this one started): how a supervisor
+/// passes a stop on to the processes it runs.
+pub fn send(child: &std::process::Child, sig: libc::c_int) {
+    if let Ok(pid) = libc::pid_t::try_from(child.id()) {
+        // SAFETY: kill(2) on our own child's pid touches no memory.
+        unsafe {
+            libc::kill(pid, sig);
+        }
+    }
+}

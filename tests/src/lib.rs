@@ -35,13 +35,7 @@ pub fn workspace_bin(name: &str) -> PathBuf {
 }
 
 /// Sends `sig` to `child`.
-pub fn signal(child: &Child, sig: libc::c_int) {
-    let pid = libc::pid_t::try_from(child.id()).unwrap_or(0);
-    // SAFETY: kill(2) on our own child; no memory is touched.
-    unsafe {
-        libc::kill(pid, sig);
-    }
-}
+pub use shm_schemas::signal::send as signal;
 
 /// Waits for `child` to exit, killing it after `timeout`; `None` if it had
 /// to be killed.

@@ -400,6 +400,77 @@ fn ctrl_c_to_the_whole_process_group_is_a_clean_stop_in_order() {
 }
 
 #[test]
+fn experiments_stopped_by_sigterm_stops_its_run_and_keeps_the_finished_cells() {
+    let out = scratch_dir("e2e-experiments-stop");
+    // The prior alone for one evaluation episode finishes in seconds;
+    // ours' training, with a budget far beyond the test, is under way when
+    // the signal comes.
+    let mut child = spawn_logged(
+        "experiments",
+        [
+            "table2",
+            "--tasks",
+            "sweep",
+            "--modes",
+            "only-prior,ours",
+            "--samples",
+            "100000",
+            "--eval-episodes",
+            "1",
+            "--out",
+            &out.display().to_string(),
+        ],
+        &out.join("experiments.log"),
+    );
+    let second = out.join("runs/sweep/ours-seed0/train");
+    // Practising: past every process's start-up.
+    let reached = transitions_reaching(&second, 1.0, Duration::from_secs(180));
+    let log = || std::fs::read_to_string(out.join("experiments.log")).unwrap_or_default();
+    assert!(
+        reached >= 1.0,
+        "the second cell never practised:\n{}",
+        log()
+    );
+    let launch = pid_of("launch", &second).expect("its launch runs");
+    // To experiments alone, as `kill PID` or a scheduler does: launch does
+    // not see it unless experiments passes it on.
+    signal(&child, libc::SIGTERM);
+    let status = wait_with_timeout(&mut child, Duration::from_secs(90)).expect("experiments stops");
+    assert_eq!(status.code(), Some(130), "{}", log());
+    assert!(log().contains("sweep ours seed 0 was stopped"), "{}", log());
+    for (name, pid) in [
+        ("launch", Some(launch)),
+        ("actor", pid_of("actor", &second)),
+    ] {
+        assert!(
+            pid.is_none_or(|p| std::fs::metadata(format!("/proc/{p}")).is_err()),
+            "{name} still runs"
+        );
+    }
+    let launch_log = std::fs::read_to_string(second.join("launch.log")).unwrap_or_default();
+    assert!(
+        ["actor-spot-1", "learner"]
+            .iter()
+            .all(|name| launch_log.contains(&format!("{name} stopped cleanly")))
+            && !launch_log.contains("killed"),
+        "{launch_log}"
+    );
+    // The finished cell is in the table, the stopped one is not.
+    let table = json(&out.join("table2.json"));
+    let rows: Vec<(String, String)> = table["rows"]
+        .as_array()
+        .expect("rows")
+        .iter()
+        .map(|r| (r["task"].to_string(), r["mode"].to_string()))
+        .collect();
+    assert_eq!(
+        rows,
+        [("\"sweep\"".to_owned(), "\"only-prior\"".to_owned())]
+    );
+    std::fs::remove_dir_all(&out).ok();
+}
+
+#[test]
 fn the_sweep_task_learns_end_to_end_in_the_playpen() {
     let dir = scratch_dir("e2e-playpen");
     let task = sweep_with_small_learner(&dir);
