@@ -232,6 +232,7 @@ fn run(mut args: Args) -> anyhow::Result<()> {
                 let row = match one(&launch, &args, task, mode, seed, earlier.clone(), &mut bar) {
                     Ok(row) => row,
                     Err(e) if e.is::<Stopped>() => {
+                        bar.cell_done();
                         // Its run folders were cleared when it began.
                         if earlier.is_some() {
                             rows.retain(|r| {

@@ -374,7 +374,7 @@ pub(crate) fn combined(terms: &[(f64, u64, u64)]) -> (f64, f64, f64) {
 /// The task count a mean covers, said when it is not every task.
 fn of_tasks(k: usize, all: usize) -> String {
     if k < all {
-        format!(", of {k} tasks")
+        format!(", of {k} task{}", if k == 1 { "" } else { "s" })
     } else {
         String::new()
     }
@@ -625,7 +625,7 @@ mod tests {
         let md = table2_md(&args, &tasks, &modes, &rows);
         // Ours: (100 + 70) / 2; only RL: 40 on its one task.
         assert!(md.contains("| Mean over the tasks | 85% ("), "{md}");
-        assert!(md.contains(", of 1 tasks) |"), "{md}");
+        assert!(md.contains(", of 1 task) |"), "{md}");
         // Ours minus only RL: +60 on the corner, nothing on sweeping, and
         // the mean over the one task both have.
         let (d, lo, hi) = combined(&[(1.0, 10, 10), (-1.0, 4, 10)]);
