@@ -51,6 +51,13 @@ pub(crate) struct Row {
     pub(crate) train_fifths: Option<[(u64, u64); 2]>,
 }
 
+impl Row {
+    /// Whether this row is the cell of `task`, `mode` and `seed`.
+    pub(crate) fn is_cell(&self, task: &str, mode: &str, seed: u64) -> bool {
+        self.task == task && self.mode == mode && self.seed == seed
+    }
+}
+
 /// Where a row came from: enough to repeat it.
 #[derive(Debug, Clone, PartialEq, serde::Serialize, serde::Deserialize)]
 pub(crate) struct Provenance {
@@ -261,7 +268,7 @@ pub(crate) fn table2_md(args: &Args, tasks: &[String], modes: &[String], rows: &
 fn videos_md(tasks: &[String], modes: &[String], rows: &[Row]) -> String {
     let link = |task: &str, mode: &str| {
         rows.iter()
-            .find(|r| r.task == task && r.mode == mode && r.seed == 0)
+            .find(|r| r.is_cell(task, mode, 0))
             .and_then(|r| r.videos.first())
             .map_or_else(|| "-".to_owned(), |v| format!("[first episode]({v})"))
     };
@@ -328,13 +335,11 @@ fn provenance_md(rows: &[Row]) -> String {
 }
 
 fn cell(rows: &[&Row]) -> String {
-    let done: Vec<&&Row> = rows.iter().filter(|r| r.success_pct.is_some()).collect();
-    if done.is_empty() {
+    let Some((successes, attempts)) = pooled(rows) else {
         return if rows.is_empty() { "-" } else { "failed" }.to_owned();
-    }
-    let mean = done.iter().filter_map(|r| r.success_pct).sum::<f64>() / done.len() as f64;
-    let successes: u64 = done.iter().map(|r| r.eval_successes).sum();
-    let attempts: u64 = done.iter().map(|r| r.eval_attempts).sum();
+    };
+    let pcts: Vec<f64> = rows.iter().filter_map(|r| r.success_pct).collect();
+    let mean = pcts.iter().sum::<f64>() / pcts.len() as f64;
     let (lo, hi) = wilson(successes, attempts);
     format!(
         "{mean:.0}% ({successes}/{attempts}; {:.0}-{:.0})",
@@ -371,6 +376,23 @@ pub(crate) fn combined(terms: &[(f64, u64, u64)]) -> (f64, f64, f64) {
     (est, est - below.sqrt(), est + above.sqrt())
 }
 
+/// The mean over tasks of one weighted sum of rates per task
+/// ([`combined`], each task's coefficients divided by the task count).
+fn task_mean(per_task: &[Vec<(f64, u64, u64)>]) -> (f64, f64, f64) {
+    let k = per_task.len() as f64;
+    let terms: Vec<(f64, u64, u64)> = per_task
+        .iter()
+        .flatten()
+        .map(|&(c, s, n)| (c / k, s, n))
+        .collect();
+    combined(&terms)
+}
+
+/// Ours minus another method on one task, as terms of [`combined`].
+fn difference((s0, n0): (u64, u64), (s1, n1): (u64, u64)) -> Vec<(f64, u64, u64)> {
+    vec![(1.0, s0, n0), (-1.0, s1, n1)]
+}
+
 /// The task count a mean covers, said when it is not every task.
 fn of_tasks(k: usize, all: usize) -> String {
     if k < all {
@@ -389,17 +411,16 @@ fn mean_row<'r>(
 ) -> String {
     let mut md = String::from("| Mean over the tasks |");
     for mode in modes {
-        let per_task: Vec<(u64, u64)> = tasks
+        let per_task: Vec<Vec<(f64, u64, u64)>> = tasks
             .iter()
             .filter_map(|t| pooled(&rows_of(t, mode)))
+            .map(|(s, n)| vec![(1.0, s, n)])
             .collect();
         if per_task.is_empty() {
             md.push_str(" - |");
             continue;
         }
-        let k = per_task.len() as f64;
-        let terms: Vec<(f64, u64, u64)> = per_task.iter().map(|&(s, n)| (1.0 / k, s, n)).collect();
-        let (m, lo, hi) = combined(&terms);
+        let (m, lo, hi) = task_mean(&per_task);
         md.push_str(&format!(
             " {:.0}% ({:.0}-{:.0}{}) |",
             100.0 * m,
@@ -454,7 +475,7 @@ fn against_ours_md<'r>(
         for other in &others {
             let text = pair(task, other).map_or_else(
                 || "-".to_owned(),
-                |((s0, n0), (s1, n1))| points(combined(&[(1.0, s0, n0), (-1.0, s1, n1)])),
+                |(ours, theirs)| points(combined(&difference(ours, theirs))),
             );
             md.push_str(&format!(" {text} |"));
         }
@@ -463,19 +484,18 @@ fn against_ours_md<'r>(
     if tasks.len() > 1 {
         md.push_str("| Mean over the tasks |");
         for other in &others {
-            let both: Vec<_> = tasks.iter().filter_map(|t| pair(t, other)).collect();
+            let both: Vec<Vec<(f64, u64, u64)>> = tasks
+                .iter()
+                .filter_map(|t| pair(t, other))
+                .map(|(ours, theirs)| difference(ours, theirs))
+                .collect();
             if both.is_empty() {
                 md.push_str(" - |");
                 continue;
             }
-            let k = both.len() as f64;
-            let terms: Vec<(f64, u64, u64)> = both
-                .iter()
-                .flat_map(|&((s0, n0), (s1, n1))| [(1.0 / k, s0, n0), (-1.0 / k, s1, n1)])
-                .collect();
             md.push_str(&format!(
                 " {}{} |",
-                points(combined(&terms)),
+                points(task_mean(&both)),
                 of_tasks(both.len(), tasks.len())
             ));
         }
