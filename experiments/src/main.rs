@@ -549,7 +549,9 @@ fn launch_run(
     let log_path = dir.join("launch.log");
     let log = std::fs::File::create(&log_path)
         .with_context(|| format!("creating {}", log_path.display()))?;
-    let mut child = Command::new(launch)
+    let mut command = Command::new(launch);
+    shm_schemas::signal::hold_until_installed(&mut command);
+    let mut child = command
         .arg(task)
         .arg("--run-dir")
         .arg(dir)

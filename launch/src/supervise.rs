@@ -312,8 +312,11 @@ impl<'a> Supervisor<'a> {
         let err = out.try_clone()?;
         let exe = self.bin_dir.join(spec.binary);
         // A process group of its own: Ctrl-C in a terminal reaches launch
-        // alone, which then stops the children in order (actors first).
-        let child = Command::new(&exe)
+        // alone, which then stops the children in order (actors first). A
+        // stop sent while the child starts waits for its handlers.
+        let mut command = Command::new(&exe);
+        shm_schemas::signal::hold_until_installed(&mut command);
+        let child = command
             .process_group(0)
             .args(args)
             .envs(spec.env.iter().map(|(k, v)| (k, v)))

@@ -30,9 +30,58 @@ pub(crate) fn note_termination() {
 /// Installs the SIGINT / SIGTERM handlers now, so a signal that arrives
 /// before the first check is not lost. Every binary calls this at
 /// start-up (the ports and [`termination_requested`] also install them).
+/// It then releases the two signals if its starter held them
+/// ([`hold_until_installed`]): one that came while the process was
+/// starting is handled now, as a stop.
 pub fn install() {
     // The first query creates iceoryx2's handler, which registers both.
     termination_requested();
+    let set = stop_signals();
+    // SAFETY: pthread_sigmask reads the set and changes only this
+    // thread's mask.
+    let rc =
+        unsafe { libc::pthread_sigmask(libc::SIG_UNBLOCK, &raw const set, std::ptr::null_mut()) };
+    if rc != 0 {
+        tracing::error!(
+            "cannot release SIGINT and SIGTERM: {}",
+            std::io::Error::from_raw_os_error(rc)
+        );
+    }
+}
+
+/// SIGINT and SIGTERM, as a signal set.
+fn stop_signals() -> libc::sigset_t {
+    // SAFETY: sigemptyset initialises the set before sigaddset reads it;
+    // both only write to it.
+    unsafe {
+        let mut set = std::mem::MaybeUninit::<libc::sigset_t>::uninit();
+        libc::sigemptyset(set.as_mut_ptr());
+        libc::sigaddset(set.as_mut_ptr(), libc::SIGINT);
+        libc::sigaddset(set.as_mut_ptr(), libc::SIGTERM);
+        set.assume_init()
+    }
+}
+
+/// Starts `command`'s process with SIGINT and SIGTERM held (blocked), so
+/// that a stop sent while it is still starting (loading libtorch, before
+/// its `main` reaches [`install`]) waits for its handlers and stops it
+/// cleanly instead of killing it by the default disposition. [`install`]
+/// releases them. Only for this workspace's binaries, whose `main` calls
+/// [`install`]: another program would keep them held.
+pub fn hold_until_installed(command: &mut std::process::Command) -> &mut std::process::Command {
+    use std::os::unix::process::CommandExt;
+    let set = stop_signals();
+    // SAFETY: the closure runs in the forked child before exec; it
+    // allocates nothing and calls only sigprocmask, which is
+    // async-signal-safe. The mask it sets survives exec.
+    unsafe {
+        command.pre_exec(move || {
+            if libc::sigprocmask(libc::SIG_BLOCK, &raw const set, std::ptr::null_mut()) != 0 {
+                return Err(std::io::Error::last_os_error());
+            }
+            Ok(())
+        })
+    }
 }
 
 /// How often [`terminated`]'s watcher looks at the flag.

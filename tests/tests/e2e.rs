@@ -308,6 +308,37 @@ fn learner_on(dir: &std::path::Path, extra: &[&str]) -> (Option<std::process::Ex
 }
 
 #[test]
+fn a_stop_sent_while_a_process_starts_waits_for_its_handlers_and_is_clean() {
+    // How launch and experiments start every process of the workspace.
+    let dir = scratch_dir("e2e-early-stop");
+    let log_path = dir.join("learner.log");
+    let log = std::fs::File::create(&log_path).expect("log");
+    let mut command = Command::new(workspace_bin("learner"));
+    shm_schemas::signal::hold_until_installed(&mut command);
+    let mut child = command
+        .args([
+            "--config",
+            "tests/fixtures/sweep-small.toml",
+            "--cpu",
+            "--run-dir",
+        ])
+        .arg(&dir)
+        .args(["--run-id", &format!("early-stop-{}", std::process::id())])
+        .current_dir(repo_root())
+        .stdout(log.try_clone().expect("log"))
+        .stderr(log)
+        .spawn()
+        .expect("start learner");
+    // At once: the learner is still loading libtorch, long before its
+    // main installs the handlers. Unheld, SIGTERM kills it outright.
+    signal(&child, libc::SIGTERM);
+    let status = wait_with_timeout(&mut child, Duration::from_secs(60)).expect("it stops");
+    let log = std::fs::read_to_string(&log_path).unwrap_or_default();
+    assert!(status.success(), "{status}:\n{log}");
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
 fn two_runs_on_one_host_stay_apart() {
     let mut a = launch("two-runs-a", &["--duration", "6"]);
     let mut b = launch("two-runs-b", &["--duration", "6"]);
@@ -402,27 +433,58 @@ fn ctrl_c_to_the_whole_process_group_is_a_clean_stop_in_order() {
 #[test]
 fn experiments_stopped_by_sigterm_stops_its_run_and_keeps_the_finished_cells() {
     let out = scratch_dir("e2e-experiments-stop");
-    // The prior alone for one evaluation episode finishes in seconds;
-    // ours' training, with a budget far beyond the test, is under way when
-    // the signal comes.
-    let mut child = spawn_logged(
-        "experiments",
+    // Both tables at one budget (a row is kept across invocations only at
+    // its own), far beyond the test; the first caps each run's time.
+    let table2 = |modes: &str, max_minutes: &str| {
         [
             "table2",
             "--tasks",
             "sweep",
             "--modes",
-            "only-prior,ours",
+            modes,
             "--samples",
             "100000",
             "--eval-episodes",
             "1",
+            "--max-minutes",
+            max_minutes,
             "--out",
             &out.display().to_string(),
-        ],
+        ]
+        .map(str::to_owned)
+    };
+    let rows = || -> Vec<(String, String)> {
+        json(&out.join("table2.json"))["rows"]
+            .as_array()
+            .expect("rows")
+            .iter()
+            .map(|r| (r["task"].to_string(), r["mode"].to_string()))
+            .collect()
+    };
+    let sweep = |mode: &str| ("\"sweep\"".to_owned(), format!("\"{mode}\""));
+    // A first table: ours trains for 15 s.
+    let mut first = spawn_logged(
+        "experiments",
+        table2("only-prior,ours", "0.25"),
+        &out.join("experiments-first.log"),
+    );
+    let status = wait_with_timeout(&mut first, Duration::from_secs(120)).expect("it ends");
+    let first_log = std::fs::read_to_string(out.join("experiments-first.log")).unwrap_or_default();
+    assert!(status.success(), "{status}:\n{first_log}");
+    assert_eq!(rows(), [sweep("only-prior"), sweep("ours")]);
+    // Ours again into the same table, uncapped (its row would be replaced
+    // when it finished): its training is under way when the signal comes.
+    let mut child = spawn_logged(
+        "experiments",
+        table2("ours", "60"),
         &out.join("experiments.log"),
     );
     let second = out.join("runs/sweep/ours-seed0/train");
+    // Its launch runs once the first table's folders were cleared.
+    let deadline = Instant::now() + Duration::from_secs(60);
+    while Instant::now() < deadline && pid_of("launch", &second).is_none() {
+        std::thread::sleep(Duration::from_millis(50));
+    }
     // Practising: past every process's start-up.
     let reached = transitions_reaching(&second, 1.0, Duration::from_secs(180));
     let log = || std::fs::read_to_string(out.join("experiments.log")).unwrap_or_default();
@@ -438,6 +500,7 @@ fn experiments_stopped_by_sigterm_stops_its_run_and_keeps_the_finished_cells() {
     let status = wait_with_timeout(&mut child, Duration::from_secs(90)).expect("experiments stops");
     assert_eq!(status.code(), Some(130), "{}", log());
     assert!(log().contains("sweep ours seed 0 was stopped"), "{}", log());
+    assert!(log().contains("its earlier row went"), "{}", log());
     for (name, pid) in [
         ("launch", Some(launch)),
         ("actor", pid_of("actor", &second)),
@@ -455,18 +518,9 @@ fn experiments_stopped_by_sigterm_stops_its_run_and_keeps_the_finished_cells() {
             && !launch_log.contains("killed"),
         "{launch_log}"
     );
-    // The finished cell is in the table, the stopped one is not.
-    let table = json(&out.join("table2.json"));
-    let rows: Vec<(String, String)> = table["rows"]
-        .as_array()
-        .expect("rows")
-        .iter()
-        .map(|r| (r["task"].to_string(), r["mode"].to_string()))
-        .collect();
-    assert_eq!(
-        rows,
-        [("\"sweep\"".to_owned(), "\"only-prior\"".to_owned())]
-    );
+    // The finished cell of the first table is kept; the stopped one is
+    // gone, its earlier row with it (its run folders were cleared).
+    assert_eq!(rows(), [sweep("only-prior")]);
     std::fs::remove_dir_all(&out).ok();
 }
 
