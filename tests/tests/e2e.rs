@@ -340,8 +340,8 @@ fn a_stop_sent_while_a_process_starts_waits_for_its_handlers_and_is_clean() {
 
 #[test]
 fn two_runs_on_one_host_stay_apart() {
-    let mut a = launch("two-runs-a", &["--duration", "6"]);
-    let mut b = launch("two-runs-b", &["--duration", "6"]);
+    let mut a = launch("two-runs-a", &["--samples", "150"]);
+    let mut b = launch("two-runs-b", &["--samples", "150"]);
     for run in [&mut a, &mut b] {
         let status = wait_with_timeout(&mut run.child, Duration::from_secs(90)).expect("ends");
         let log = std::fs::read_to_string(run.dir.join("launch.log")).unwrap_or_default();
