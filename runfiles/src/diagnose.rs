@@ -290,8 +290,52 @@ fn robot_figures(
             per_100(first.iter().filter(|e| e.success).count(), first.len()),
             per_100(last.iter().filter(|e| e.success).count(), last.len()),
         ));
+        by_goal(&stepped, d);
     }
     Ok(())
+}
+
+/// Success per goal, and where the object started for it: a policy that
+/// succeeds for one goal and never for the other, or practises from starts
+/// unlike the evaluation's, shows here.
+fn by_goal(stepped: &[&EpisodeRecord], d: &mut Diagnosis) {
+    let mut goals: Vec<[f64; 3]> = Vec::new();
+    for e in stepped {
+        if !goals.contains(&e.goal) {
+            goals.push(e.goal);
+        }
+    }
+    for g in goals {
+        let eps: Vec<&EpisodeRecord> = stepped.iter().copied().filter(|e| e.goal == g).collect();
+        let successes = eps.iter().filter(|e| e.success).count();
+        let start = |v: &dyn Fn(&EpisodeRecord) -> Option<f64>| {
+            median(eps.iter().filter_map(|e| v(e)).collect())
+        };
+        d.summary.push(format!(
+            "  goal [{:.2}, {:.2}, {:.2}]: {successes} of {} succeeded ({:.0} %); the object started {:.2} m and {:.2} rad from it (medians)",
+            g[0],
+            g[1],
+            g[2],
+            eps.len(),
+            per_100(successes, eps.len()),
+            start(&|e| e.distance_m.first().copied()),
+            start(&|e| e.yaw_error_rad.first().copied()),
+        ));
+    }
+}
+
+/// The median of `v` (NaN when empty).
+fn median(mut v: Vec<f64>) -> f64 {
+    if v.is_empty() {
+        return f64::NAN;
+    }
+    v.sort_by(f64::total_cmp);
+    let m = v.len() / 2;
+    if v.len() % 2 == 1 {
+        v[m]
+    } else {
+        f64::midpoint(v[m - 1], v[m])
+    }
 }
 
 fn learner_figures(dir: &Path, out: &Path, d: &mut Diagnosis) -> Result<(), DiagnoseError> {
@@ -406,9 +450,14 @@ mod tests {
         ));
         let mut lines = String::new();
         for k in 0..50u64 {
+            // Two goals, alternating; the second is never reached.
             let mut r = EpisodeRecord {
                 episode: k,
-                goal: [1.0, 1.0, 0.0],
+                goal: if k % 2 == 0 {
+                    [1.0, 1.0, 0.0]
+                } else {
+                    [4.0, 1.0, 3.0]
+                },
                 ..EpisodeRecord::default()
             };
             if k % 10 == 3 {
@@ -450,6 +499,18 @@ mod tests {
             "{text}"
         );
         assert!(text.contains("grasp failures: 15"), "{text}");
+        // 50 episodes, 5 skipped (k = 3, 13, ..., all odd); of the 45
+        // stepped, 25 to the first goal (all succeed), 20 to the second.
+        assert!(
+            text.contains("goal [1.00, 1.00, 0.00]: 25 of 25 succeeded (100 %)"),
+            "{text}"
+        );
+        assert!(
+            text.contains(
+                "goal [4.00, 1.00, 3.00]: 0 of 20 succeeded (0 %); the object started 2.00 m and 3.00 rad from it"
+            ),
+            "{text}"
+        );
         assert!(
             text.contains("Q minus realised return over the last fifth: 0.80"),
             "{text}"
