@@ -310,7 +310,8 @@ fn run(mut args: Args) -> anyhow::Result<()> {
 /// again from the run folders, for the tasks and methods the rows have.
 fn report(args: &Args, rows: &mut [Row]) -> anyhow::Result<()> {
     for r in rows.iter_mut() {
-        r.train_fifths = train_fifths(&run_dir(args, &r.task, &r.mode, r.seed).join("train"));
+        let train = run_dir(args, &r.task, &r.mode, r.seed).join("train");
+        note_training(r, &train);
     }
     let tasks: Vec<String> = TASKS
         .iter()
@@ -334,13 +335,17 @@ fn report(args: &Args, rows: &mut [Row]) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// Training success over the first and the last fifth of the training
-/// episodes in `train` that took a step (none without its records).
-fn train_fifths(train: &Path) -> Option<[(u64, u64); 2]> {
-    let records = runfiles::record::read_records(&records_in(train)?).ok()?;
-    let [first, last] = runfiles::record::first_and_last_fifth(&records);
-    use runfiles::record::successes;
-    Some([successes(&first), successes(&last)])
+/// Puts into `row` the training success over the first and the last fifth
+/// of the training episodes in `train` that took a step, and over all of
+/// them (none without its records).
+fn note_training(row: &mut Row, train: &Path) {
+    use runfiles::record::{first_and_last_fifth, read_records, stepped, successes};
+    let records = records_in(train).and_then(|f| read_records(&f).ok());
+    row.train_fifths = records.as_ref().map(|r| {
+        let [first, last] = first_and_last_fifth(r);
+        [successes(&first), successes(&last)]
+    });
+    row.train_all = records.as_ref().map(|r| successes(&stepped(r)));
 }
 
 fn run_dir(args: &Args, task: &str, mode: &str, seed: u64) -> PathBuf {
@@ -387,6 +392,7 @@ fn one(
         eval_records_sha256: None,
         videos: Vec::new(),
         train_fifths: None,
+        train_all: None,
     };
     let mut weights = None;
     if mode != "only-prior" && args.eval_only {
@@ -400,7 +406,7 @@ fn one(
         }
         row.samples = last_transitions(&train.join(runfiles::METRICS_FILE));
         row.train_s = earlier.map_or(0.0, |r| r.train_s);
-        row.train_fifths = train_fifths(&train);
+        note_training(&mut row, &train);
         weights = Some(policy);
     } else if mode != "only-prior" {
         // A fresh folder: the learner refuses to overwrite a checkpoint.
@@ -434,7 +440,7 @@ fn one(
         )?;
         row.train_s = t0.elapsed().as_secs_f64();
         row.samples = last_transitions(&train.join(runfiles::METRICS_FILE));
-        row.train_fifths = train_fifths(&train);
+        note_training(&mut row, &train);
         let policy = train.join(runfiles::POLICY_FILE);
         if !ok || !policy.is_file() {
             row.error = Some(format!(

@@ -93,6 +93,7 @@ mod tests {
             eval_records_sha256: Some(records.to_owned()),
             videos: Vec::new(),
             train_fifths: None,
+            train_all: None,
         }
     }
 

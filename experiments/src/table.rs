@@ -49,6 +49,10 @@ pub(crate) struct Row {
     /// rising: the last above the first); none without training records.
     #[serde(default)]
     pub(crate) train_fifths: Option<[(u64, u64); 2]>,
+    /// Training success over all of those episodes, (successes, episodes):
+    /// the mean height of Figure 4's curve.
+    #[serde(default)]
+    pub(crate) train_all: Option<(u64, u64)>,
 }
 
 impl Row {
@@ -225,6 +229,13 @@ pub(crate) fn table2_md(args: &Args, tasks: &[String], modes: &[String], rows: &
          data):\n\n",
     );
     per_task(&mut md, &|task, mode| fifths_cell(&rows_of(task, mode)));
+    md.push_str(
+        "\nTraining success over the whole run (the mean height of Figure 4's curve: at \
+         the same samples, the method that learned faster stands higher; pooled over \
+         seeds; no interval, as a run's episodes follow from one another; offline RL's \
+         are the prior's):\n\n",
+    );
+    per_task(&mut md, &|task, mode| whole_run_cell(&rows_of(task, mode)));
     md.push_str("\nThe paper's Table 2 (real robots, hours of practice):\n\n| | Ours | Only RL | Only Prior | Offline RL |\n|---|---:|---:|---:|---:|\n");
     for (task, paper) in TASKS.iter().zip(PAPER) {
         md.push_str(&format!(
@@ -519,6 +530,19 @@ fn fifths_cell(rows: &[&Row]) -> String {
     format!("{s0}/{n0} -> {s1}/{n1}")
 }
 
+/// Training success over the whole run, pooled over the rows that have
+/// it: "62% (411/663)", or "-".
+fn whole_run_cell(rows: &[&Row]) -> String {
+    let (s, n) = rows
+        .iter()
+        .filter_map(|r| r.train_all)
+        .fold((0, 0), |(s, n), (rs, rn)| (s + rs, n + rn));
+    if n == 0 {
+        return "-".to_owned();
+    }
+    format!("{:.0}% ({s}/{n})", 100.0 * s as f64 / n as f64)
+}
+
 /// The 95 % Wilson score interval of a success rate.
 pub(crate) fn wilson(successes: u64, attempts: u64) -> (f64, f64) {
     if attempts == 0 {
@@ -556,6 +580,7 @@ mod tests {
             eval_records_sha256: None,
             videos: Vec::new(),
             train_fifths: None,
+            train_all: None,
         }
     }
 
@@ -568,6 +593,10 @@ mod tests {
         assert_eq!(fifths_cell(&[&a, &b]), "1/10 -> 6/10");
         b.train_fifths = Some([(2, 12), (3, 11)]);
         assert_eq!(fifths_cell(&[&a, &b]), "3/22 -> 9/21");
+        assert_eq!(whole_run_cell(&[&a, &b]), "-");
+        a.train_all = Some((20, 50));
+        b.train_all = Some((11, 57));
+        assert_eq!(whole_run_cell(&[&a, &b]), "29% (31/107)");
     }
 
     #[test]
