@@ -279,11 +279,12 @@ fn a_launched_run_stops_cleanly_on_sigint_and_loses_nothing() {
     );
 }
 
-/// Runs the learner on `dir` for a moment (or until it exits), then SIGINT.
-fn learner_on(dir: &std::path::Path, extra: &[&str]) -> (Option<std::process::ExitStatus>, String) {
-    let log_path = dir.join(format!("learner-again-{}.log", extra.len()));
-    let log = std::fs::File::create(&log_path).expect("log");
-    let mut child = Command::new(workspace_bin("learner"))
+/// The small sweep learner on `dir` under a run id of its own (`name`
+/// and this test process's pid), its output into `log_path`.
+fn learner_command(dir: &std::path::Path, name: &str, log_path: &std::path::Path) -> Command {
+    let log = std::fs::File::create(log_path).expect("log");
+    let mut command = Command::new(workspace_bin("learner"));
+    command
         .args([
             "--config",
             "tests/fixtures/sweep-small.toml",
@@ -291,11 +292,18 @@ fn learner_on(dir: &std::path::Path, extra: &[&str]) -> (Option<std::process::Ex
             "--run-dir",
         ])
         .arg(dir)
-        .args(["--run-id", &format!("resume-{}", std::process::id())])
-        .args(extra)
+        .args(["--run-id", &format!("{name}-{}", std::process::id())])
         .current_dir(repo_root())
         .stdout(log.try_clone().expect("log"))
-        .stderr(log)
+        .stderr(log);
+    command
+}
+
+/// Runs the learner on `dir` for a moment (or until it exits), then SIGINT.
+fn learner_on(dir: &std::path::Path, extra: &[&str]) -> (Option<std::process::ExitStatus>, String) {
+    let log_path = dir.join(format!("learner-again-{}.log", extra.len()));
+    let mut child = learner_command(dir, "resume", &log_path)
+        .args(extra)
         .spawn()
         .expect("start learner");
     std::thread::sleep(Duration::from_secs(3));
@@ -312,23 +320,9 @@ fn a_stop_sent_while_a_process_starts_waits_for_its_handlers_and_is_clean() {
     // How launch and experiments start every process of the workspace.
     let dir = scratch_dir("e2e-early-stop");
     let log_path = dir.join("learner.log");
-    let log = std::fs::File::create(&log_path).expect("log");
-    let mut command = Command::new(workspace_bin("learner"));
+    let mut command = learner_command(&dir, "early-stop", &log_path);
     shm_schemas::signal::hold_until_installed(&mut command);
-    let mut child = command
-        .args([
-            "--config",
-            "tests/fixtures/sweep-small.toml",
-            "--cpu",
-            "--run-dir",
-        ])
-        .arg(&dir)
-        .args(["--run-id", &format!("early-stop-{}", std::process::id())])
-        .current_dir(repo_root())
-        .stdout(log.try_clone().expect("log"))
-        .stderr(log)
-        .spawn()
-        .expect("start learner");
+    let mut child = command.spawn().expect("start learner");
     // At once: the learner is still loading libtorch, long before its
     // main installs the handlers. Unheld, SIGTERM kills it outright.
     signal(&child, libc::SIGTERM);
