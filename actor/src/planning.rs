@@ -59,16 +59,27 @@ impl CollisionMap {
         if self.is_free(&body) {
             return Some(body);
         }
+        self.step_outs(body, max_m).into_iter().next()
+    }
+
+    /// In each of 16 directions, the nearest free pose along it with
+    /// `body`'s heading (0.1 m at a time up to `max_m`); the nearest
+    /// first, and among those as far, anticlockwise from the world's +x.
+    pub fn step_outs(&self, body: Isometry2<f32>, max_m: f32) -> Vec<Isometry2<f32>> {
         let rings = (max_m / 0.1).floor() as usize;
-        (1..=rings).find_map(|ring| {
-            let r = ring as f32 * 0.1;
-            (0..16).find_map(|k| {
+        let mut out: Vec<(usize, usize, Isometry2<f32>)> = (0..16)
+            .filter_map(|k| {
                 let a = k as f32 * std::f32::consts::TAU / 16.0;
-                let mut p = body;
-                p.translation.vector += Vector2::new(r * a.cos(), r * a.sin());
-                self.is_free(&p).then_some(p)
+                (1..=rings).find_map(|ring| {
+                    let r = ring as f32 * 0.1;
+                    let mut p = body;
+                    p.translation.vector += Vector2::new(r * a.cos(), r * a.sin());
+                    self.is_free(&p).then_some((ring, k, p))
+                })
             })
-        })
+            .collect();
+        out.sort_by_key(|&(ring, k, _)| (ring, k));
+        out.into_iter().map(|(_, _, p)| p).collect()
     }
 
     /// Its obstacles: the railings, then those added.
@@ -202,6 +213,53 @@ impl Default for RrtSettings {
     }
 }
 
+/// How a robot standing inside the margin gets out before it plans.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StepOut {
+    /// How far it looks for the nearest free pose, metres.
+    pub nearest_m: f32,
+    /// Where the planner finds no way on from that pose (a corner between
+    /// a railing and the object, say): how far it looks along each other
+    /// direction, metres.
+    pub other_m: f32,
+    /// How many of those other poses it plans from at most.
+    pub others: usize,
+}
+
+/// Where a robot at `body` starts its path to `goal`, and the path
+/// ([`rrt_star`]). A free `body` is its own start. Inside the margin the
+/// start is the nearest free pose ([`CollisionMap::nearest_free`] within
+/// `step.nearest_m`); where the planner finds no way from there, the
+/// nearest free pose of each other direction ([`CollisionMap::step_outs`]
+/// within `step.other_m`, nearest first, `step.others` at most), the
+/// first from which it does. With no way from any, the start is the
+/// nearest free pose (or `body`, with none) and the path `None`.
+pub fn plan_stepping_out<R: Rng>(
+    map: &CollisionMap,
+    body: Isometry2<f32>,
+    goal: Isometry2<f32>,
+    settings: &RrtSettings,
+    step: StepOut,
+    rng: &mut R,
+) -> (Isometry2<f32>, Option<Vec<Isometry2<f32>>>) {
+    let start = map.nearest_free(body, step.nearest_m).unwrap_or(body);
+    let path = rrt_star(map, start, goal, settings, rng);
+    if path.is_some() || start == body {
+        return (start, path);
+    }
+    for other in map
+        .step_outs(body, step.other_m)
+        .into_iter()
+        .filter(|p| *p != start)
+        .take(step.others)
+    {
+        if let Some(path) = rrt_star(map, other, goal, settings, rng) {
+            return (other, Some(path));
+        }
+    }
+    (start, None)
+}
+
 /// A collision-free path from `start` to `goal` as body waypoints in the
 /// playpen frame, or `None` when no path was found within the budget.
 pub fn rrt_star<R: Rng>(
@@ -332,6 +390,92 @@ mod tests {
         assert_eq!(map.nearest_free(out, 0.5), Some(out));
         let deep = Isometry2::new(Vector2::new(3.0, 2.5), 0.0);
         assert_eq!(map.nearest_free(deep, 0.3), None);
+    }
+
+    #[test]
+    fn where_the_nearest_free_pose_leads_nowhere_the_robot_steps_out_another_way() {
+        // Sweeping: the robot stands at its home by the railing at x = 0
+        // with the bag (0.3 m around it in the map) against its front; it
+        // is inside the margin. The pre-grasp pose is up the railing.
+        let map = CollisionMap::pen(Vector2::new(6.0, 5.0), Vector2::new(0.55, 0.25), 0.1)
+            .with_obstacle(Obstacle {
+                obstacle_in_world: Isometry2::translation(1.24, 0.72),
+                shape: Cuboid::new(Vector2::new(0.3, 0.3)),
+            });
+        let body = Isometry2::new(Vector2::new(0.786, 1.0), 0.0);
+        let goal = Isometry2::new(Vector2::new(0.70, 1.87), -0.834);
+        assert!(!map.is_free(&body) && map.is_free(&goal));
+        let settings = RrtSettings {
+            iterations: 2500,
+            ..RrtSettings::default()
+        };
+        let step = StepOut {
+            nearest_m: 0.5,
+            other_m: 1.0,
+            others: 4,
+        };
+        let nearest = map.nearest_free(body, step.nearest_m).expect("a free pose");
+        assert_eq!(map.step_outs(body, step.nearest_m).first(), Some(&nearest));
+        for seed in 0..6 {
+            // From the nearest free pose the planner finds no way ...
+            let mut rng = StdRng::seed_from_u64(seed);
+            assert!(
+                rrt_star(&map, nearest, goal, &settings, &mut rng).is_none(),
+                "{seed}"
+            );
+            // ... from another direction's it does.
+            let mut rng = StdRng::seed_from_u64(seed);
+            let (start, path) = plan_stepping_out(&map, body, goal, &settings, step, &mut rng);
+            let path = path.unwrap_or_else(|| panic!("seed {seed}: no path"));
+            assert_ne!(start, nearest);
+            assert!(map.is_free(&start), "{start:?}");
+            let moved = (start.translation.vector - body.translation.vector).norm();
+            assert!(moved <= step.other_m + 1e-5, "{moved}");
+            assert_eq!(path.first(), Some(&start));
+            assert!(path.iter().all(|p| map.is_free(p)), "{path:?}");
+            let end = path.last().expect("a goal");
+            assert!(se2_between(&Se2::of(end), &Se2::of(&goal)) <= settings.tolerance);
+        }
+        // Without the other directions it stays where it was.
+        let (start, path) = plan_stepping_out(
+            &map,
+            body,
+            goal,
+            &settings,
+            StepOut { others: 0, ..step },
+            &mut StdRng::seed_from_u64(0),
+        );
+        assert_eq!((start, path), (nearest, None));
+    }
+
+    #[test]
+    fn stepping_out_plans_as_before_wherever_the_nearest_free_pose_has_a_way() {
+        let map = pen_with_table();
+        let settings = RrtSettings::default();
+        let step = StepOut {
+            nearest_m: 0.5,
+            other_m: 1.0,
+            others: 4,
+        };
+        let goal = Isometry2::new(Vector2::new(4.5, 4.0), 1.0);
+        // Free, and inside the margin by a railing.
+        for body in [
+            Isometry2::new(Vector2::new(1.0, 1.0), 0.0),
+            Isometry2::new(Vector2::new(1.5, 0.2), 0.0),
+        ] {
+            let start = map.nearest_free(body, step.nearest_m).expect("free");
+            let direct = rrt_star(&map, start, goal, &settings, &mut StdRng::seed_from_u64(3));
+            assert!(direct.is_some());
+            let stepped = plan_stepping_out(
+                &map,
+                body,
+                goal,
+                &settings,
+                step,
+                &mut StdRng::seed_from_u64(3),
+            );
+            assert_eq!(stepped, (start, direct));
+        }
     }
 
     /// The 6 x 5 m pen with a table top of 1.2 x 2.0 m in the middle.

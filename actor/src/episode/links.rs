@@ -16,11 +16,16 @@ use shm_schemas::{FrameSource, TransitionSendError, Transport};
 
 use super::observation::body_of;
 use crate::config::ActorConfig;
-use crate::planning::{CollisionMap, RrtSettings, rrt_star};
+use crate::planning::{CollisionMap, RrtSettings, StepOut, plan_stepping_out};
 
-/// How far a robot standing inside the margin looks for a free pose to
-/// step out to before it plans, metres.
-const STEP_OUT_M: f32 = 0.5;
+/// How a robot standing inside the margin steps out before it plans: to
+/// the nearest free pose within 0.5 m, or where that leads nowhere, to
+/// the nearest free pose of one of 4 other directions within 1 m.
+const STEP_OUT: StepOut = StepOut {
+    nearest_m: 0.5,
+    other_m: 1.0,
+    others: 4,
+};
 
 /// Why the loop stopped before its end.
 #[derive(Debug, thiserror::Error)]
@@ -375,8 +380,8 @@ impl Links {
     /// Plans with RRT* over `map` from where the robot is to `goal` and
     /// walks the path; `false` when no path was found or the walk did not
     /// arrive. A start inside the margin (which the planner refuses) first
-    /// steps out to the nearest free pose within `STEP_OUT_M`; with none,
-    /// it walks straight to a free goal.
+    /// steps out ([`plan_stepping_out`] with `STEP_OUT`); with no free pose
+    /// to step to, it walks straight to a free goal.
     pub fn walk_to(
         &mut self,
         map: &CollisionMap,
@@ -386,11 +391,10 @@ impl Links {
     ) -> Result<bool, LoopError> {
         let body = Pose2::iso(body_of(&self.observe()?));
         // Inside the margin: step out to the nearest free pose first.
-        let start = map.nearest_free(body, STEP_OUT_M).unwrap_or(body);
-        let lead = (start != body).then(|| Pose2::from_iso(&start));
         let started = Instant::now();
-        let path = rrt_star(map, start, Pose2::iso(goal), settings, rng);
+        let (start, path) = plan_stepping_out(map, body, Pose2::iso(goal), settings, STEP_OUT, rng);
         self.times.planning += started.elapsed().as_secs_f64();
+        let lead = (start != body).then(|| Pose2::from_iso(&start));
         let waypoints: Vec<Pose2> = match path {
             Some(path) => lead
                 .into_iter()
