@@ -180,6 +180,15 @@ fn run(mut args: Args) -> anyhow::Result<()> {
         .and_then(|v| serde_json::from_value(v.get("rows")?.clone()).ok())
         .unwrap_or_default();
     rows.retain(|r| r.samples_budget == args.samples && r.eval_budget == args.eval_episodes);
+    // Nothing is trained again: the header (and each evaluation's time
+    // cap) repeats the earlier invocation's cap, not this one's.
+    if (args.report_only || args.eval_only)
+        && let Some(m) = earlier_table
+            .as_ref()
+            .and_then(|v| v.get("max_minutes_per_run")?.as_f64())
+    {
+        args.max_minutes = m;
+    }
     if args.report_only {
         if rows.is_empty() {
             anyhow::bail!(
@@ -188,13 +197,6 @@ fn run(mut args: Args) -> anyhow::Result<()> {
                 args.samples,
                 args.eval_episodes
             );
-        }
-        // The header repeats the earlier invocation's cap, not this one's.
-        if let Some(m) = earlier_table
-            .as_ref()
-            .and_then(|v| v.get("max_minutes_per_run")?.as_f64())
-        {
-            args.max_minutes = m;
         }
         return report(&args, &mut rows);
     }

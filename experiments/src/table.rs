@@ -306,10 +306,11 @@ fn videos_md(tasks: &[String], modes: &[String], rows: &[Row]) -> String {
     md
 }
 
-/// The table's provenance in a few lines: the distinct commits, clocks,
+/// The table's provenance in a few lines: the distinct commits (of the
+/// evaluations, and of the trainings of the trained methods), clocks,
 /// machines and task files of its rows.
 fn provenance_md(rows: &[Row]) -> String {
-    let distinct = |f: &dyn Fn(&Provenance) -> String| {
+    let distinct_of = |rows: &[&Row], f: &dyn Fn(&Provenance) -> String| {
         let mut v: Vec<String> = rows
             .iter()
             .filter_map(|r| r.provenance.as_ref())
@@ -323,11 +324,17 @@ fn provenance_md(rows: &[Row]) -> String {
             v.join("; ")
         }
     };
+    let all: Vec<&Row> = rows.iter().collect();
+    let trained: Vec<&Row> = rows.iter().filter(|r| r.mode != "only-prior").collect();
+    let distinct = |f: &dyn Fn(&Provenance) -> String| distinct_of(&all, f);
     format!(
         "\nProvenance (every row's in `table2.json`, every run's `manifest.json` in its \
-         folder under `runs/`): commit {}; modified files: {}; clock: {}; machine: {}; task \
-         files: {}.\n",
+         folder under `runs/`): evaluated at commit {}; trained at commit {}; modified files: \
+         {}; clock: {}; machine: {}; task files: {}.\n",
         distinct(&|p| p.commit.clone()),
+        distinct_of(&trained, &|p| {
+            p.train_commit.clone().unwrap_or_else(|| p.commit.clone())
+        }),
         distinct(&|p| {
             if p.modified.is_empty() {
                 "none".to_owned()

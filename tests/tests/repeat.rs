@@ -181,6 +181,12 @@ fn repeats(results: &Path, scratch: &str) {
             .matches("repeats the earlier count within rounding")
             .count();
     assert_eq!(repeated, rows.len(), "{log}");
+    // Nothing was trained: the table keeps its own time cap.
+    assert_eq!(
+        json(&out.join("table2.json"))["max_minutes_per_run"],
+        table["max_minutes_per_run"],
+        "{log}"
+    );
     std::fs::remove_dir_all(&out).ok();
 }
 
