@@ -397,11 +397,7 @@ mod tests {
         // Sweeping: the robot stands at its home by the railing at x = 0
         // with the bag (0.3 m around it in the map) against its front; it
         // is inside the margin. The pre-grasp pose is up the railing.
-        let map = CollisionMap::pen(Vector2::new(6.0, 5.0), Vector2::new(0.55, 0.25), 0.1)
-            .with_obstacle(Obstacle {
-                obstacle_in_world: Isometry2::translation(1.24, 0.72),
-                shape: Cuboid::new(Vector2::new(0.3, 0.3)),
-            });
+        let map = pen_with_box((1.24, 0.72), (0.3, 0.3));
         let body = Isometry2::new(Vector2::new(0.786, 1.0), 0.0);
         let goal = Isometry2::new(Vector2::new(0.70, 1.87), -0.834);
         assert!(!map.is_free(&body) && map.is_free(&goal));
@@ -480,10 +476,16 @@ mod tests {
 
     /// The 6 x 5 m pen with a table top of 1.2 x 2.0 m in the middle.
     fn pen_with_table() -> CollisionMap {
+        pen_with_box((3.0, 2.5), (0.6, 1.0))
+    }
+
+    /// The 6 x 5 m pen (the robot's footprint, a 0.1 m margin) with one
+    /// box centred at `at` of half-extents `half`, metres.
+    fn pen_with_box(at: (f32, f32), half: (f32, f32)) -> CollisionMap {
         CollisionMap::pen(Vector2::new(6.0, 5.0), Vector2::new(0.55, 0.25), 0.1).with_obstacle(
             Obstacle {
-                obstacle_in_world: Isometry2::translation(3.0, 2.5),
-                shape: Cuboid::new(Vector2::new(0.6, 1.0)),
+                obstacle_in_world: Isometry2::translation(at.0, at.1),
+                shape: Cuboid::new(Vector2::new(half.0, half.1)),
             },
         )
     }
@@ -531,11 +533,7 @@ mod tests {
     #[test]
     fn no_path_is_reported_when_the_goal_is_walled_off() {
         // A wall across the whole pen at x = 3.
-        let map = CollisionMap::pen(Vector2::new(6.0, 5.0), Vector2::new(0.55, 0.25), 0.1)
-            .with_obstacle(Obstacle {
-                obstacle_in_world: Isometry2::translation(3.0, 2.5),
-                shape: Cuboid::new(Vector2::new(0.1, 2.6)),
-            });
+        let map = pen_with_box((3.0, 2.5), (0.1, 2.6));
         let start = Isometry2::new(Vector2::new(1.0, 2.5), 0.0);
         let goal = Isometry2::new(Vector2::new(5.0, 2.5), 0.0);
         let settings = RrtSettings {
