@@ -67,19 +67,20 @@ impl CollisionMap {
     /// first, and among those as far, anticlockwise from the world's +x.
     pub fn step_outs(&self, body: Isometry2<f32>, max_m: f32) -> Vec<Isometry2<f32>> {
         let rings = (max_m / 0.1).floor() as usize;
-        let mut out: Vec<(usize, usize, Isometry2<f32>)> = (0..16)
+        let mut out: Vec<(usize, Isometry2<f32>)> = (0..16)
             .filter_map(|k| {
                 let a = k as f32 * std::f32::consts::TAU / 16.0;
                 (1..=rings).find_map(|ring| {
                     let r = ring as f32 * 0.1;
                     let mut p = body;
                     p.translation.vector += Vector2::new(r * a.cos(), r * a.sin());
-                    self.is_free(&p).then_some((ring, k, p))
+                    self.is_free(&p).then_some((ring, p))
                 })
             })
             .collect();
-        out.sort_by_key(|&(ring, k, _)| (ring, k));
-        out.into_iter().map(|(_, _, p)| p).collect()
+        // Stable: among those as far, the directions stay in their order.
+        out.sort_by_key(|&(ring, _)| ring);
+        out.into_iter().map(|(_, p)| p).collect()
     }
 
     /// Its obstacles: the railings, then those added.
@@ -224,6 +225,17 @@ pub struct StepOut {
     pub other_m: f32,
     /// How many of those other poses it plans from at most.
     pub others: usize,
+}
+
+impl StepOut {
+    /// The actor's walks: the nearest free pose within 0.5 m, or where
+    /// that leads nowhere, the nearest free pose of one of 4 other
+    /// directions within 1 m.
+    pub const WALK: Self = Self {
+        nearest_m: 0.5,
+        other_m: 1.0,
+        others: 4,
+    };
 }
 
 /// Where a robot at `body` starts its path to `goal`, and the path
@@ -405,11 +417,7 @@ mod tests {
             iterations: 2500,
             ..RrtSettings::default()
         };
-        let step = StepOut {
-            nearest_m: 0.5,
-            other_m: 1.0,
-            others: 4,
-        };
+        let step = StepOut::WALK;
         let nearest = map.nearest_free(body, step.nearest_m).expect("a free pose");
         assert_eq!(map.step_outs(body, step.nearest_m).first(), Some(&nearest));
         for seed in 0..6 {
@@ -448,11 +456,7 @@ mod tests {
     fn stepping_out_plans_as_before_wherever_the_nearest_free_pose_has_a_way() {
         let map = pen_with_table();
         let settings = RrtSettings::default();
-        let step = StepOut {
-            nearest_m: 0.5,
-            other_m: 1.0,
-            others: 4,
-        };
+        let step = StepOut::WALK;
         let goal = Isometry2::new(Vector2::new(4.5, 4.0), 1.0);
         // Free, and inside the margin by a railing.
         for body in [

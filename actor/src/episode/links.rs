@@ -18,15 +18,6 @@ use super::observation::body_of;
 use crate::config::ActorConfig;
 use crate::planning::{CollisionMap, RrtSettings, StepOut, plan_stepping_out};
 
-/// How a robot standing inside the margin steps out before it plans: to
-/// the nearest free pose within 0.5 m, or where that leads nowhere, to
-/// the nearest free pose of one of 4 other directions within 1 m.
-const STEP_OUT: StepOut = StepOut {
-    nearest_m: 0.5,
-    other_m: 1.0,
-    others: 4,
-};
-
 /// Why the loop stopped before its end.
 #[derive(Debug, thiserror::Error)]
 pub enum LoopError {
@@ -380,7 +371,7 @@ impl Links {
     /// Plans with RRT* over `map` from where the robot is to `goal` and
     /// walks the path; `false` when no path was found or the walk did not
     /// arrive. A start inside the margin (which the planner refuses) first
-    /// steps out ([`plan_stepping_out`] with `STEP_OUT`); with no free pose
+    /// steps out ([`plan_stepping_out`] with [`StepOut::WALK`]); with no free pose
     /// to step to, it walks straight to a free goal.
     pub fn walk_to(
         &mut self,
@@ -390,9 +381,9 @@ impl Links {
         rng: &mut StdRng,
     ) -> Result<bool, LoopError> {
         let body = Pose2::iso(body_of(&self.observe()?));
-        // Inside the margin: step out to the nearest free pose first.
         let started = Instant::now();
-        let (start, path) = plan_stepping_out(map, body, Pose2::iso(goal), settings, STEP_OUT, rng);
+        let (start, path) =
+            plan_stepping_out(map, body, Pose2::iso(goal), settings, StepOut::WALK, rng);
         self.times.planning += started.elapsed().as_secs_f64();
         let lead = (start != body).then(|| Pose2::from_iso(&start));
         let waypoints: Vec<Pose2> = match path {
