@@ -295,9 +295,10 @@ fn robot_figures(
     Ok(())
 }
 
-/// Success per goal, and where the object started for it: a policy that
-/// succeeds for one goal and never for the other, or practises from starts
-/// unlike the evaluation's, shows here.
+/// Success per goal, where the object started for it and where it ended: a
+/// policy that succeeds for one goal and never for the other, practises
+/// from starts unlike the evaluation's, or leaves the object turned away
+/// from the goal's yaw (the next goal's start in a goal-cycle) shows here.
 fn by_goal(stepped: &[&EpisodeRecord], d: &mut Diagnosis) {
     let mut goals: Vec<[f64; 3]> = Vec::new();
     for e in stepped {
@@ -308,18 +309,20 @@ fn by_goal(stepped: &[&EpisodeRecord], d: &mut Diagnosis) {
     for g in goals {
         let eps: Vec<&EpisodeRecord> = stepped.iter().copied().filter(|e| e.goal == g).collect();
         let successes = eps.iter().filter(|e| e.success).count();
-        let start = |v: &dyn Fn(&EpisodeRecord) -> Option<f64>| {
+        let at = |v: &dyn Fn(&EpisodeRecord) -> Option<f64>| {
             median(eps.iter().filter_map(|e| v(e)).collect())
         };
         d.summary.push(format!(
-            "  goal [{:.2}, {:.2}, {:.2}]: {successes} of {} succeeded ({:.0} %); the object started {:.2} m and {:.2} rad from it (medians)",
+            "  goal [{:.2}, {:.2}, {:.2}]: {successes} of {} succeeded ({:.0} %); the object started {:.2} m and {:.2} rad from it and ended {:.2} m and {:.2} rad from it (medians)",
             g[0],
             g[1],
             g[2],
             eps.len(),
             per_100(successes, eps.len()),
-            start(&|e| e.distance_m.first().copied()),
-            start(&|e| e.yaw_error_rad.first().copied()),
+            at(&|e| e.distance_m.first().copied()),
+            at(&|e| e.yaw_error_rad.first().copied()),
+            at(&|e| e.distance_m.last().copied()),
+            at(&|e| e.yaw_error_rad.last().copied()),
         ));
     }
 }
@@ -502,12 +505,14 @@ mod tests {
         // 50 episodes, 5 skipped (k = 3, 13, ..., all odd); of the 45
         // stepped, 25 to the first goal (all succeed), 20 to the second.
         assert!(
-            text.contains("goal [1.00, 1.00, 0.00]: 25 of 25 succeeded (100 %)"),
+            text.contains(
+                "goal [1.00, 1.00, 0.00]: 25 of 25 succeeded (100 %); the object started 1.00 m and 0.00 rad from it and ended 0.30 m"
+            ),
             "{text}"
         );
         assert!(
             text.contains(
-                "goal [4.00, 1.00, 3.00]: 0 of 20 succeeded (0 %); the object started 2.00 m and 3.00 rad from it"
+                "goal [4.00, 1.00, 3.00]: 0 of 20 succeeded (0 %); the object started 2.00 m and 3.00 rad from it and ended 2.70 m and 3.00 rad from it"
             ),
             "{text}"
         );
