@@ -11,7 +11,7 @@ use rand::{Rng, SeedableRng};
 use shm_schemas::{CycleChannel, CycleKind, CycleMessage, Transport};
 
 use super::links::{Links, LoopError};
-use super::map::{free_pose_facing, with_object};
+use super::map::{free_pose_facing, inside_pen, with_object};
 use super::observation::body_of;
 use super::summary::Summary;
 use super::task::Task;
@@ -39,15 +39,60 @@ pub struct ResetLoop<'a> {
     pub actor_id: u32,
 }
 
+/// Another robot standing at `pose`, as the resetting robot plans around
+/// it (its body with the broom or arm held in front).
+fn robot_obstacle(pose: Pose2) -> Obstacle {
+    Obstacle {
+        obstacle_in_world: Pose2::iso(pose),
+        shape: Cuboid::new(Vector2::new(0.65, 0.35)),
+    }
+}
+
+/// How many drop points one carry draws at most before it gives up.
+const DROP_DRAWS: usize = 32;
+
+/// Where the resetting robot at `body` carries the bag: a drop point drawn
+/// uniformly from `region` (`[x_min, y_min, x_max, y_max]`) and a free pose
+/// 0.85 m short of it, facing it: from `body`'s side, or where that pose is
+/// not free, from a side turned in 15 degree steps up to 180 degrees either
+/// way. The robot waiting for the reset often stands in the reset region
+/// and covers the straight approach of most of it; a point with no free
+/// approach is drawn again, up to [`DROP_DRAWS`] times. A straight
+/// approach that is free is the one taken, from the same draw as before.
+pub fn carry_pose(
+    map: &CollisionMap,
+    region: [f64; 4],
+    body: Pose2,
+    rng: &mut StdRng,
+) -> Option<((f64, f64), Pose2)> {
+    (0..DROP_DRAWS).find_map(|_| {
+        let r = region;
+        let drop = (rng.random_range(r[0]..=r[2]), rng.random_range(r[1]..=r[3]));
+        let straight = (drop.1 - body.y).atan2(drop.0 - body.x);
+        (0..=12)
+            .flat_map(|k| if k == 0 { vec![0] } else { vec![k, -k] })
+            .map(|k| straight + f64::from(k) * 15f64.to_radians())
+            .map(|yaw| Pose2::new(drop.0 - 0.85 * yaw.cos(), drop.1 - 0.85 * yaw.sin(), yaw))
+            .find(|p| inside_pen(map, *p) && map.is_free(&Pose2::iso(*p)))
+            .map(|carry| (drop, carry))
+    })
+}
+
+/// Where the resetting robot walks after a reset: its home, or where
+/// another robot stands on it, the nearest free pose within 1 m of it.
+pub fn home_pose(map: &CollisionMap, home: Pose2) -> Pose2 {
+    if map.is_free(&Pose2::iso(home)) {
+        return home;
+    }
+    map.nearest_free(Pose2::iso(home), 1.0)
+        .map_or(home, |p| Pose2::from_iso(&p))
+}
+
 impl ResetLoop<'_> {
     fn map(&mut self, bag: Option<(f64, f64)>) -> Result<CollisionMap, LoopError> {
         let mut map = super::map::pen_map(self.cfg.safety_margin_m);
         for name in self.others.clone() {
-            let pose = self.links.other_pose(&name)?;
-            map = map.with_obstacle(Obstacle {
-                obstacle_in_world: Pose2::iso(pose),
-                shape: Cuboid::new(Vector2::new(0.65, 0.35)),
-            });
+            map = map.with_obstacle(robot_obstacle(self.links.other_pose(&name)?));
         }
         if let Some(b) = bag {
             // The bag itself (0.3 x 0.2 m): walked up to, not into.
@@ -108,16 +153,22 @@ impl ResetLoop<'_> {
                 tracing::warn!(attempt, "grasp failed: {}", reply.reason);
                 continue;
             }
-            // A drop point the walk reaches (another robot or a railing
-            // may block the way to the first one drawn).
+            // A drop point the walk reaches (a railing may block the way
+            // to the first one drawn).
             let mut arrived = false;
             for _ in 0..self.cfg.grasp_attempts {
-                let r = self.cfg.reset_region;
-                let drop = (rng.random_range(r[0]..=r[2]), rng.random_range(r[1]..=r[3]));
                 let body = body_of(&self.links.observe()?);
-                let yaw = (drop.1 - body.y).atan2(drop.0 - body.x);
-                let carry = Pose2::new(drop.0 - 0.85 * yaw.cos(), drop.1 - 0.85 * yaw.sin(), yaw);
-                arrived = self.go(carry, None, rng)?;
+                let map = self.map(None)?;
+                let Some((drop, carry)) = carry_pose(&map, self.cfg.reset_region, body, rng) else {
+                    tracing::warn!(
+                        "no drop point in the reset region {:?} has a free pose to carry the bag to",
+                        self.cfg.reset_region
+                    );
+                    break;
+                };
+                arrived = self
+                    .links
+                    .walk_to(&map, carry, &RrtSettings::default(), rng)?;
                 if arrived {
                     break;
                 }
@@ -130,7 +181,11 @@ impl ResetLoop<'_> {
             }
             self.links.release()?;
             let h = self.cfg.reset_home;
-            let _ = self.go(Pose2::new(h[0], h[1], h[2]), None, rng)?;
+            let map = self.map(None)?;
+            let home = home_pose(&map, Pose2::new(h[0], h[1], h[2]));
+            let _ = self
+                .links
+                .walk_to(&map, home, &RrtSettings::default(), rng)?;
             return Ok(arrived);
         }
         Ok(false)
@@ -184,5 +239,74 @@ impl ResetLoop<'_> {
         }
         summary.stage_s = self.links.times;
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::episode::map::pen_map;
+
+    const REGION: [f64; 4] = [1.0, 1.0, 2.5, 4.0];
+
+    /// The first drop point drawn and its carry pose, free or not (the one
+    /// draw the carry used to walk to first).
+    fn first_draw(body: Pose2, rng: &mut StdRng) -> ((f64, f64), Pose2) {
+        carry_pose(&pen_map(0.1), REGION, body, rng).expect("the empty pen is free")
+    }
+
+    #[test]
+    fn a_carry_steers_clear_of_the_robot_waiting_in_the_reset_region() {
+        // A reset of the sweeping run: the sweeper waits at (2.42, 2.82) in
+        // the reset region while the resetting robot, holding the bag at
+        // (3.55, 3.83), carries it there.
+        let body = Pose2::new(3.55, 3.83, 1.90);
+        let map = pen_map(0.1).with_obstacle(robot_obstacle(Pose2::new(2.42, 2.82, 1.14)));
+        let mut blocked_first = 0;
+        for seed in 0..200 {
+            let (drop, carry) =
+                carry_pose(&map, REGION, body, &mut StdRng::seed_from_u64(seed)).expect("a drop");
+            assert!(map.is_free(&Pose2::iso(carry)), "seed {seed}: {carry:?}");
+            assert!((REGION[0]..=REGION[2]).contains(&drop.0), "{drop:?}");
+            assert!((REGION[1]..=REGION[3]).contains(&drop.1), "{drop:?}");
+            let (_, first) = first_draw(body, &mut StdRng::seed_from_u64(seed));
+            blocked_first += usize::from(!map.is_free(&Pose2::iso(first)));
+        }
+        // The waiting robot covers the straight approach of most of the
+        // region's points: the carry used to walk there and fail.
+        assert!(
+            blocked_first >= 150,
+            "{blocked_first} of 200 first draws blocked"
+        );
+    }
+
+    #[test]
+    fn a_free_first_draw_is_kept() {
+        let body = Pose2::new(4.6, 0.8, std::f64::consts::PI);
+        let map = pen_map(0.1).with_obstacle(robot_obstacle(Pose2::new(5.5, 4.5, 0.0)));
+        for seed in 0..50 {
+            let (drop, carry) =
+                carry_pose(&map, REGION, body, &mut StdRng::seed_from_u64(seed)).expect("a drop");
+            let (d, c) = first_draw(body, &mut StdRng::seed_from_u64(seed));
+            assert_eq!((drop, carry), (d, c));
+            let yaw = (drop.1 - body.y).atan2(drop.0 - body.x);
+            assert!((carry.yaw - yaw).abs() < 1e-12);
+            let short = ((drop.0 - carry.x).powi(2) + (drop.1 - carry.y).powi(2)).sqrt();
+            assert!((short - 0.85).abs() < 1e-9, "{short}");
+        }
+    }
+
+    #[test]
+    fn the_walk_home_steps_aside_of_a_robot_standing_on_it() {
+        let home = Pose2::new(4.6, 0.8, std::f64::consts::PI);
+        assert_eq!(home_pose(&pen_map(0.1), home), home);
+        let map = pen_map(0.1).with_obstacle(robot_obstacle(Pose2::new(4.6, 1.4, 0.0)));
+        assert!(!map.is_free(&Pose2::iso(home)));
+        let aside = home_pose(&map, home);
+        assert!(map.is_free(&Pose2::iso(aside)), "{aside:?}");
+        assert!(((aside.x - home.x).powi(2) + (aside.y - home.y).powi(2)).sqrt() <= 1.0 + 1e-6);
+        // Its heading kept (pi may come back as -pi).
+        assert!((aside.yaw.cos() - home.yaw.cos()).abs() < 1e-6);
+        assert!((aside.yaw.sin() - home.yaw.sin()).abs() < 1e-6);
     }
 }
