@@ -240,14 +240,7 @@ fn a_launched_run_stops_cleanly_on_sigint_and_loses_nothing() {
     let mut run = launch("launch-sigint", &[]);
     // Until the learner holds more transitions than `check_run` asks of
     // the actor (a fixed wait fell short beside other work on two cores).
-    let deadline = Instant::now() + Duration::from_secs(90);
-    let received = |dir: &std::path::Path| {
-        runfiles::metrics::last_value(&dir.join(runfiles::METRICS_FILE), "transitions")
-            .unwrap_or(0.0)
-    };
-    while Instant::now() < deadline && received(&run.dir) <= 120.0 {
-        std::thread::sleep(Duration::from_millis(250));
-    }
+    transitions_reaching(&run.dir, 121.0, Duration::from_secs(90));
     interrupt_launch(
         &mut run.child,
         &run.dir,

@@ -39,48 +39,83 @@ pub struct ResetLoop<'a> {
     pub actor_id: u32,
 }
 
-/// Another robot standing at `pose`, as the resetting robot plans around
-/// it (its body with the broom or arm held in front).
+/// Half the box another robot takes up, as the resetting robot plans
+/// around it (its body with the broom or arm held in front), metres.
+const ROBOT_BOX_HALF_M: [f64; 2] = [0.65, 0.35];
+
+/// Another robot standing at `pose`, as the resetting robot plans around it.
 fn robot_obstacle(pose: Pose2) -> Obstacle {
+    let [hx, hy] = ROBOT_BOX_HALF_M;
     Obstacle {
         obstacle_in_world: Pose2::iso(pose),
-        shape: Cuboid::new(Vector2::new(0.65, 0.35)),
+        shape: Cuboid::new(Vector2::new(hx as f32, hy as f32)),
     }
 }
 
 /// How many drop points one carry draws at most before it gives up.
 const DROP_DRAWS: usize = 32;
 
+/// Half the bag's larger side: a drop point at least this far outside
+/// another robot's box lets the bag fall clear of it.
+const BAG_HALF_M: f64 = 0.15;
+
 /// Where the resetting robot at `body` carries the bag: a drop point drawn
-/// uniformly from `region` (`[x_min, y_min, x_max, y_max]`) and a free pose
-/// 0.85 m short of it, facing it: from `body`'s side, or where that pose is
-/// not free, from a side turned in 15 degree steps up to 180 degrees either
-/// way. The robot waiting for the reset often stands in the reset region
-/// and covers the straight approach of most of it; a point with no free
-/// approach is drawn again, up to [`DROP_DRAWS`] times. A straight
-/// approach that is free is the one taken, from the same draw as before.
-pub fn carry_pose(
+/// uniformly from `region` (`[x_min, y_min, x_max, y_max]`), clear of the
+/// robots at `others`, and a free pose 0.85 m short of it facing it: from
+/// `body`'s side, or where that pose is not free, from a side turned in 15
+/// degree steps up to 180 degrees either way. The robot waiting for the
+/// reset often stands in the reset region and covers the straight approach
+/// of most of it; a point with no free approach is drawn again, up to
+/// [`DROP_DRAWS`] times. Each draw takes two numbers from `rng`, x then y,
+/// and a first draw whose straight approach is free is the one kept.
+pub(crate) fn carry_pose(
     map: &CollisionMap,
+    others: &[Pose2],
     region: [f64; 4],
     body: Pose2,
     rng: &mut StdRng,
 ) -> Option<((f64, f64), Pose2)> {
+    use std::f64::consts::{PI, TAU};
     (0..DROP_DRAWS).find_map(|_| {
         let r = region;
         let drop = (rng.random_range(r[0]..=r[2]), rng.random_range(r[1]..=r[3]));
+        if others.iter().any(|o| covers(*o, drop, BAG_HALF_M)) {
+            return None;
+        }
         let straight = (drop.1 - body.y).atan2(drop.0 - body.x);
+        // 0, +15, -15, ..., +180 degrees (-180 is the same side).
         (0..=12)
             .flat_map(|k| if k == 0 { vec![0] } else { vec![k, -k] })
-            .map(|k| straight + f64::from(k) * 15f64.to_radians())
+            .take(24)
+            .map(|k| {
+                let yaw = straight + f64::from(k) * 15f64.to_radians();
+                if yaw > PI {
+                    yaw - TAU
+                } else if yaw <= -PI {
+                    yaw + TAU
+                } else {
+                    yaw
+                }
+            })
             .map(|yaw| Pose2::new(drop.0 - 0.85 * yaw.cos(), drop.1 - 0.85 * yaw.sin(), yaw))
             .find(|p| inside_pen(map, *p) && map.is_free(&Pose2::iso(*p)))
             .map(|carry| (drop, carry))
     })
 }
 
+/// Whether `p` lies within `pad` of the box of a robot at `robot`
+/// ([`robot_obstacle`]).
+fn covers(robot: Pose2, p: (f64, f64), pad: f64) -> bool {
+    let [hx, hy] = ROBOT_BOX_HALF_M;
+    let (dx, dy) = (p.0 - robot.x, p.1 - robot.y);
+    let (c, s) = (robot.yaw.cos(), robot.yaw.sin());
+    let (lx, ly) = (c * dx + s * dy, -s * dx + c * dy);
+    lx.abs() <= hx + pad && ly.abs() <= hy + pad
+}
+
 /// Where the resetting robot walks after a reset: its home, or where
 /// another robot stands on it, the nearest free pose within 1 m of it.
-pub fn home_pose(map: &CollisionMap, home: Pose2) -> Pose2 {
+pub(crate) fn home_pose(map: &CollisionMap, home: Pose2) -> Pose2 {
     if map.is_free(&Pose2::iso(home)) {
         return home;
     }
@@ -91,14 +126,23 @@ pub fn home_pose(map: &CollisionMap, home: Pose2) -> Pose2 {
 impl ResetLoop<'_> {
     fn map(&mut self, bag: Option<(f64, f64)>) -> Result<CollisionMap, LoopError> {
         let mut map = super::map::pen_map(self.cfg.safety_margin_m);
-        for name in self.others.clone() {
-            map = map.with_obstacle(robot_obstacle(self.links.other_pose(&name)?));
+        for pose in self.other_poses()? {
+            map = map.with_obstacle(robot_obstacle(pose));
         }
         if let Some(b) = bag {
             // The bag itself (0.3 x 0.2 m): walked up to, not into.
             map = with_object(map, b, 0.15);
         }
         Ok(map)
+    }
+
+    /// Where the other robots stand.
+    fn other_poses(&mut self) -> Result<Vec<Pose2>, LoopError> {
+        self.others
+            .clone()
+            .iter()
+            .map(|name| self.links.other_pose(name))
+            .collect()
     }
 
     fn go(
@@ -159,12 +203,16 @@ impl ResetLoop<'_> {
             for _ in 0..self.cfg.grasp_attempts {
                 let body = body_of(&self.links.observe()?);
                 let map = self.map(None)?;
-                let Some((drop, carry)) = carry_pose(&map, self.cfg.reset_region, body, rng) else {
+                let others = self.other_poses()?;
+                let Some((drop, carry)) =
+                    carry_pose(&map, &others, self.cfg.reset_region, body, rng)
+                else {
+                    // The other robot may have moved by the next attempt.
                     tracing::warn!(
                         "no drop point in the reset region {:?} has a free pose to carry the bag to",
                         self.cfg.reset_region
                     );
-                    break;
+                    continue;
                 };
                 arrived = self
                     .links
@@ -249,51 +297,98 @@ mod tests {
 
     const REGION: [f64; 4] = [1.0, 1.0, 2.5, 4.0];
 
-    /// The first drop point drawn and its carry pose, free or not (the one
-    /// draw the carry used to walk to first).
-    fn first_draw(body: Pose2, rng: &mut StdRng) -> ((f64, f64), Pose2) {
-        carry_pose(&pen_map(0.1), REGION, body, rng).expect("the empty pen is free")
+    /// A reset of a sweeping run: the sweeper waits in the reset region
+    /// while the resetting robot, holding the bag near the target, carries
+    /// it there.
+    const SWEEPER: Pose2 = Pose2 {
+        x: 2.42,
+        y: 2.82,
+        yaw: 1.14,
+    };
+    const HOLDING: Pose2 = Pose2 {
+        x: 3.55,
+        y: 3.83,
+        yaw: 1.90,
+    };
+
+    fn with_sweeper() -> CollisionMap {
+        pen_map(0.1).with_obstacle(robot_obstacle(SWEEPER))
     }
 
     #[test]
     fn a_carry_steers_clear_of_the_robot_waiting_in_the_reset_region() {
-        // A reset of the sweeping run: the sweeper waits at (2.42, 2.82) in
-        // the reset region while the resetting robot, holding the bag at
-        // (3.55, 3.83), carries it there.
-        let body = Pose2::new(3.55, 3.83, 1.90);
-        let map = pen_map(0.1).with_obstacle(robot_obstacle(Pose2::new(2.42, 2.82, 1.14)));
-        let mut blocked_first = 0;
+        let map = with_sweeper();
+        let mut blocked_straight = 0;
         for seed in 0..200 {
+            let mut rng = StdRng::seed_from_u64(seed);
             let (drop, carry) =
-                carry_pose(&map, REGION, body, &mut StdRng::seed_from_u64(seed)).expect("a drop");
+                carry_pose(&map, &[SWEEPER], REGION, HOLDING, &mut rng).expect("a drop");
             assert!(map.is_free(&Pose2::iso(carry)), "seed {seed}: {carry:?}");
             assert!((REGION[0]..=REGION[2]).contains(&drop.0), "{drop:?}");
             assert!((REGION[1]..=REGION[3]).contains(&drop.1), "{drop:?}");
-            let (_, first) = first_draw(body, &mut StdRng::seed_from_u64(seed));
-            blocked_first += usize::from(!map.is_free(&Pose2::iso(first)));
+            assert!(
+                !covers(SWEEPER, drop, BAG_HALF_M),
+                "onto the sweeper: {drop:?}"
+            );
+            assert!(carry.yaw > -std::f64::consts::PI && carry.yaw <= std::f64::consts::PI);
+            let short = (drop.0 - carry.x).hypot(drop.1 - carry.y);
+            assert!((short - 0.85).abs() < 1e-9, "{short}");
+            // Where the carry used to go: the first point, straight on.
+            let mut rng = StdRng::seed_from_u64(seed);
+            let first = (rng.random_range(1.0..=2.5), rng.random_range(1.0..=4.0));
+            let yaw = (first.1 - HOLDING.y).atan2(first.0 - HOLDING.x);
+            let straight = Pose2::new(first.0 - 0.85 * yaw.cos(), first.1 - 0.85 * yaw.sin(), yaw);
+            blocked_straight += usize::from(!map.is_free(&Pose2::iso(straight)));
         }
-        // The waiting robot covers the straight approach of most of the
+        // The sweeper covers the straight approach of nearly all of the
         // region's points: the carry used to walk there and fail.
+        assert!(blocked_straight >= 150, "{blocked_straight} of 200 blocked");
+    }
+
+    #[test]
+    fn a_free_straight_approach_of_the_first_point_is_the_carry_drawn_as_before() {
+        // The sweeper in the far corner of the region blocks some turned
+        // approaches and the straight approach of a few points.
+        let sweeper = Pose2::new(1.3, 1.4, 0.0);
+        let map = pen_map(0.1).with_obstacle(robot_obstacle(sweeper));
+        let body = Pose2::new(4.6, 0.8, std::f64::consts::PI);
+        let (mut kept, mut changed) = (0, 0);
+        for seed in 0..200 {
+            let mut expected = StdRng::seed_from_u64(seed);
+            let drop = (
+                expected.random_range(1.0..=2.5),
+                expected.random_range(1.0..=4.0),
+            );
+            let yaw = (drop.1 - body.y).atan2(drop.0 - body.x);
+            let straight = Pose2::new(drop.0 - 0.85 * yaw.cos(), drop.1 - 0.85 * yaw.sin(), yaw);
+            let mut rng = StdRng::seed_from_u64(seed);
+            let got = carry_pose(&map, &[sweeper], REGION, body, &mut rng).expect("a drop");
+            if map.is_free(&Pose2::iso(straight)) && !covers(sweeper, drop, BAG_HALF_M) {
+                assert_eq!(got, (drop, straight), "seed {seed}");
+                // Two numbers taken, no more.
+                assert_eq!(rng.random::<u64>(), expected.random::<u64>(), "seed {seed}");
+                kept += 1;
+            } else {
+                // Turned, or another point.
+                assert_ne!(got.1, straight, "seed {seed}");
+                assert!(map.is_free(&Pose2::iso(got.1)), "seed {seed}");
+                changed += 1;
+            }
+        }
         assert!(
-            blocked_first >= 150,
-            "{blocked_first} of 200 first draws blocked"
+            kept >= 100 && changed >= 5,
+            "{kept} kept, {changed} changed"
         );
     }
 
     #[test]
-    fn a_free_first_draw_is_kept() {
-        let body = Pose2::new(4.6, 0.8, std::f64::consts::PI);
-        let map = pen_map(0.1).with_obstacle(robot_obstacle(Pose2::new(5.5, 4.5, 0.0)));
-        for seed in 0..50 {
-            let (drop, carry) =
-                carry_pose(&map, REGION, body, &mut StdRng::seed_from_u64(seed)).expect("a drop");
-            let (d, c) = first_draw(body, &mut StdRng::seed_from_u64(seed));
-            assert_eq!((drop, carry), (d, c));
-            let yaw = (drop.1 - body.y).atan2(drop.0 - body.x);
-            assert!((carry.yaw - yaw).abs() < 1e-12);
-            let short = ((drop.0 - carry.x).powi(2) + (drop.1 - carry.y).powi(2)).sqrt();
-            assert!((short - 0.85).abs() < 1e-9, "{short}");
-        }
+    fn no_drop_point_is_found_where_no_approach_is_free() {
+        let blocked = pen_map(0.1).with_obstacle(Obstacle {
+            obstacle_in_world: Pose2::iso(Pose2::new(1.75, 2.5, 0.0)),
+            shape: Cuboid::new(Vector2::new(2.5, 3.0)),
+        });
+        let mut rng = StdRng::seed_from_u64(1);
+        assert_eq!(carry_pose(&blocked, &[], REGION, HOLDING, &mut rng), None);
     }
 
     #[test]
@@ -304,7 +399,7 @@ mod tests {
         assert!(!map.is_free(&Pose2::iso(home)));
         let aside = home_pose(&map, home);
         assert!(map.is_free(&Pose2::iso(aside)), "{aside:?}");
-        assert!(((aside.x - home.x).powi(2) + (aside.y - home.y).powi(2)).sqrt() <= 1.0 + 1e-6);
+        assert!((aside.x - home.x).hypot(aside.y - home.y) <= 1.0 + 1e-6);
         // Its heading kept (pi may come back as -pi).
         assert!((aside.yaw.cos() - home.yaw.cos()).abs() < 1e-6);
         assert!((aside.yaw.sin() - home.yaw.sin()).abs() < 1e-6);
