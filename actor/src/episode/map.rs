@@ -10,9 +10,9 @@ use taskfile::bridge::{PEN_X_M, PEN_Y_M, ROBOT_HALF_M};
 use crate::config::ActorConfig;
 use crate::planning::{CollisionMap, Obstacle};
 
-/// A free pose `dist` from `centre` facing it, as close to facing
-/// `preferred_yaw` as the map allows: the approach direction is turned in
-/// 15 degree steps up to `max_turn_deg` either way.
+/// A free pose `dist` from `centre` facing it, or farther out within the
+/// arm's reach (`dist + 0.15`, `dist + 0.3`), as close to facing
+/// `preferred_yaw` as the map allows ([`free_pose_facing_at`]).
 pub fn free_pose_facing(
     map: &CollisionMap,
     centre: (f64, f64),
@@ -20,14 +20,34 @@ pub fn free_pose_facing(
     dist: f64,
     max_turn_deg: f64,
 ) -> Option<Pose2> {
+    free_pose_facing_at(
+        map,
+        centre,
+        preferred_yaw,
+        &[dist, dist + 0.15, dist + 0.3],
+        max_turn_deg,
+    )
+}
+
+/// A free pose facing `centre` from one of `dists` (tried in order for
+/// each direction), as close to facing `preferred_yaw` as the map allows:
+/// the approach direction is turned in 15 degree steps up to
+/// `max_turn_deg` either way.
+pub fn free_pose_facing_at(
+    map: &CollisionMap,
+    centre: (f64, f64),
+    preferred_yaw: f64,
+    dists: &[f64],
+    max_turn_deg: f64,
+) -> Option<Pose2> {
     let steps = (max_turn_deg / 15.0).floor() as i32;
     (0..=steps)
         .flat_map(|k| if k == 0 { vec![0] } else { vec![k, -k] })
         .map(|k| preferred_yaw + f64::from(k) * 15f64.to_radians())
         .flat_map(|yaw| {
-            // Farther out too, within the arm's reach.
-            [dist, dist + 0.15, dist + 0.3]
-                .map(|d| Pose2::new(centre.0 - d * yaw.cos(), centre.1 - d * yaw.sin(), yaw))
+            dists
+                .iter()
+                .map(move |d| Pose2::new(centre.0 - d * yaw.cos(), centre.1 - d * yaw.sin(), yaw))
         })
         .find(|p| inside_pen(map, *p) && map.is_free(&Pose2::iso(*p)))
 }

@@ -5,13 +5,13 @@ use std::time::Duration;
 
 use nalgebra::Vector2;
 use parry2d::shape::Cuboid;
-use protocol::Pose2;
+use protocol::{Pose2, wrap_angle};
 use rand::rngs::StdRng;
 use rand::{Rng, SeedableRng};
 use shm_schemas::{CycleChannel, CycleKind, CycleMessage, Transport};
 
 use super::links::{Links, LoopError};
-use super::map::{free_pose_facing, inside_pen, with_object};
+use super::map::{free_pose_facing, free_pose_facing_at, with_object};
 use super::observation::body_of;
 use super::summary::Summary;
 use super::task::Task;
@@ -63,7 +63,8 @@ const BAG_HALF_M: f64 = 0.15;
 /// uniformly from `region` (`[x_min, y_min, x_max, y_max]`), clear of the
 /// robots at `others`, and a free pose 0.85 m short of it facing it: from
 /// `body`'s side, or where that pose is not free, from a side turned in 15
-/// degree steps up to 180 degrees either way. The robot waiting for the
+/// degree steps up to 180 degrees either way ([`free_pose_facing_at`]),
+/// its yaw wrapped to (-pi, pi]. The robot waiting for the
 /// reset often stands in the reset region and covers the straight approach
 /// of most of it; a point with no free approach is drawn again, up to
 /// [`DROP_DRAWS`] times. Each draw takes two numbers from `rng`, x then y,
@@ -75,7 +76,6 @@ pub(crate) fn carry_pose(
     body: Pose2,
     rng: &mut StdRng,
 ) -> Option<((f64, f64), Pose2)> {
-    use std::f64::consts::{PI, TAU};
     (0..DROP_DRAWS).find_map(|_| {
         let r = region;
         let drop = (rng.random_range(r[0]..=r[2]), rng.random_range(r[1]..=r[3]));
@@ -83,23 +83,14 @@ pub(crate) fn carry_pose(
             return None;
         }
         let straight = (drop.1 - body.y).atan2(drop.0 - body.x);
-        // 0, +15, -15, ..., +180 degrees (-180 is the same side).
-        (0..=12)
-            .flat_map(|k| if k == 0 { vec![0] } else { vec![k, -k] })
-            .take(24)
-            .map(|k| {
-                let yaw = straight + f64::from(k) * 15f64.to_radians();
-                if yaw > PI {
-                    yaw - TAU
-                } else if yaw <= -PI {
-                    yaw + TAU
-                } else {
-                    yaw
-                }
-            })
-            .map(|yaw| Pose2::new(drop.0 - 0.85 * yaw.cos(), drop.1 - 0.85 * yaw.sin(), yaw))
-            .find(|p| inside_pen(map, *p) && map.is_free(&Pose2::iso(*p)))
-            .map(|carry| (drop, carry))
+        let carry = free_pose_facing_at(map, drop, straight, &[0.85], 180.0)?;
+        Some((
+            drop,
+            Pose2 {
+                yaw: wrap_angle(carry.yaw),
+                ..carry
+            },
+        ))
     })
 }
 
@@ -125,15 +116,21 @@ pub(crate) fn home_pose(map: &CollisionMap, home: Pose2) -> Pose2 {
 
 impl ResetLoop<'_> {
     fn map(&mut self, bag: Option<(f64, f64)>) -> Result<CollisionMap, LoopError> {
+        let others = self.other_poses()?;
+        Ok(self.map_around(&others, bag))
+    }
+
+    /// The pen with the robots at `others` and the bag at `bag`.
+    fn map_around(&self, others: &[Pose2], bag: Option<(f64, f64)>) -> CollisionMap {
         let mut map = super::map::pen_map(self.cfg.safety_margin_m);
-        for pose in self.other_poses()? {
-            map = map.with_obstacle(robot_obstacle(pose));
+        for pose in others {
+            map = map.with_obstacle(robot_obstacle(*pose));
         }
         if let Some(b) = bag {
             // The bag itself (0.3 x 0.2 m): walked up to, not into.
             map = with_object(map, b, 0.15);
         }
-        Ok(map)
+        map
     }
 
     /// Where the other robots stand.
@@ -202,8 +199,8 @@ impl ResetLoop<'_> {
             let mut arrived = false;
             for _ in 0..self.cfg.grasp_attempts {
                 let body = body_of(&self.links.observe()?);
-                let map = self.map(None)?;
                 let others = self.other_poses()?;
+                let map = self.map_around(&others, None);
                 let Some((drop, carry)) =
                     carry_pose(&map, &others, self.cfg.reset_region, body, rng)
                 else {
