@@ -352,7 +352,9 @@ fn run(config: Config) -> anyhow::Result<()> {
             );
         }
     }
-    let path = config.run_dir.join(format!("actor-{}.json", config.robot));
+    let path = config
+        .run_dir
+        .join(runfiles::actor_summary_file(&config.robot));
     let json = serde_json::to_string_pretty(&summary)?;
     learner::atomic::write(&path, json.as_bytes())
         .with_context(|| format!("writing {}", path.display()))?;
@@ -622,8 +624,12 @@ fn recorder(config: &Config, every: u64) -> Option<actor::recording::Recorder> {
 }
 
 fn write_summary(config: &Config, summary: &actor::episode::Summary) -> anyhow::Result<()> {
-    let name = if config.eval { "eval" } else { "actor" };
-    let path = config.run_dir.join(format!("{name}-{}.json", config.robot));
+    let name = if config.eval {
+        runfiles::eval_summary_file(&config.robot)
+    } else {
+        runfiles::actor_summary_file(&config.robot)
+    };
+    let path = config.run_dir.join(name);
     let json = serde_json::to_string_pretty(summary)?;
     learner::atomic::write(&path, json.as_bytes())
         .with_context(|| format!("writing {}", path.display()))

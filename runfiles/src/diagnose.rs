@@ -11,7 +11,9 @@
 //! learner: `q_vs_return.png` (the critics' estimate at each episode's
 //! first step against the discounted return that followed),
 //! `entropy.png` (policy entropy and temperature) and `critic.png` (mean Q
-//! and critic loss) against samples.
+//! and critic loss) against samples. From the actors' summaries
+//! (`actor-<robot>.json`, written when an actor stops): the resets asked
+//! for and done, how many failed, and the interventions.
 
 use std::path::{Path, PathBuf};
 
@@ -103,8 +105,61 @@ pub fn diagnose(dir: &Path) -> Result<Diagnosis, DiagnoseError> {
         let records = read_records(path)?;
         robot_figures(robot, &records, &out, &mut d)?;
     }
+    actor_counters(dir, &mut d)?;
     learner_figures(dir, &out, &mut d)?;
     Ok(d)
+}
+
+/// The resets and interventions each actor's summary counts: a sweeping
+/// run whose resetting robot fails to put the bag back leaves it where
+/// the last episode did, near the target, and practises from there.
+fn actor_counters(dir: &Path, d: &mut Diagnosis) -> Result<(), DiagnoseError> {
+    let mut files: Vec<(String, PathBuf)> = std::fs::read_dir(dir)
+        .map_err(|e| DiagnoseError::Io(format!("{}: {e}", dir.display())))?
+        .filter_map(Result::ok)
+        .filter_map(|e| {
+            let name = e.file_name().to_string_lossy().into_owned();
+            let robot = name
+                .strip_prefix(crate::ACTOR_SUMMARY_PREFIX)?
+                .strip_suffix(crate::SUMMARY_SUFFIX)?
+                .to_owned();
+            Some((robot, e.path()))
+        })
+        .collect();
+    files.sort();
+    if files.is_empty() {
+        d.summary
+            .push("actors: no actor-<robot>.json (the actors had not stopped)".into());
+    }
+    for (robot, path) in files {
+        let text = std::fs::read_to_string(&path)
+            .map_err(|e| DiagnoseError::Io(format!("{}: {e}", path.display())))?;
+        let v: serde_json::Value = serde_json::from_str(&text)
+            .map_err(|e| DiagnoseError::Io(format!("{}: {e}", path.display())))?;
+        let count = |key: &str| v.get(key).and_then(serde_json::Value::as_u64).unwrap_or(0);
+        let role = v.get("role").and_then(|r| r.as_str()).unwrap_or("learn");
+        let (resets, failed) = (count("resets"), count("reset_failures"));
+        // A learning robot counts every request (failed ones included),
+        // the resetting robot the bags it put back and, apart, its failures.
+        let tries = if role == "reset" {
+            resets + failed
+        } else {
+            resets
+        };
+        let mut parts = Vec::new();
+        if tries > 0 {
+            parts.push(format!(
+                "resets {tries}, failed {failed} ({:.1} per 100)",
+                per_100(failed as usize, tries as usize)
+            ));
+        }
+        if role != "reset" {
+            parts.push(format!("interventions {}", count("interventions")));
+        }
+        d.summary
+            .push(format!("{robot} ({role}): {}", parts.join("; ")));
+    }
+    Ok(())
 }
 
 fn robot_figures(
@@ -497,6 +552,29 @@ mod tests {
         .expect("episodes.csv");
         let d = diagnose(&dir).expect("diagnosis");
         let text = d.summary.join("\n");
+        assert!(text.contains("actors: no actor-<robot>.json"), "{text}");
+        // The learning robot counts every request; the resetting robot
+        // what it put back and, apart, what it failed to.
+        std::fs::write(
+            dir.join(crate::actor_summary_file("spot-1")),
+            r#"{"role":"learn","resets":40,"reset_failures":10,"interventions":2}"#,
+        )
+        .expect("actor summary");
+        std::fs::write(
+            dir.join(crate::actor_summary_file("spot-2")),
+            r#"{"role":"reset","resets":30,"reset_failures":10,"interventions":0}"#,
+        )
+        .expect("actor summary");
+        let d = diagnose(&dir).expect("diagnosis");
+        let text = d.summary.join("\n");
+        assert!(
+            text.contains("spot-1 (learn): resets 40, failed 10 (25.0 per 100); interventions 2"),
+            "{text}"
+        );
+        assert!(
+            text.contains("spot-2 (reset): resets 40, failed 10 (25.0 per 100)\n"),
+            "{text}"
+        );
         assert!(
             text.contains("skipped:     5 (10.0 per 100 episodes)"),
             "{text}"
