@@ -80,19 +80,11 @@ fn per_100(n: usize, of: usize) -> f64 {
 /// Diagnoses the run in `dir`.
 pub fn diagnose(dir: &Path) -> Result<Diagnosis, DiagnoseError> {
     let io = |what: &Path, e: std::io::Error| DiagnoseError::Io(format!("{}: {e}", what.display()));
-    let mut robots: Vec<(String, PathBuf)> = std::fs::read_dir(dir)
-        .map_err(|e| io(dir, e))?
-        .filter_map(Result::ok)
-        .filter_map(|e| {
-            let name = e.file_name().to_string_lossy().into_owned();
-            let robot = name
-                .strip_prefix(crate::EPISODE_RECORDS_PREFIX)?
-                .strip_suffix(crate::EPISODE_RECORDS_SUFFIX)?
-                .to_owned();
-            Some((robot, e.path()))
-        })
-        .collect();
-    robots.sort();
+    let robots = per_robot(
+        dir,
+        crate::EPISODE_RECORDS_PREFIX,
+        crate::EPISODE_RECORDS_SUFFIX,
+    )?;
     if robots.is_empty() {
         return Err(DiagnoseError::NoRecords {
             dir: dir.to_owned(),
@@ -110,23 +102,31 @@ pub fn diagnose(dir: &Path) -> Result<Diagnosis, DiagnoseError> {
     Ok(d)
 }
 
-/// The resets and interventions each actor's summary counts: a sweeping
-/// run whose resetting robot fails to put the bag back leaves it where
-/// the last episode did, near the target, and practises from there.
-fn actor_counters(dir: &Path, d: &mut Diagnosis) -> Result<(), DiagnoseError> {
+/// The files of `dir` named `<prefix><robot><suffix>`, with their robot,
+/// in the robots' order.
+fn per_robot(
+    dir: &Path,
+    prefix: &str,
+    suffix: &str,
+) -> Result<Vec<(String, PathBuf)>, DiagnoseError> {
     let mut files: Vec<(String, PathBuf)> = std::fs::read_dir(dir)
         .map_err(|e| DiagnoseError::Io(format!("{}: {e}", dir.display())))?
         .filter_map(Result::ok)
         .filter_map(|e| {
             let name = e.file_name().to_string_lossy().into_owned();
-            let robot = name
-                .strip_prefix(crate::ACTOR_SUMMARY_PREFIX)?
-                .strip_suffix(crate::SUMMARY_SUFFIX)?
-                .to_owned();
+            let robot = name.strip_prefix(prefix)?.strip_suffix(suffix)?.to_owned();
             Some((robot, e.path()))
         })
         .collect();
     files.sort();
+    Ok(files)
+}
+
+/// The resets and interventions each actor's summary counts: a sweeping
+/// run whose resetting robot fails to put the bag back leaves it where
+/// the last episode did, near the target, and practises from there.
+fn actor_counters(dir: &Path, d: &mut Diagnosis) -> Result<(), DiagnoseError> {
+    let files = per_robot(dir, crate::ACTOR_SUMMARY_PREFIX, crate::SUMMARY_SUFFIX)?;
     if files.is_empty() {
         d.summary
             .push("actors: no actor-<robot>.json (the actors had not stopped)".into());
