@@ -592,13 +592,21 @@ fn the_sweep_task_learns_end_to_end_in_the_playpen() {
         .unwrap_or_else(|e| panic!("{e}"))
         .rows();
     assert!(rows > 2, "metrics.csv has {rows} rows");
-    check_diagnosis(&dir, sweeper["episodes"].as_u64().expect("episodes"));
+    let text = check_diagnosis(&dir, sweeper["episodes"].as_u64().expect("episodes"));
+    // diagnose counts the resets the actors' summaries hold.
+    let count = |v: &serde_json::Value, k: &str| v[k].as_u64().expect(k);
+    let tried = count(&resetter, "resets") + count(&resetter, "reset_failures");
+    assert!(
+        text.contains(&format!("spot-2 (reset): resets {tried}, failed ")),
+        "{text}"
+    );
+    assert!(text.contains("spot-1 (learn): resets "), "{text}");
 }
 
 /// The run's episode records agree with the actor's counts, every episode
 /// that ran to its end is terminal for the learner (only one cut short
-/// bootstraps), and `diagnose` draws its figures.
-fn check_diagnosis(dir: &std::path::Path, episodes: u64) {
+/// bootstraps), and `diagnose` draws its figures; what it printed.
+fn check_diagnosis(dir: &std::path::Path, episodes: u64) -> String {
     use runfiles::record::{EndReason, TdEnd};
     let records =
         runfiles::record::read_records(&dir.join(runfiles::episode_records_file("spot-1")))
@@ -650,6 +658,7 @@ fn check_diagnosis(dir: &std::path::Path, episodes: u64) {
             "diagnose drew no {f}:\n{text}"
         );
     }
+    text.into_owned()
 }
 
 #[test]
