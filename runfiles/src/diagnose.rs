@@ -77,9 +77,13 @@ fn per_100(n: usize, of: usize) -> f64 {
     100.0 * n as f64 / of as f64
 }
 
+/// A file at `what` that could not be read, parsed or written.
+fn io(what: &Path, e: impl std::fmt::Display) -> DiagnoseError {
+    DiagnoseError::Io(format!("{}: {e}", what.display()))
+}
+
 /// Diagnoses the run in `dir`.
 pub fn diagnose(dir: &Path) -> Result<Diagnosis, DiagnoseError> {
-    let io = |what: &Path, e: std::io::Error| DiagnoseError::Io(format!("{}: {e}", what.display()));
     let robots = per_robot(
         dir,
         crate::EPISODE_RECORDS_PREFIX,
@@ -110,7 +114,7 @@ fn per_robot(
     suffix: &str,
 ) -> Result<Vec<(String, PathBuf)>, DiagnoseError> {
     let mut files: Vec<(String, PathBuf)> = std::fs::read_dir(dir)
-        .map_err(|e| DiagnoseError::Io(format!("{}: {e}", dir.display())))?
+        .map_err(|e| io(dir, e))?
         .filter_map(Result::ok)
         .filter_map(|e| {
             let name = e.file_name().to_string_lossy().into_owned();
@@ -132,10 +136,8 @@ fn actor_counters(dir: &Path, d: &mut Diagnosis) -> Result<(), DiagnoseError> {
             .push("actors: no actor-<robot>.json (the actors had not stopped)".into());
     }
     for (robot, path) in files {
-        let text = std::fs::read_to_string(&path)
-            .map_err(|e| DiagnoseError::Io(format!("{}: {e}", path.display())))?;
-        let v: serde_json::Value = serde_json::from_str(&text)
-            .map_err(|e| DiagnoseError::Io(format!("{}: {e}", path.display())))?;
+        let text = std::fs::read_to_string(&path).map_err(|e| io(&path, e))?;
+        let v: serde_json::Value = serde_json::from_str(&text).map_err(|e| io(&path, e))?;
         let count = |key: &str| v.get(key).and_then(serde_json::Value::as_u64).unwrap_or(0);
         let role = v.get("role").and_then(|r| r.as_str()).unwrap_or("learn");
         let (resets, failed) = (count("resets"), count("reset_failures"));
