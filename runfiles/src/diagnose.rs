@@ -577,6 +577,14 @@ mod tests {
             text.contains("spot-2 (reset): resets 40, failed 10 (25.0 per 100)\n"),
             "{text}"
         );
+        // A summary that is not JSON is an error that names it, and the
+        // file is left as it was.
+        let broken = dir.join(crate::actor_summary_file("spot-3"));
+        std::fs::write(&broken, "{\"role\":").expect("broken summary");
+        let err = diagnose(&dir).expect_err("a broken summary").to_string();
+        assert!(err.contains("actor-spot-3.json"), "{err}");
+        assert_eq!(std::fs::read(&broken).expect("kept"), b"{\"role\":");
+        std::fs::remove_file(&broken).expect("remove");
         assert!(
             text.contains("skipped:     5 (10.0 per 100 episodes)"),
             "{text}"
