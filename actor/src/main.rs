@@ -560,6 +560,7 @@ fn run_robot(config: Config) -> anyhow::Result<()> {
                         frame_stack: config.observation.frame_stack,
                     })
                 },
+                sees_object: config.observation.profile.sees_object(),
             };
             let result = run.run(&mut summary);
             run.close(&mut summary);

@@ -96,6 +96,23 @@ struct Args {
     /// --samples and --eval-episodes), for a change in what they report.
     #[arg(long, conflicts_with = "eval_only")]
     report_only: bool,
+    /// The observation profile of every run (launch's `--profile`):
+    /// `state` (the default) or `proprio`, the ablation whose policies are
+    /// not given the object's estimated state. One table holds one
+    /// profile; `--eval-only` and `--report-only` keep the earlier table's.
+    #[arg(long, value_parser = [PROFILES[0], PROFILES[1]])]
+    profile: Option<String>,
+}
+
+/// The observation profiles a table can be made in on the CPU (the pixel
+/// profile's learner is too slow there).
+const PROFILES: [&str; 2] = ["state", "proprio"];
+
+impl Args {
+    /// The profile of this table's runs.
+    fn profile(&self) -> &str {
+        self.profile.as_deref().unwrap_or(PROFILES[0])
+    }
 }
 
 fn main() -> std::process::ExitCode {
@@ -180,6 +197,21 @@ fn run(mut args: Args) -> anyhow::Result<()> {
         .and_then(|v| serde_json::from_value(v.get("rows")?.clone()).ok())
         .unwrap_or_default();
     rows.retain(|r| r.samples_budget == args.samples && r.eval_budget == args.eval_episodes);
+    // A table made before profiles were recorded holds state rows.
+    let earlier_profile = earlier_table.as_ref().map(|v| {
+        v.get("profile")
+            .and_then(|p| p.as_str())
+            .unwrap_or(PROFILES[0])
+    });
+    match (&args.profile, earlier_profile) {
+        (Some(p), Some(e)) if p != e && !rows.is_empty() => anyhow::bail!(
+            "--profile {p}: {} holds rows of the {e} profile; one table holds one profile \
+             (give another --out)",
+            args.out.join("table2.json").display()
+        ),
+        (None, Some(e)) => args.profile = Some(e.to_owned()),
+        _ => {}
+    }
     // Nothing is trained again: the header (and each evaluation's time
     // cap) repeats the earlier invocation's cap, not this one's.
     if (args.report_only || args.eval_only)
@@ -438,6 +470,8 @@ fn one(
                 (args.max_minutes * 60.0).to_string(),
                 "--seed".to_owned(),
                 seed.to_string(),
+                "--profile".to_owned(),
+                args.profile().to_owned(),
             ],
         )?;
         row.train_s = t0.elapsed().as_secs_f64();
@@ -467,6 +501,8 @@ fn one(
         // A stuck evaluation still ends.
         "--duration".to_owned(),
         (args.max_minutes * 60.0).to_string(),
+        "--profile".to_owned(),
+        args.profile().to_owned(),
     ];
     if let Some(w) = &weights {
         eval_args.extend(["--weights".to_owned(), w.display().to_string()]);

@@ -120,6 +120,7 @@ pub(crate) fn table2_json(args: &Args, rows: &[Row]) -> serde_json::Value {
         "seeds": seed_span(rows),
         "eval_episodes": args.eval_episodes,
         "max_minutes_per_run": args.max_minutes,
+        "profile": args.profile(),
         "rows": rows,
     })
 }
@@ -131,12 +132,12 @@ pub(crate) fn table2_md(args: &Args, tasks: &[String], modes: &[String], rows: &
     md.push_str("# Table 2 in the simulated playpen\n\n");
     md.push_str(&format!(
         "Written by `deploy/experiments table2 --samples {} --seeds {} --eval-episodes {} \
-         --max-minutes {}{}`. Success rate of the final policy over {} deterministic \
+         --max-minutes {}{}{}`. Success rate of the final policy over {} deterministic \
          evaluation episodes per seed, each from the scene's initial state with the object \
          moved near the opposite goal (sweeping: the bag dropped at a random point of the \
          reset region; the dustpan lying where the scene puts it); every started episode \
          counts, a failed grasp or a lost detection is a failure. Training used the \
-         `state` observation profile on this machine's CPU with at most {} samples per run \
+         `{}` observation profile on this machine's CPU with at most {} samples per run \
          (the Samples row gives what each run reached); Only Prior is evaluated without \
          training. Cells: mean success over seeds (successes / attempts; the 95 % Wilson \
          interval of the pooled episodes, in percent).\n\n",
@@ -149,7 +150,12 @@ pub(crate) fn table2_md(args: &Args, tasks: &[String], modes: &[String], rows: &
         } else {
             String::new()
         },
+        match args.profile() {
+            "state" => String::new(),
+            p => format!(" --profile {p}"),
+        },
         args.eval_episodes,
+        args.profile(),
         args.samples,
     ));
     let per_task = |md: &mut String, cell_of: &dyn Fn(&str, &str) -> String| {

@@ -30,8 +30,10 @@ pub struct Args {
     /// Train on CUDA device N instead of the CPU.
     #[arg(long)]
     pub gpu: Option<usize>,
-    /// Observation profile: state (vectors; the default on the CPU) or
-    /// pixels (the paper's image set plus vectors; the default with --gpu).
+    /// Observation profile: state (vectors; the default on the CPU),
+    /// pixels (the paper's image set plus vectors; the default with --gpu)
+    /// or proprio (body, hand and goal only: an ablation without the
+    /// object's estimated state).
     #[arg(long, value_parser = parse_profile)]
     pub profile: Option<Profile>,
     /// Folder holding the learner and actor binaries (default: this binary's folder).
@@ -130,6 +132,8 @@ pub enum Profile {
     State,
     /// The paper's image set plus vectors (the default with `--gpu`).
     Pixels,
+    /// Body, hand and goal, without the object's estimate nor images.
+    Proprio,
 }
 
 impl Profile {
@@ -138,6 +142,7 @@ impl Profile {
         match self {
             Self::State => "state",
             Self::Pixels => "pixels",
+            Self::Proprio => "proprio",
         }
     }
 }
@@ -161,7 +166,7 @@ pub enum ValueError {
     #[error("--mode {0:?}: expected one of {expected}", expected = spellings::<Mode>())]
     Mode(String),
     /// `--profile` is none of [`Profile`]'s spellings.
-    #[error("--profile {0:?}: expected state or pixels")]
+    #[error("--profile {0:?}: expected one of {expected}", expected = spellings::<Profile>())]
     Profile(String),
 }
 
@@ -219,7 +224,7 @@ mod tests {
         );
         assert_eq!(
             parse_profile("rgbd").unwrap_err().to_string(),
-            "--profile \"rgbd\": expected state or pixels"
+            "--profile \"rgbd\": expected one of state, pixels, proprio"
         );
         // Case matters, as it did when these were plain strings.
         assert!(parse_mode("Ours").is_err());

@@ -19,16 +19,29 @@ pub enum ObservationProfile {
     State,
     /// The paper's image set plus vectors.
     Pixels,
+    /// Vectors without the object: body pose, hand pose and goal, no
+    /// estimated object state and no images. An ablation: the paper's
+    /// policies find the object in their images, and this profile shows
+    /// what a policy does that is not told where the object is.
+    Proprio,
 }
 
 impl ObservationProfile {
-    /// The profile called `name` (`state` or `pixels`), as configs spell it.
+    /// The profile called `name` (`state`, `pixels` or `proprio`), as
+    /// configs spell it.
     pub fn from_name(name: &str) -> Option<Self> {
         match name {
             "state" => Some(Self::State),
             "pixels" => Some(Self::Pixels),
+            "proprio" => Some(Self::Proprio),
             _ => None,
         }
+    }
+
+    /// Whether the vector observation gives the estimated object state
+    /// (every profile but `proprio`).
+    pub fn sees_object(self) -> bool {
+        self != Self::Proprio
     }
 }
 
@@ -141,7 +154,7 @@ impl ObservationConfig {
     /// The frames each transition carries in this profile.
     pub fn frame_layout(&self) -> FrameLayout {
         match self.profile {
-            ObservationProfile::State => FrameLayout::empty(),
+            ObservationProfile::State | ObservationProfile::Proprio => FrameLayout::empty(),
             ObservationProfile::Pixels => {
                 let descs: Vec<FrameSourceDesc> = self
                     .sources
@@ -197,6 +210,16 @@ mod tests {
         let c = parse("[observation]\nprofile = \"state\"\nvector_dim = 20\n").expect("valid");
         assert_eq!(c.frame_layout().sources().len(), 0);
         assert_eq!(c.vector_dim, 20);
+    }
+
+    #[test]
+    fn the_proprio_profile_has_no_frames_and_hides_the_object() {
+        let c = parse("[observation]\nprofile = \"proprio\"\n").expect("valid");
+        assert_eq!(c.profile, ObservationProfile::Proprio);
+        assert_eq!(c.frame_layout().sources().len(), 0);
+        assert!(!c.profile.sees_object());
+        assert!(ObservationProfile::State.sees_object());
+        assert!(ObservationProfile::Pixels.sees_object());
     }
 
     #[test]

@@ -468,6 +468,21 @@ fn experiments_stopped_by_sigterm_stops_its_run_and_keeps_the_finished_cells() {
     let first_log = std::fs::read_to_string(out.join("experiments-first.log")).unwrap_or_default();
     assert!(status.success(), "{status}:\n{first_log}");
     assert_eq!(rows(), [sweep("only-prior"), sweep("ours")]);
+    assert_eq!(json(&out.join("table2.json"))["profile"], "state");
+    // One table holds one profile: the ablation without the object is
+    // refused into it, naming both, before anything runs.
+    let mixed = Command::new(workspace_bin("experiments"))
+        .args(table2("ours", "0.25"))
+        .args(["--profile", "proprio"])
+        .output()
+        .expect("experiments runs");
+    let err = String::from_utf8_lossy(&mixed.stderr);
+    assert_eq!(mixed.status.code(), Some(2), "{err}");
+    assert!(
+        err.contains("--profile proprio") && err.contains("rows of the state profile"),
+        "{err}"
+    );
+    assert_eq!(rows(), [sweep("only-prior"), sweep("ours")]);
     // Ours again into the same table, uncapped (its row would be replaced
     // when it finished): its training is under way when the signal comes.
     let mut child = spawn_logged(

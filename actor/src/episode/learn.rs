@@ -72,6 +72,9 @@ pub struct LearnLoop<'a> {
     pub last_object: Option<rpb::ObjectState>,
     /// The pixel profile's frames (None: the state profile).
     pub pixels: Option<PixelObservation>,
+    /// Whether the vector observation gives the object's estimated state
+    /// (false in the `proprio` profile).
+    pub sees_object: bool,
     /// Where each episode's record goes (`episodes-<robot>.jsonl`).
     pub records: Option<super::record::EpisodeLog>,
     /// The run's rerun recording (none: nothing recorded).

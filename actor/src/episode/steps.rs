@@ -178,8 +178,8 @@ impl LearnLoop<'_> {
             hand_of(&obs0),
             &object,
             goal,
-            0,
-            self.horizon,
+            (0, self.horizon),
+            self.sees_object,
         );
         let frames = self.first_frames(goal)?;
         let recorded = self.recorder.as_ref().is_some_and(|r| r.records(episode));
@@ -394,8 +394,8 @@ impl LearnLoop<'_> {
             hand_of(&after),
             &run.object,
             goal,
-            step + 1,
-            self.horizon,
+            (step + 1, self.horizon),
+            self.sees_object,
         );
         let stop_early = self
             .task

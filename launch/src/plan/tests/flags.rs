@@ -91,6 +91,16 @@ fn an_explicit_profile_wins_over_the_device_default() {
         Some("pixels")
     );
     assert!(line(&p, "learner").contains(&"--cpu".to_owned()));
+    // The ablation without the object reaches the learner and every actor.
+    let p = plan_of(&["--profile", "proprio"]);
+    assert_eq!(p.profile, Profile::Proprio);
+    for name in ["learner", "actor-spot-1", "actor-spot-2"] {
+        assert_eq!(
+            value_of(&p, name, "--profile").as_deref(),
+            Some("proprio"),
+            "{name}"
+        );
+    }
 }
 
 #[test]
