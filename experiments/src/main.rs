@@ -197,7 +197,9 @@ fn run(mut args: Args) -> anyhow::Result<()> {
         .and_then(|v| serde_json::from_value(v.get("rows")?.clone()).ok())
         .unwrap_or_default();
     rows.retain(|r| r.samples_budget == args.samples && r.eval_budget == args.eval_episodes);
-    // A table made before profiles were recorded holds state rows.
+    // A table made before profiles were recorded holds state rows. The
+    // rows kept fix the profile: a --profile that differs is refused, none
+    // takes theirs.
     let earlier_profile = earlier_table.as_ref().map(|v| {
         v.get("profile")
             .and_then(|p| p.as_str())
@@ -209,7 +211,7 @@ fn run(mut args: Args) -> anyhow::Result<()> {
              (give another --out)",
             args.out.join("table2.json").display()
         ),
-        (None, Some(e)) => args.profile = Some(e.to_owned()),
+        (None, Some(e)) if !rows.is_empty() => args.profile = Some(e.to_owned()),
         _ => {}
     }
     // Nothing is trained again: the header (and each evaluation's time
