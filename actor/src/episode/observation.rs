@@ -97,15 +97,19 @@ mod tests {
         (f64::from(a) - b).abs() < 1e-5
     }
 
-    #[test]
-    fn the_vector_has_the_documented_layout() {
-        let body = Pose2::new(3.0, 2.5, 0.0);
-        let hand = HandPose {
+    fn a_hand() -> HandPose {
+        HandPose {
             x: 0.9,
             y: -0.1,
             z: 0.4,
             yaw: 0.2,
-        };
+        }
+    }
+
+    #[test]
+    fn the_vector_has_the_documented_layout() {
+        let body = Pose2::new(3.0, 2.5, 0.0);
+        let hand = a_hand();
         let object = state(4.0, 3.0, 0.5, 0.7);
         let goal = state(5.0, 3.0, 0.5, 0.0);
         let o = observation(body, hand, &object, &goal, (0, 10), true);
@@ -140,12 +144,7 @@ mod tests {
     #[test]
     fn without_the_object_nothing_of_its_estimate_is_given() {
         let body = Pose2::new(1.0, 1.0, std::f64::consts::FRAC_PI_2);
-        let hand = HandPose {
-            x: 0.9,
-            y: -0.1,
-            z: 0.4,
-            yaw: 0.2,
-        };
+        let hand = a_hand();
         let goal = state(3.0, 4.0, 0.3, 0.0);
         let seen =
             |object: &rpb::ObjectState| observation(body, hand, object, &goal, (2, 8), false);

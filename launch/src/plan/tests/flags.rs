@@ -54,6 +54,17 @@ fn the_seed_reaches_the_playpen_the_learner_and_the_actors() {
     assert_eq!(line(&p, "robot-bridge")[7..], ["--seed", "42"]);
 }
 
+/// The learner and both actors are told `--profile PROFILE`.
+fn learner_and_actors_get_profile(p: &Plan, profile: &str) {
+    for name in ["learner", "actor-spot-1", "actor-spot-2"] {
+        assert_eq!(
+            value_of(p, name, "--profile").as_deref(),
+            Some(profile),
+            "{name}"
+        );
+    }
+}
+
 #[test]
 fn a_gpu_trains_the_learner_on_it_with_pixels_by_default() {
     let p = plan_of(&["--gpu", "1"]);
@@ -61,13 +72,7 @@ fn a_gpu_trains_the_learner_on_it_with_pixels_by_default() {
     assert_eq!(value_of(&p, "learner", "--gpu").as_deref(), Some("1"));
     assert!(!l.contains(&"--cpu".to_owned()), "{l:?}");
     assert_eq!(p.profile, Profile::Pixels);
-    for name in ["learner", "actor-spot-1", "actor-spot-2"] {
-        assert_eq!(
-            value_of(&p, name, "--profile").as_deref(),
-            Some("pixels"),
-            "{name}"
-        );
-    }
+    learner_and_actors_get_profile(&p, "pixels");
     for name in ["robot-bridge", "reward-server", "actor-spot-1"] {
         assert_eq!(value_of(&p, name, "--gpu"), None, "{name}");
         assert_eq!(
@@ -94,13 +99,7 @@ fn an_explicit_profile_wins_over_the_device_default() {
     // The ablation without the object reaches the learner and every actor.
     let p = plan_of(&["--profile", "proprio"]);
     assert_eq!(p.profile, Profile::Proprio);
-    for name in ["learner", "actor-spot-1", "actor-spot-2"] {
-        assert_eq!(
-            value_of(&p, name, "--profile").as_deref(),
-            Some("proprio"),
-            "{name}"
-        );
-    }
+    learner_and_actors_get_profile(&p, "proprio");
 }
 
 #[test]
