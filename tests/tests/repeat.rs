@@ -138,6 +138,15 @@ fn the_checked_in_longer_table_repeats_from_its_checked_in_policies() {
     repeats(&results, "repeat-table-10k");
 }
 
+/// The ablation without the object (`--profile proprio`, which the table
+/// records and `--eval-only` keeps) repeats too.
+#[test]
+fn the_checked_in_table_without_the_object_repeats_from_its_checked_in_policies() {
+    let results = repo_root().join("results").join("10k-proprio");
+    assert_eq!(json(&results.join("table2.json"))["profile"], "proprio");
+    repeats(&results, "repeat-table-proprio");
+}
+
 /// `experiments table2 --eval-only` over the table in `results` (a copy of
 /// it: the evaluation folders are rewritten) repeats every row.
 fn repeats(results: &Path, scratch: &str) {
