@@ -100,7 +100,7 @@ struct Args {
     /// `state` (the default) or `proprio`, the ablation whose policies are
     /// not given the object's estimated state. One table holds one
     /// profile; `--eval-only` and `--report-only` keep the earlier table's.
-    #[arg(long, value_parser = [PROFILES[0], PROFILES[1]])]
+    #[arg(long, value_parser = PROFILES)]
     profile: Option<String>,
 }
 
