@@ -99,6 +99,13 @@ pub struct ActorConfig {
     pub combine: Combine,
     /// Sequential: steps the prior controls first (the paper's L).
     pub prior_steps: u32,
+    /// Sequential: the policy takes over at once, before `prior_steps`,
+    /// after a prior step that asked the base to move and left the
+    /// object's estimate within this distance of where it was, metres (a
+    /// chair jammed against the table: the prior's model does not know
+    /// the chair, and would push on for the rest of its steps). 0: the
+    /// prior keeps all of its steps.
+    pub prior_stall_m: f64,
     /// Separate: prior episodes collected before the policy's.
     pub prior_episodes: u64,
     /// Episodes per goal before the goal cycle switches (the paper's K);
@@ -159,6 +166,7 @@ impl Default for ActorConfig {
             mode: RunMode::Ours,
             combine: Combine::Sequential,
             prior_steps: 8,
+            prior_stall_m: 0.0,
             prior_episodes: 20,
             episodes_per_goal: 5,
             early_stop: false,
@@ -238,6 +246,13 @@ impl ActorConfig {
             if addr.trim().is_empty() || !addr.contains(':') {
                 return bad(key, addr.clone(), "must be host:port");
             }
+        }
+        if !(self.prior_stall_m.is_finite() && (0.0..=1.0).contains(&self.prior_stall_m)) {
+            return bad(
+                "prior_stall_m",
+                self.prior_stall_m.to_string(),
+                "must be within 0..=1 (0: the prior keeps all its steps)",
+            );
         }
         if self.episodes_per_goal == 0 {
             return bad("episodes_per_goal", "0".into(), "must be at least 1");

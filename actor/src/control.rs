@@ -19,6 +19,34 @@ pub enum PolicyMode {
     Residual,
 }
 
+impl PolicyMode {
+    /// The mode once the prior stalled at step `stalled` (none: it has
+    /// not): a sequential prior's turn ends after that step.
+    pub fn after_stall(self, stalled: Option<u32>) -> Self {
+        match (self, stalled) {
+            (Self::Sequential { prior_steps }, Some(step)) => Self::Sequential {
+                prior_steps: prior_steps.min(step + 1),
+            },
+            (mode, _) => mode,
+        }
+    }
+}
+
+/// Whether a prior step stalled: it asked the base to move (at least a
+/// quarter of a step's limit along an axis or in the turn) and the
+/// object's estimate moved less than `stall_m` (x, y) during it. `stall_m`
+/// 0 never stalls.
+pub fn prior_stalled(
+    prior_action: &[f32],
+    before: [f64; 2],
+    after: [f64; 2],
+    stall_m: f64,
+) -> bool {
+    let asked = prior_action.iter().take(3).any(|a| a.abs() >= 0.25);
+    let moved = (after[0] - before[0]).hypot(after[1] - before[1]);
+    stall_m > 0.0 && asked && moved < stall_m
+}
+
 /// The action to apply at `step` and which controller produced it.
 /// Actions live in [-1, 1] per dimension; a residual sum is clipped there.
 pub fn compose(
@@ -153,6 +181,47 @@ mod tests {
         assert_eq!(
             compose(mode, 3, &prior, &policy),
             (policy.to_vec(), Controller::Policy)
+        );
+    }
+
+    #[test]
+    fn a_stalled_prior_hands_over_after_its_stalled_step() {
+        let mode = PolicyMode::Sequential { prior_steps: 8 };
+        let (prior, policy) = ([0.5, -0.5], [0.1, 0.2]);
+        let stalled = mode.after_stall(Some(2));
+        assert_eq!(stalled, PolicyMode::Sequential { prior_steps: 3 });
+        assert_eq!(compose(stalled, 2, &prior, &policy).1, Controller::Prior);
+        assert_eq!(compose(stalled, 3, &prior, &policy).1, Controller::Policy);
+        assert_eq!(mode.after_stall(None), mode);
+        // A stall after the prior's turn changes nothing; other modes none.
+        assert_eq!(mode.after_stall(Some(12)), mode);
+        assert_eq!(
+            PolicyMode::Residual.after_stall(Some(0)),
+            PolicyMode::Residual
+        );
+    }
+
+    #[test]
+    fn a_prior_stalls_when_it_asks_to_move_and_the_object_stays() {
+        let push = [0.6, 1.0, 0.0, 0.0, 0.0];
+        assert!(prior_stalled(&push, [4.0, 2.5], [4.01, 2.49], 0.05));
+        assert!(
+            !prior_stalled(&push, [4.0, 2.5], [4.1, 2.5], 0.05),
+            "it moved"
+        );
+        // Standing still (a prior at its goal) is not a stall.
+        let still = [0.1, 0.0, -0.2, 0.0, 0.0];
+        assert!(!prior_stalled(&still, [4.0, 2.5], [4.0, 2.5], 0.05));
+        // A turn alone asks for motion.
+        assert!(prior_stalled(
+            &[0.0, 0.0, 0.5],
+            [4.0, 2.5],
+            [4.0, 2.5],
+            0.05
+        ));
+        assert!(
+            !prior_stalled(&push, [4.0, 2.5], [4.0, 2.5], 0.0),
+            "0: never"
         );
     }
 

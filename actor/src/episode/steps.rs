@@ -20,7 +20,7 @@ use super::record::{EndReason, EpisodeRecord, TdEnd, controller_name};
 use super::summary::Summary;
 use super::task::{Prior, StepView};
 use crate::config::{Combine, EpisodeControl, RunMode};
-use crate::control::{PolicyMode, compose, learned_action};
+use crate::control::{PolicyMode, compose, learned_action, prior_stalled};
 use crate::recording::StepFrame;
 use crate::safety::{BaseCommand, SafetyLayer};
 use crate::video::EpisodeVideo;
@@ -31,6 +31,9 @@ struct Ongoing {
     object: rpb::ObjectState,
     grip_z: f64,
     mode: Option<PolicyMode>,
+    /// The step at which a sequential prior stalled (none: it has not);
+    /// the policy acts from the next.
+    stalled: Option<u32>,
     prior_data: bool,
     prior: Box<dyn Prior>,
     safety: SafetyLayer,
@@ -190,6 +193,7 @@ impl LearnLoop<'_> {
             object,
             grip_z,
             mode,
+            stalled: None,
             prior_data,
             prior,
             safety,
@@ -278,7 +282,12 @@ impl LearnLoop<'_> {
         self.rig.links.times.policy += started.elapsed().as_secs_f64();
         let (action, controller) = match run.mode {
             None => (prior_action.clone(), Controller::Prior),
-            Some(m) => compose(m, step, &prior_action, &policy_action),
+            Some(m) => compose(
+                m.after_stall(run.stalled),
+                step,
+                &prior_action,
+                &policy_action,
+            ),
         };
         let scale = self.rig.scale;
         let mut command = command_of(self.task.action_space(), &action, hand, run.grip_z, scale);
@@ -386,6 +395,25 @@ impl LearnLoop<'_> {
         scored: &Scored,
         summary: &mut Summary,
     ) -> Result<After, LoopError> {
+        let stall_m = self.rig.cfg.prior_stall_m;
+        if acted.controller == Controller::Prior
+            && run.stalled.is_none()
+            && run.mode.is_some()
+            && prior_stalled(
+                &acted.prior_action,
+                [run.object.x, run.object.y],
+                [scored.state.x, scored.state.y],
+                stall_m,
+            )
+        {
+            run.stalled = Some(step);
+            tracing::info!(
+                episode = run.episode,
+                step,
+                "the prior stalled (the {} stayed within {stall_m} m); the policy takes over",
+                self.task.object()
+            );
+        }
         run.object = scored.state;
         self.last_object = Some(scored.state);
         let after = self.rig.links.observe()?;
