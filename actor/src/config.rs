@@ -324,6 +324,29 @@ mod tests {
         assert!(!never.needs_intervention(false, 100));
     }
 
+    #[test]
+    fn a_prior_stall_distance_outside_0_to_1_is_refused_by_name() {
+        let path = Path::new("deploy/tasks/chair-tablemiddle.toml");
+        for bad in [-0.01, 1.5, f64::NAN] {
+            let cfg = ActorConfig {
+                prior_stall_m: bad,
+                ..ActorConfig::default()
+            };
+            let e = cfg.validate(path).expect_err("refused").to_string();
+            assert!(
+                e.contains("prior_stall_m") && e.contains(&bad.to_string()),
+                "{e}"
+            );
+        }
+        for good in [0.0, 0.05, 1.0] {
+            let cfg = ActorConfig {
+                prior_stall_m: good,
+                ..ActorConfig::default()
+            };
+            assert!(cfg.validate(path).is_ok(), "{good}");
+        }
+    }
+
     fn with(mode: RunMode, combine: Combine) -> ActorConfig {
         ActorConfig {
             mode,
