@@ -20,14 +20,14 @@ pub enum PolicyMode {
 }
 
 impl PolicyMode {
-    /// The mode once the prior stalled at step `stalled` (none: it has
-    /// not): a sequential prior's turn ends after that step.
-    pub fn after_stall(self, stalled: Option<u32>) -> Self {
-        match (self, stalled) {
-            (Self::Sequential { prior_steps }, Some(step)) => Self::Sequential {
+    /// The mode once the prior stalled at `step`: a sequential prior's
+    /// turn ends after that step.
+    pub fn after_stall(self, step: u32) -> Self {
+        match self {
+            Self::Sequential { prior_steps } => Self::Sequential {
                 prior_steps: prior_steps.min(step + 1),
             },
-            (mode, _) => mode,
+            mode => mode,
         }
     }
 }
@@ -188,17 +188,13 @@ mod tests {
     fn a_stalled_prior_hands_over_after_its_stalled_step() {
         let mode = PolicyMode::Sequential { prior_steps: 8 };
         let (prior, policy) = ([0.5, -0.5], [0.1, 0.2]);
-        let stalled = mode.after_stall(Some(2));
+        let stalled = mode.after_stall(2);
         assert_eq!(stalled, PolicyMode::Sequential { prior_steps: 3 });
         assert_eq!(compose(stalled, 2, &prior, &policy).1, Controller::Prior);
         assert_eq!(compose(stalled, 3, &prior, &policy).1, Controller::Policy);
-        assert_eq!(mode.after_stall(None), mode);
         // A stall after the prior's turn changes nothing; other modes none.
-        assert_eq!(mode.after_stall(Some(12)), mode);
-        assert_eq!(
-            PolicyMode::Residual.after_stall(Some(0)),
-            PolicyMode::Residual
-        );
+        assert_eq!(mode.after_stall(12), mode);
+        assert_eq!(PolicyMode::Residual.after_stall(0), PolicyMode::Residual);
     }
 
     #[test]

@@ -30,10 +30,9 @@ struct Ongoing {
     episode: u64,
     object: rpb::ObjectState,
     grip_z: f64,
+    /// How the policy takes part (none: the prior alone); a sequential
+    /// prior's turn is cut short where it stalls.
     mode: Option<PolicyMode>,
-    /// The step at which a sequential prior stalled (none: it has not);
-    /// the policy acts from the next.
-    stalled: Option<u32>,
     prior_data: bool,
     prior: Box<dyn Prior>,
     safety: SafetyLayer,
@@ -193,7 +192,6 @@ impl LearnLoop<'_> {
             object,
             grip_z,
             mode,
-            stalled: None,
             prior_data,
             prior,
             safety,
@@ -282,12 +280,7 @@ impl LearnLoop<'_> {
         self.rig.links.times.policy += started.elapsed().as_secs_f64();
         let (action, controller) = match run.mode {
             None => (prior_action.clone(), Controller::Prior),
-            Some(m) => compose(
-                m.after_stall(run.stalled),
-                step,
-                &prior_action,
-                &policy_action,
-            ),
+            Some(m) => compose(m, step, &prior_action, &policy_action),
         };
         let scale = self.rig.scale;
         let mut command = command_of(self.task.action_space(), &action, hand, run.grip_z, scale);
@@ -396,9 +389,10 @@ impl LearnLoop<'_> {
         summary: &mut Summary,
     ) -> Result<After, LoopError> {
         let stall_m = self.rig.cfg.prior_stall_m;
-        if acted.controller == Controller::Prior
-            && run.stalled.is_none()
-            && run.mode.is_some()
+        // The prior's steps in a sequential mode only: after a stall the
+        // policy acts, so it is cut short once.
+        if let Some(mode) = run.mode
+            && acted.controller == Controller::Prior
             && prior_stalled(
                 &acted.prior_action,
                 [run.object.x, run.object.y],
@@ -406,7 +400,7 @@ impl LearnLoop<'_> {
                 stall_m,
             )
         {
-            run.stalled = Some(step);
+            run.mode = Some(mode.after_stall(step));
             tracing::info!(
                 episode = run.episode,
                 step,
