@@ -126,14 +126,22 @@ fn per_robot(
     Ok(files)
 }
 
-/// The resets and interventions each actor's summary counts: a sweeping
-/// run whose resetting robot fails to put the bag back leaves it where
-/// the last episode did, near the target, and practises from there.
+/// The resets, interventions, walks and prior stalls each actor's summary
+/// counts: a sweeping run whose resetting robot fails to put the bag back
+/// leaves it where the last episode did, near the target, and practises
+/// from there; a walk that does not arrive at a pre-grasp pose is a
+/// grasp failure, and three in an episode skip it.
 fn actor_counters(dir: &Path, d: &mut Diagnosis) -> Result<(), DiagnoseError> {
-    let files = per_robot(dir, crate::ACTOR_SUMMARY_PREFIX, crate::SUMMARY_SUFFIX)?;
+    // An evaluation's actors write eval-<robot>.json instead.
+    let mut files = per_robot(dir, crate::ACTOR_SUMMARY_PREFIX, crate::SUMMARY_SUFFIX)?;
     if files.is_empty() {
-        d.summary
-            .push("actors: no actor-<robot>.json (the actors had not stopped)".into());
+        files = per_robot(dir, crate::EVAL_SUMMARY_PREFIX, crate::SUMMARY_SUFFIX)?;
+    }
+    if files.is_empty() {
+        d.summary.push(
+            "actors: no actor-<robot>.json or eval-<robot>.json (the actors had not stopped)"
+                .into(),
+        );
     }
     for (robot, path) in files {
         let text = std::fs::read_to_string(&path).map_err(|e| io(&path, e))?;
@@ -157,6 +165,29 @@ fn actor_counters(dir: &Path, d: &mut Diagnosis) -> Result<(), DiagnoseError> {
         }
         if role != "reset" {
             parts.push(format!("interventions {}", count("interventions")));
+        }
+        // How its walks ended (summaries before this counter have none).
+        if let Some(w) = v.get("walks") {
+            let walk = |key: &str| w.get(key).and_then(serde_json::Value::as_u64).unwrap_or(0);
+            let keys = ["arrived", "no_path", "blocked", "timed_out", "other"];
+            let total: u64 = keys.iter().map(|k| walk(k)).sum();
+            let failed = total - walk("arrived");
+            if total > 0 {
+                parts.push(format!(
+                    "walks {total}, not arrived {failed} ({:.1} per 100: no path {}, blocked {}, \
+                 timed out {}, other {})",
+                    per_100(failed as usize, total as usize),
+                    walk("no_path"),
+                    walk("blocked"),
+                    walk("timed_out"),
+                    walk("other")
+                ));
+            }
+        }
+        if let Some(k) = v.get("prior_stalls").and_then(serde_json::Value::as_u64)
+            && k > 0
+        {
+            parts.push(format!("prior stalls {k}"));
         }
         d.summary
             .push(format!("{robot} ({role}): {}", parts.join("; ")));
@@ -555,11 +586,25 @@ mod tests {
         let d = diagnose(&dir).expect("diagnosis");
         let text = d.summary.join("\n");
         assert!(text.contains("actors: no actor-<robot>.json"), "{text}");
+        // An evaluation's summary stands in for the actors'.
+        std::fs::write(
+            dir.join(crate::eval_summary_file("spot-1")),
+            r#"{"role":"learn","interventions":0,
+                "walks":{"arrived":19,"no_path":1,"blocked":3,"timed_out":0,"other":0}}"#,
+        )
+        .expect("eval summary");
+        let text = diagnose(&dir).expect("diagnosis").summary.join("\n");
+        assert!(
+            text.contains("spot-1 (learn): interventions 0; walks 23, not arrived 4 (17.4 per 100"),
+            "{text}"
+        );
         // The learning robot counts every request; the resetting robot
         // what it put back and, apart, what it failed to.
         std::fs::write(
             dir.join(crate::actor_summary_file("spot-1")),
-            r#"{"role":"learn","resets":40,"reset_failures":10,"interventions":2}"#,
+            r#"{"role":"learn","resets":40,"reset_failures":10,"interventions":2,
+                "prior_stalls":3,
+                "walks":{"arrived":45,"no_path":1,"blocked":3,"timed_out":1,"other":0}}"#,
         )
         .expect("actor summary");
         std::fs::write(
@@ -570,7 +615,11 @@ mod tests {
         let d = diagnose(&dir).expect("diagnosis");
         let text = d.summary.join("\n");
         assert!(
-            text.contains("spot-1 (learn): resets 40, failed 10 (25.0 per 100); interventions 2"),
+            text.contains(
+                "spot-1 (learn): resets 40, failed 10 (25.0 per 100); interventions 2; walks 50, \
+                 not arrived 5 (10.0 per 100: no path 1, blocked 3, timed out 1, other 0); \
+                 prior stalls 3"
+            ),
             "{text}"
         );
         assert!(

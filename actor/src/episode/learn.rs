@@ -265,6 +265,7 @@ impl LearnLoop<'_> {
             summary.dropped = stats.dropped;
         }
         summary.stage_s = self.rig.links.times;
+        summary.walks = self.rig.links.walks;
         if let Some(r) = self.recorder.as_mut() {
             r.flush();
         }
@@ -390,7 +391,11 @@ impl LearnLoop<'_> {
                 continue;
             };
             if !self.rig.go_to(&map, stand, rng)? {
-                tracing::warn!(attempt, "could not reach the pre-grasp pose {stand:?}");
+                tracing::warn!(
+                    attempt,
+                    "could not reach the pre-grasp pose {stand:?}: {}",
+                    self.rig.links.last_walk
+                );
                 failed.push(grip);
                 summary.grasp_failures += 1;
                 continue;

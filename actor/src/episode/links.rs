@@ -82,6 +82,25 @@ pub struct Looked {
     pub reply: rpb::EvaluateReply,
 }
 
+/// How the actor's walks (auto-nav: [`Links::walk_to`]) ended, counted
+/// over its run and written into its summary (`walks`): a pre-grasp pose
+/// that could not be reached is a skipped episode's usual cause.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, serde::Serialize)]
+pub struct WalkCounts {
+    /// The robot arrived (or already stood there).
+    pub arrived: u64,
+    /// The planner found no path (from the robot or from a pose it could
+    /// step out to).
+    pub no_path: u64,
+    /// The walk stopped making progress: something held the robot (a
+    /// railing, an object against its body).
+    pub blocked: u64,
+    /// The walk ran out of time.
+    pub timed_out: u64,
+    /// Any other end (cancelled, refused).
+    pub other: u64,
+}
+
 /// Seconds per stage, summed over the actor's run, written into its
 /// summary (`stage_s`): where the time of a sample goes.
 #[derive(Debug, Clone, Copy, Default, PartialEq, serde::Serialize)]
@@ -145,6 +164,10 @@ pub struct Links {
     clock: Option<PlaypenClock>,
     /// Where this actor's time went, by stage.
     pub times: StageTimes,
+    /// How its walks ended.
+    pub walks: WalkCounts,
+    /// How the last walk ended, in words (for the warnings of callers).
+    pub last_walk: &'static str,
     /// Keep the frames and the whole reply of each evaluation (with the
     /// detections' masks) in [`Seen::kept`].
     pub keep: bool,
@@ -254,6 +277,8 @@ impl Links {
                         backoff: Duration::from_millis(cfg.reward_backoff_ms),
                         clock,
                         times: StageTimes::default(),
+                        walks: WalkCounts::default(),
+                        last_walk: "none yet",
                         keep: false,
                         goal_photos: None,
                         photo_goals: Vec::new(),
@@ -392,12 +417,46 @@ impl Links {
                 .chain(path.iter().skip(1).map(Pose2::from_iso))
                 .collect(),
             None if map.is_free(&Pose2::iso(goal)) && !map.is_free(&start) => vec![goal],
-            None => return Ok(false),
+            None => {
+                tracing::debug!(
+                    from = ?Pose2::from_iso(&start),
+                    body_free = map.is_free(&body),
+                    start_free = map.is_free(&start),
+                    goal_free = map.is_free(&Pose2::iso(goal)),
+                    "no path to {goal:?}"
+                );
+                self.walks.no_path += 1;
+                self.last_walk = "the planner found no path";
+                return Ok(false);
+            }
         };
         if waypoints.is_empty() {
+            self.walks.arrived += 1;
+            self.last_walk = "arrived";
             return Ok(true);
         }
-        Ok(self.navigate(&waypoints, 60.0)? == bpb::NavStatus::NavArrived as i32)
+        let status = bpb::NavStatus::try_from(self.navigate(&waypoints, 60.0)?);
+        let (count, words) = match status {
+            Ok(bpb::NavStatus::NavArrived) => (&mut self.walks.arrived, "arrived"),
+            Ok(bpb::NavStatus::NavBlocked) => (
+                &mut self.walks.blocked,
+                "the walk was blocked (no progress: a railing or an object held the robot)",
+            ),
+            Ok(bpb::NavStatus::NavTimedOut) => (&mut self.walks.timed_out, "the walk timed out"),
+            _ => (&mut self.walks.other, "the walk ended otherwise"),
+        };
+        *count += 1;
+        self.last_walk = words;
+        let arrived = status == Ok(bpb::NavStatus::NavArrived);
+        if !arrived {
+            tracing::debug!(
+                ?status,
+                from = ?Pose2::from_iso(&start),
+                waypoints = waypoints.len(),
+                "the walk to {goal:?} did not arrive"
+            );
+        }
+        Ok(arrived)
     }
 
     /// One control step.

@@ -281,8 +281,10 @@ impl ResetLoop<'_> {
                 tracing::warn!("{e}");
             }
             summary.stage_s = self.links.times;
+            summary.walks = self.links.walks;
         }
         summary.stage_s = self.links.times;
+        summary.walks = self.links.walks;
         Ok(())
     }
 }

@@ -401,6 +401,7 @@ impl LearnLoop<'_> {
             )
         {
             run.mode = Some(mode.after_stall(step));
+            summary.prior_stalls += 1;
             tracing::info!(
                 episode = run.episode,
                 step,

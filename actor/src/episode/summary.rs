@@ -4,7 +4,7 @@
 
 use serde::Serialize;
 
-use super::links::StageTimes;
+use super::links::{StageTimes, WalkCounts};
 use crate::policy::WeightsCounters;
 
 /// Counters of one actor, written as JSON at exit.
@@ -37,6 +37,9 @@ pub struct Summary {
     pub safety_clips: u64,
     /// Grasp attempts that failed.
     pub grasp_failures: u64,
+    /// Prior steps that stalled and ended the prior's turn early
+    /// (`[actor] prior_stall_m`).
+    pub prior_stalls: u64,
     /// Goal switches of the goal cycle.
     pub goal_switches: u64,
     /// Reset cycles requested (learn) or done (reset).
@@ -55,6 +58,9 @@ pub struct Summary {
     pub interventions: u64,
     /// Times the actor waited for the learner (the update-to-data ratio).
     pub learner_waits: u64,
+    /// How the auto-nav's walks ended (arrived, no_path, blocked,
+    /// timed_out, other).
+    pub walks: WalkCounts,
     /// Seconds spent per stage over the run (observe, motion, render,
     /// reward, policy, transport, learner_wait).
     pub stage_s: StageTimes,
@@ -80,10 +86,11 @@ mod tests {
             serde_json::to_string(&summary).expect("json"),
             "{\"robot\":\"spot-1\",\"role\":\"\",\"mode\":\"\",\"episodes\":0,\"successes\":0,\
              \"truncated_no_reward\":0,\"skipped\":0,\"sent\":0,\"dropped\":0,\"resent\":0,\"unconfirmed\":0,\
-             \"safety_clips\":0,\"grasp_failures\":0,\"goal_switches\":0,\"resets\":0,\
+             \"safety_clips\":0,\"grasp_failures\":0,\"prior_stalls\":0,\"goal_switches\":0,\"resets\":0,\
              \"reset_failures\":0,\"weights_version\":7,\"weights_applied\":2,\
              \"weights_refused\":1,\"eval_success_rate\":0.5,\"interventions\":0,\
-             \"learner_waits\":0,\"stage_s\":{\"observe\":0.0,\"planning\":0.0,\"motion\":0.0,\
+             \"learner_waits\":0,\"walks\":{\"arrived\":0,\"no_path\":0,\"blocked\":0,\
+             \"timed_out\":0,\"other\":0},\"stage_s\":{\"observe\":0.0,\"planning\":0.0,\"motion\":0.0,\
              \"render\":0.0,\"reward\":0.0,\"policy\":0.0,\"transport\":0.0,\"learner_wait\":0.0}}"
         );
     }
