@@ -11,7 +11,9 @@
 //! learner: `q_vs_return.png` (the critics' estimate at each episode's
 //! first step against the discounted return that followed),
 //! `entropy.png` (policy entropy and temperature) and `critic.png` (mean Q
-//! and critic loss) against samples. From the actors' summaries
+//! and critic loss) against samples, and the policy's mean Q set against the
+//! best return any episode earned (flagged where it cannot be right). From
+//! the actors' summaries
 //! (`actor-<robot>.json`, written when an actor stops): the resets asked
 //! for and done, how many failed, and the interventions.
 
@@ -430,6 +432,7 @@ fn median(mut v: Vec<f64>) -> f64 {
 }
 
 fn learner_figures(dir: &Path, out: &Path, d: &mut Diagnosis) -> Result<(), DiagnoseError> {
+    let metrics = Metrics::read(&dir.join(crate::METRICS_FILE)).ok();
     let episodes = dir.join(crate::EPISODES_FILE);
     if let Ok(m) = Metrics::read(&episodes) {
         let q = finite(&m, "transitions", "q_first");
@@ -474,6 +477,17 @@ fn learner_figures(dir: &Path, out: &Path, d: &mut Diagnosis) -> Result<(), Diag
                 "learner: {} episodes; Q minus realised return over the last fifth: {bias:.2}; {terminal_share:.0} % ended terminal (no bootstrap)",
                 terminal.len()
             ));
+            let best = rs
+                .iter()
+                .copied()
+                .filter(|r| r.is_finite())
+                .fold(f64::NAN, f64::max);
+            if let Some(line) = metrics
+                .as_ref()
+                .and_then(|m| policy_q_against_data(m, best, terminal_share))
+            {
+                d.summary.push(line);
+            }
         }
     } else {
         d.summary.push(format!(
@@ -481,8 +495,7 @@ fn learner_figures(dir: &Path, out: &Path, d: &mut Diagnosis) -> Result<(), Diag
             crate::EPISODES_FILE
         ));
     }
-    let metrics = dir.join(crate::METRICS_FILE);
-    if let Ok(m) = Metrics::read(&metrics) {
+    if let Some(m) = &metrics {
         for (file, title, cols) in [
             (
                 "entropy.png",
@@ -500,7 +513,7 @@ fn learner_figures(dir: &Path, out: &Path, d: &mut Diagnosis) -> Result<(), Diag
                 .filter(|c| m.series(c).is_ok())
                 .map(|c| Curve {
                     name: (*c).into(),
-                    points: finite(&m, "transitions", c),
+                    points: finite(m, "transitions", c),
                 })
                 .collect();
             if curves.is_empty() {
@@ -519,6 +532,38 @@ fn learner_figures(dir: &Path, out: &Path, d: &mut Diagnosis) -> Result<(), Diag
         }
     }
     Ok(())
+}
+
+/// The critics' mean Q of the policy's own actions over the last fifth of
+/// `metrics`, against `best`, the highest discounted return any episode of
+/// the run earned. When every episode ended terminal (`terminal_share`
+/// 100 %), no state's value can exceed what its best episode earned, so a
+/// Q above it is overestimation on actions the data do not hold: what an
+/// offline learner's policy shows once it drifts off its data. `None`
+/// without a finite `q_mean` or return.
+fn policy_q_against_data(metrics: &Metrics, best: f64, terminal_share: f64) -> Option<String> {
+    let q: Vec<f64> = metrics
+        .series("q_mean")
+        .ok()?
+        .iter()
+        .copied()
+        .filter(|q| q.is_finite())
+        .collect();
+    if q.is_empty() || !best.is_finite() {
+        return None;
+    }
+    let tail = &q[q.len() - q.len().div_ceil(5)..];
+    let q_tail = tail.iter().sum::<f64>() / tail.len() as f64;
+    let mut line = format!(
+        "learner: mean Q of the policy's actions over the last fifth {q_tail:.2}; the best discounted return of any episode {best:.2}"
+    );
+    if terminal_share >= 100.0 && q_tail > best {
+        line.push_str(
+            ": OVERESTIMATED (every episode ended terminal, so no value can exceed the best return; \
+             the critics rate actions the data do not hold)",
+        );
+    }
+    Some(line)
 }
 
 /// `(x, y)` of the rows where both are finite; empty when a column is missing.
@@ -583,9 +628,22 @@ mod tests {
              16,0,1,0,16,-5,-4.5,NaN,1,0,0\n32,10,1,1,16,-4,-3.8,-3.0,1,1,0\n",
         )
         .expect("episodes.csv");
+        // The policy's actions valued above the best return of a run whose
+        // every episode ended terminal.
+        std::fs::write(
+            dir.join(crate::METRICS_FILE),
+            "transitions,q_mean,entropy\n16,NaN,NaN\n32,-1.0,-0.5\n",
+        )
+        .expect("metrics.csv");
         let d = diagnose(&dir).expect("diagnosis");
         let text = d.summary.join("\n");
         assert!(text.contains("actors: no actor-<robot>.json"), "{text}");
+        assert!(
+            text.contains(
+                "mean Q of the policy's actions over the last fifth -1.00; the best discounted return of any episode -3.80: OVERESTIMATED"
+            ),
+            "{text}"
+        );
         // An evaluation's summary stands in for the actors'.
         std::fs::write(
             dir.join(crate::eval_summary_file("spot-1")),
@@ -669,5 +727,33 @@ mod tests {
             assert_eq!(bytes.get(1..4), Some(b"PNG".as_slice()), "{f}");
         }
         std::fs::remove_dir_all(&dir).ok();
+    }
+
+    #[test]
+    fn the_policys_q_is_flagged_only_above_what_terminal_episodes_earned() {
+        let csv = |q: &str| {
+            Metrics::parse(
+                Path::new("metrics.csv"),
+                &format!("transitions,q_mean\n1,NaN\n2,{q}\n3,{q}\n4,{q}\n5,{q}\n6,{q}\n"),
+            )
+            .expect("metrics")
+        };
+        let flagged = |m: &Metrics, best: f64, terminal: f64| {
+            policy_q_against_data(m, best, terminal).map(|l| l.contains("OVERESTIMATED"))
+        };
+        // Over the last fifth (one of five finite rows), 20 against a best of 9.8.
+        assert_eq!(flagged(&csv("20.0"), 9.8, 100.0), Some(true));
+        let line = policy_q_against_data(&csv("20.0"), 9.8, 100.0).expect("line");
+        assert!(
+            line.contains("last fifth 20.00; the best discounted return of any episode 9.80"),
+            "{line}"
+        );
+        // Below the best, or with bootstrapped ends (a value may then exceed
+        // any one episode's return): reported, not flagged.
+        assert_eq!(flagged(&csv("7.0"), 9.8, 100.0), Some(false));
+        assert_eq!(flagged(&csv("20.0"), 9.8, 60.0), Some(false));
+        // Nothing to compare: no line.
+        assert_eq!(flagged(&csv("NaN"), 9.8, 100.0), None);
+        assert_eq!(flagged(&csv("20.0"), f64::NAN, 100.0), None);
     }
 }
