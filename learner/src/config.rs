@@ -63,6 +63,9 @@ pub struct LearnerConfig {
     pub publish_every: u64,
     /// Updates between two checkpoints (one is also written at shutdown).
     pub checkpoint_every: u64,
+    /// Weight of the behaviour-cloning term in the actor's loss (0, the
+    /// default: none, the paper's RLPD; see `RlpdConfig::bc_weight`).
+    pub bc_weight: f64,
 }
 
 impl Default for LearnerConfig {
@@ -92,6 +95,7 @@ impl Default for LearnerConfig {
             insert_slack: 16,
             publish_every: 10,
             checkpoint_every: 1000,
+            bc_weight: r.bc_weight,
         }
     }
 }
@@ -174,6 +178,13 @@ impl LearnerConfig {
                 "must be within 0..=16",
             );
         }
+        if !(self.bc_weight >= 0.0 && self.bc_weight.is_finite()) {
+            return invalid(
+                "bc_weight",
+                self.bc_weight.to_string(),
+                "must be a finite number, 0 or more",
+            );
+        }
         if self.checkpoint_every == 0 {
             return invalid("checkpoint_every", "0".to_owned(), "must be at least 1");
         }
@@ -218,6 +229,7 @@ impl LearnerConfig {
             shift_pad: self.shift_pad,
             precision: self.precision,
             batched_critics: true,
+            bc_weight: self.bc_weight,
         }
     }
 }
@@ -251,6 +263,9 @@ mod tests {
         let r = c.rlpd();
         assert_eq!((r.min_q, r.temp_lr, r.init_temperature), (1, 1e-3, 0.1));
         assert_eq!(r.precision, Precision::Bf16);
+        assert_eq!(r.bc_weight, 0.0, "no behaviour cloning unless asked for");
+        let r = parse("[learner]\nbc_weight = 0.4\n").expect("valid").rlpd();
+        assert_eq!(r.bc_weight, 0.4);
     }
 
     #[test]
@@ -262,6 +277,8 @@ mod tests {
             ("[learner]\nhidden = []\n", "hidden = []"),
             ("[learner]\nprecision = \"fp8\"\n", "fp8"),
             ("[learner]\nbatchsize = 3\n", "batchsize"),
+            ("[learner]\nbc_weight = -0.5\n", "bc_weight = -0.5"),
+            ("[learner]\nbc_weight = nan\n", "bc_weight = NaN"),
         ] {
             let msg = parse(text).expect_err(text).to_string();
             assert!(msg.contains(needle), "{text}: {msg}");

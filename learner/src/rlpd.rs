@@ -53,6 +53,14 @@ pub struct RlpdConfig {
     pub precision: Precision,
     /// Critic ensemble as one batched computation (true) or a loop of modules.
     pub batched_critics: bool,
+    /// Weight of a behaviour-cloning term in the actor's loss (TD3+BC,
+    /// Fujimoto and Gu 2021): the mean squared distance between the
+    /// policy's sampled action and the batch's stored one, times the
+    /// batch's mean |Q| so that the weight does not depend on the reward's
+    /// scale (TD3+BC's alpha of 2.5 is 0.4 here). 0, the default, is
+    /// RLPD's update as the paper runs it. For offline RL, whose critics
+    /// are never corrected on the policy's own actions.
+    pub bc_weight: f64,
 }
 
 impl Default for RlpdConfig {
@@ -74,6 +82,7 @@ impl Default for RlpdConfig {
             shift_pad: 4,
             precision: Precision::Fp32,
             batched_critics: true,
+            bc_weight: 0.0,
         }
     }
 }
@@ -538,9 +547,20 @@ impl Rlpd {
         let (actions, log_probs) = self.policy.actor().sample(&z, precision);
         let q = self
             .critic
-            .forward(&Tensor::cat(&[z_critic, actions], -1), None, precision)
+            .forward(
+                &Tensor::cat(&[z_critic, actions.shallow_clone()], -1),
+                None,
+                precision,
+            )
             .mean_dim(0, false, Kind::Float);
-        let actor_loss = (&alpha * &log_probs - &q).mean(Kind::Float);
+        let sac_loss = (&alpha * &log_probs - &q).mean(Kind::Float);
+        let actor_loss = if self.config.bc_weight > 0.0 {
+            let scale = q.abs().mean(Kind::Float).detach();
+            let distance = (&actions - &mb.actions).square().mean(Kind::Float);
+            sac_loss + scale * distance * self.config.bc_weight
+        } else {
+            sac_loss
+        };
         let actor_value = actor_loss.double_value(&[]);
         if !actor_value.is_finite() {
             self.critic_vs.unfreeze();
@@ -643,5 +663,56 @@ mod tests {
         assert_eq!(agent.updates(), 1);
         assert!(info.critic_loss.is_finite() && info.actor_loss.is_finite());
         assert_ne!(agent.temperature(), before, "the temperature is learned");
+    }
+
+    /// With the behaviour-cloning term the policy keeps to the batch's
+    /// actions; without it, it follows only the critics.
+    #[test]
+    fn the_behaviour_cloning_term_pulls_the_policy_to_the_data_actions() {
+        let spec = EncoderSpec {
+            vector_dim: 4,
+            vector_latent: 8,
+            images: vec![],
+            conv_channels: 8,
+            image_latent: 8,
+        };
+        let n = 32;
+        let obs = || {
+            let v = Tensor::arange(n * 4, (Kind::Float, Device::Cpu)).reshape([n, 4]) / (n * 4);
+            ObsBatch::vectors_only(v)
+        };
+        let data_action = Tensor::from_slice(&[0.7f32, -0.7]).repeat([n, 1]);
+        let batch = || Batch {
+            obs: obs(),
+            actions: data_action.shallow_clone(),
+            rewards: Tensor::zeros([n], (Kind::Float, Device::Cpu)),
+            masks: Tensor::ones([n], (Kind::Float, Device::Cpu)),
+            next_obs: obs(),
+        };
+        let distance_after = |bc_weight: f64| {
+            let config = RlpdConfig {
+                batch_size: 16,
+                utd: 2,
+                hidden: vec![32, 32],
+                critics: 2,
+                actor_lr: 3e-3,
+                bc_weight,
+                ..RlpdConfig::default()
+            };
+            let mut agent = Rlpd::new(&spec, 2, config, Device::Cpu, 3).expect("agent");
+            for _ in 0..150 {
+                agent.update(&batch()).expect("update");
+            }
+            let acted = agent.act(&obs(), true);
+            (acted - &data_action)
+                .abs()
+                .mean(Kind::Float)
+                .double_value(&[])
+        };
+        let (free, cloned) = (distance_after(0.0), distance_after(4.0));
+        assert!(
+            cloned < 0.1 && cloned < free / 3.0,
+            "mean |action - data action|: {cloned:.3} with the term, {free:.3} without"
+        );
     }
 }
