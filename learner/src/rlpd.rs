@@ -632,15 +632,20 @@ mod tests {
         assert!((loss - expected).abs() < 1e-6, "{loss} vs {expected}");
     }
 
-    #[test]
-    fn an_update_needs_utd_minibatches() {
-        let spec = EncoderSpec {
+    /// A four-number observation and small encoders.
+    fn small_spec() -> EncoderSpec {
+        EncoderSpec {
             vector_dim: 4,
             vector_latent: 8,
             images: vec![],
             conv_channels: 8,
             image_latent: 8,
-        };
+        }
+    }
+
+    #[test]
+    fn an_update_needs_utd_minibatches() {
+        let spec = small_spec();
         let config = RlpdConfig {
             batch_size: 8,
             utd: 2,
@@ -669,13 +674,7 @@ mod tests {
     /// actions; without it, it follows only the critics.
     #[test]
     fn the_behaviour_cloning_term_pulls_the_policy_to_the_data_actions() {
-        let spec = EncoderSpec {
-            vector_dim: 4,
-            vector_latent: 8,
-            images: vec![],
-            conv_channels: 8,
-            image_latent: 8,
-        };
+        let spec = small_spec();
         let n = 32;
         let obs = || {
             let v = Tensor::arange(n * 4, (Kind::Float, Device::Cpu)).reshape([n, 4]) / (n * 4);
