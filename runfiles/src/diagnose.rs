@@ -417,6 +417,11 @@ fn by_goal(stepped: &[&EpisodeRecord], d: &mut Diagnosis) {
     }
 }
 
+/// The last ceil(n / 5) of `v` (all of it when it has fewer than 5).
+fn last_fifth<T>(v: &[T]) -> &[T] {
+    &v[v.len() - v.len().div_ceil(5)..]
+}
+
 /// The median of `v` (NaN when empty).
 fn median(mut v: Vec<f64>) -> f64 {
     if v.is_empty() {
@@ -467,7 +472,7 @@ fn learner_figures(dir: &Path, out: &Path, d: &mut Diagnosis) -> Result<(), Diag
                 .filter(|(q, _)| q.is_finite())
                 .map(|(q, r)| (*q, *r))
                 .collect();
-            let tail = &pairs[pairs.len() - pairs.len().div_ceil(5).min(pairs.len())..];
+            let tail = last_fifth(&pairs);
             let bias = tail.iter().map(|(q, r)| q - r).sum::<f64>() / tail.len().max(1) as f64;
             let terminal_share = per_100(
                 terminal.iter().filter(|t| **t > 0.5).count(),
@@ -552,7 +557,7 @@ fn policy_q_against_data(metrics: &Metrics, best: f64, terminal_share: f64) -> O
     if q.is_empty() || !best.is_finite() {
         return None;
     }
-    let tail = &q[q.len() - q.len().div_ceil(5)..];
+    let tail = last_fifth(&q);
     let q_tail = tail.iter().sum::<f64>() / tail.len() as f64;
     let mut line = format!(
         "learner: mean Q of the policy's actions over the last fifth {q_tail:.2}; the best discounted return of any episode {best:.2}"
